@@ -1,0 +1,313 @@
+"""TD3: exact critic targets, delayed actor / Polyak schedule, probe environments, jit and vmap.
+
+XLA compilation dominates the run time on CPU, so the tests share a few agents and jitted
+functions (cached by config) and draw their data with numpy.
+"""
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavjax.config import TD3Config
+from uavjax.replay import replay_init, replay_insert, replay_sample
+from uavjax.td3 import NUM_CRITICS, TD3State, Transition, example_transition, make_td3
+
+OBS, ACT = 3, 2  # sizes of the non-probe tests
+BASE = TD3Config(hidden_sizes=(16, 16), actor_lr=1e-3, critic_lr=1e-3, batch_size=32, gamma=0.9, tau=0.1)
+PROBE = TD3Config(hidden_sizes=(32, 32), actor_lr=1e-3, critic_lr=1e-3, batch_size=64, gamma=0.9, tau=0.1)
+PROBE_ROWS, PROBE_UPDATES = 512, 1500
+METRICS = {"critic_loss", "actor_loss", "q_mean", "target_q_mean"}
+
+
+@functools.lru_cache(maxsize=None)
+def _agent(config: TD3Config, obs_dim: int = OBS, act_dim: int = ACT):
+    """One agent per config with its jitted functions (so each compiles once per session)."""
+    td3 = make_td3(config, obs_dim, act_dim)
+    return td3, {
+        "init": jax.jit(td3.init),  # tests call _init, which shares it across configs
+        "update": jax.jit(td3.update),
+        "update_many": jax.jit(td3.update_many, static_argnames=("sample_fn", "num_updates")),
+        "critic_target": jax.jit(td3.critic_target),
+        "target_action": jax.jit(td3.target_action),
+        "critic_values": jax.jit(td3.critic_values),
+        "act": jax.jit(td3.act),
+        "explore": jax.jit(td3.explore),
+    }
+
+
+def _init(config: TD3Config, key, obs_dim: int = OBS, act_dim: int = ACT) -> TD3State:
+    """Initial state; shared by configs that differ only in fields init does not read."""
+    init_only = TD3Config(hidden_sizes=config.hidden_sizes, max_grad_norm=config.max_grad_norm)
+    return _agent(init_only, obs_dim, act_dim)[1]["init"](key)
+
+
+def _leaves_equal(a, b) -> bool:
+    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+
+
+def _random_batch(seed, n, obs_dim=OBS, act_dim=ACT) -> Transition:
+    rng = np.random.default_rng(seed)
+    return jax.tree.map(jnp.float32, Transition(
+        obs=rng.normal(size=(n, obs_dim)),
+        action=rng.uniform(-1, 1, (n, act_dim)),
+        reward=rng.normal(size=n),
+        next_obs=rng.normal(size=(n, obs_dim)),
+        terminated=(rng.uniform(size=n) < 0.3).astype(np.float64),
+    ))
+
+
+def _sample(buffer, key):
+    return replay_sample(buffer, key, PROBE.batch_size)
+
+
+# ----------------------------------------------------------------------------- critic target
+
+
+def _constant_params(state, actor_bias, critic_biases):
+    """Parameters whose networks ignore their inputs: all kernels zero, chosen output biases."""
+    zero = lambda tree: jax.tree.map(jnp.zeros_like, tree)
+    actor = zero(state.actor_params)
+    last = actor["params"]["MLP_0"]["Dense_2"]
+    last["bias"] = jnp.full_like(last["bias"], actor_bias)
+    critic = zero(state.critic_params)
+    critic["params"]["MLP_0"]["Dense_2"]["bias"] = jnp.asarray(critic_biases, jnp.float32)[:, None]
+    return actor, critic
+
+
+NOISELESS = dataclasses.replace(BASE, policy_noise=0.0)
+NOISY = dataclasses.replace(BASE, policy_noise=5.0, noise_clip=0.3)
+
+
+@pytest.mark.parametrize("config", [NOISELESS, NOISY], ids=["noiseless", "noisy"])
+def test_critic_target_termination_and_truncation_exact(config):
+    _, fns = _agent(config)
+    actor, critic = _constant_params(_init(config, jax.random.PRNGKey(0)), 0.2, [2.0, 3.0])
+    batch = Transition(  # Q1' = 2, Q2' = 3 everywhere; gamma = 0.9
+        obs=jnp.zeros((3, OBS)), action=jnp.zeros((3, ACT)),
+        reward=jnp.array([0.5, -1.0, 0.25]),
+        next_obs=jnp.ones((3, OBS)),
+        terminated=jnp.array([1.0, 0.0, 0.0]),  # terminal, time-limit truncation, ordinary step
+    )
+    y = fns["critic_target"](actor, critic, batch, jax.random.PRNGKey(3))
+    np.testing.assert_allclose(y, [0.5, -1.0 + 0.9 * 2.0, 0.25 + 0.9 * 2.0], rtol=0, atol=1e-6)
+
+
+def _numpy_mlp(layers, x, out):
+    """Reference forward pass: relu hidden layers, linear last layer, numpy float64."""
+    for i, (kernel, bias) in enumerate(layers):
+        x = x @ np.asarray(kernel, np.float64) + np.asarray(bias, np.float64)
+        if i < len(layers) - 1:
+            x = np.maximum(x, 0.0)
+    return out(x)
+
+
+def test_critic_target_matches_hand_computation_with_random_params():
+    _, fns = _agent(NOISELESS)
+    state = _init(NOISELESS, jax.random.PRNGKey(7))
+    batch = _random_batch(8, 6).replace(terminated=jnp.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0]))
+    y = fns["critic_target"](state.actor_params, state.critic_params, batch, jax.random.PRNGKey(9))
+
+    def layers(tree, index=None):
+        dense = tree["params"]["MLP_0"]
+        pick = (lambda a: a) if index is None else (lambda a: a[index])
+        return [(pick(dense[f"Dense_{i}"]["kernel"]), pick(dense[f"Dense_{i}"]["bias"])) for i in range(3)]
+
+    next_obs = np.asarray(batch.next_obs, np.float64)
+    next_action = _numpy_mlp(layers(state.actor_params), next_obs, np.tanh)
+    joint = np.concatenate([next_obs, next_action], axis=1)
+    q = [_numpy_mlp(layers(state.critic_params, i), joint, lambda v: v[:, 0]) for i in range(2)]
+    expected = np.asarray(batch.reward) + 0.9 * (1 - np.asarray(batch.terminated)) * np.minimum(*q)
+    assert not np.allclose(q[0], q[1])  # the min really selects between two different critics
+    np.testing.assert_allclose(y, expected, rtol=1e-5, atol=1e-5)
+    terminal = np.asarray(batch.terminated) == 1
+    np.testing.assert_allclose(np.asarray(y)[terminal], np.asarray(batch.reward)[terminal], atol=1e-7)
+
+
+def test_target_policy_smoothing_is_clipped():
+    _, fns = _agent(NOISY)
+    state = _init(NOISY, jax.random.PRNGKey(0))
+    next_obs = jnp.asarray(3 * np.random.default_rng(1).normal(size=(500, OBS)), jnp.float32)
+    clean = np.asarray(fns["act"](state.target_actor_params, next_obs))
+    smoothed = np.asarray(fns["target_action"](state.target_actor_params, next_obs, jax.random.PRNGKey(2)))
+    assert smoothed.shape == (500, ACT)
+    assert np.max(np.abs(smoothed)) <= 1.0
+    shift = np.abs(smoothed - clean)
+    assert shift.max() <= 0.3 + 1e-6
+    inside = np.abs(clean) < 0.7  # a +-0.3 shift cannot leave [-1, 1] there
+    at_clip = np.isclose(shift[inside], 0.3, atol=1e-6).mean()
+    assert 0.9 < at_clip < 1.0  # N(0, 5) noise exceeds 0.3 about 95% of the time
+
+
+# ----------------------------------------------------------------------------- schedule
+
+
+@pytest.mark.parametrize("delay", [2, 3])
+def test_delayed_actor_and_polyak_targets(delay):
+    tau = BASE.tau
+    config = dataclasses.replace(BASE, policy_delay=delay)
+    _, fns = _agent(config)
+    state = _init(config, jax.random.PRNGKey(0))
+    batch = _random_batch(1, 32)
+    for step in range(1, 2 * delay + 1):
+        new, metrics = fns["update"](state, batch, jax.random.PRNGKey(100 + step))
+        assert int(new.update_count) == step
+        assert set(metrics) == METRICS and all(np.ndim(v) == 0 for v in metrics.values())
+        assert not _leaves_equal(new.critic_params, state.critic_params)  # critic every step
+        if step % delay:
+            assert _leaves_equal(new.actor_params, state.actor_params)
+            assert _leaves_equal(new.actor_opt_state, state.actor_opt_state)
+            assert _leaves_equal(new.target_actor_params, state.target_actor_params)
+            assert _leaves_equal(new.target_critic_params, state.target_critic_params)
+        else:
+            assert not _leaves_equal(new.actor_params, state.actor_params)
+            assert not _leaves_equal(new.actor_opt_state, state.actor_opt_state)
+            for got, online, old in (
+                (new.target_actor_params, new.actor_params, state.target_actor_params),
+                (new.target_critic_params, new.critic_params, state.target_critic_params),
+            ):
+                assert not _leaves_equal(got, old)
+                jax.tree.map(
+                    lambda g, o, p: np.testing.assert_allclose(g, (1 - tau) * p + tau * o, rtol=1e-6, atol=1e-7),
+                    got, online, old,
+                )
+        state = new
+    # adam's step count advanced once per delayed actor step only
+    counts = [leaf for leaf in jax.tree.leaves(state.actor_opt_state) if leaf.dtype == jnp.int32]
+    assert counts and all(int(c) == 2 for c in counts)
+
+
+@functools.lru_cache(maxsize=None)
+def _vmapped_clipped_states():
+    """Four seeds of an agent with gradient clipping, initialised with vmap."""
+    config = dataclasses.replace(BASE, max_grad_norm=1.0, policy_delay=1)
+    td3, _ = _agent(config)
+    return config, jax.jit(jax.vmap(td3.init))(jax.random.split(jax.random.PRNGKey(0), 4))
+
+
+def test_vmap_init_gives_distinct_seeds():
+    _, states = _vmapped_clipped_states()
+    kernel = np.asarray(states.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"])
+    assert kernel.shape == (4, OBS, 16)
+    for i in range(4):
+        for j in range(i + 1, 4):
+            assert not np.allclose(kernel[i], kernel[j])
+    critic_kernel = np.asarray(states.critic_params["params"]["MLP_0"]["Dense_0"]["kernel"])
+    assert critic_kernel.shape == (4, NUM_CRITICS, OBS + ACT, 16)
+    assert not np.allclose(critic_kernel[:, 0], critic_kernel[:, 1])  # twin critics differ
+    assert _leaves_equal(states.target_actor_params, states.actor_params)
+    assert _leaves_equal(states.target_critic_params, states.critic_params)
+    np.testing.assert_array_equal(states.update_count, [0, 0, 0, 0])
+    assert isinstance(states, TD3State)
+
+
+def test_update_with_gradient_clipping_under_vmap():
+    config, states = _vmapped_clipped_states()
+    td3, _ = _agent(config)
+    keys = jax.random.split(jax.random.PRNGKey(2), 4)
+    new, metrics = jax.jit(jax.vmap(td3.update, in_axes=(0, None, 0)))(states, _random_batch(1, 16), keys)
+    np.testing.assert_array_equal(new.update_count, [1, 1, 1, 1])
+    assert all(v.shape == (4,) and np.all(np.isfinite(v)) for v in metrics.values())
+    assert not _leaves_equal(new.actor_params, states.actor_params)  # delay 1: actor every step
+    assert len(set(np.asarray(metrics["critic_loss"]).tolist())) == 4  # seeds stay independent
+
+
+# ----------------------------------------------------------------------------- jit and acting
+
+
+def test_update_many_compiles_once():
+    td3, fns = _agent(BASE)
+    traces = []
+
+    def train(state, buffer, key):
+        traces.append(1)  # runs only while tracing
+        return td3.update_many(state, _sample, buffer, key, 5)
+
+    train = jax.jit(train)
+    empty = replay_init(example_transition(OBS, ACT), 200)
+    state = _init(BASE, jax.random.PRNGKey(0))
+    for i in range(2):
+        buffer = replay_insert(empty, _random_batch(10 + i, 100))
+        state, metrics = train(state, buffer, jax.random.PRNGKey(20 + i))
+    assert len(traces) == 1
+    assert int(state.update_count) == 10
+    assert set(metrics) == METRICS and all(np.ndim(v) == 0 and np.isfinite(v) for v in metrics.values())
+
+
+def test_act_and_explore_shapes_and_bounds():
+    _, fns = _agent(BASE)  # exploration_noise 0.1
+    params = _init(BASE, jax.random.PRNGKey(0)).actor_params
+    rng = np.random.default_rng(1)
+    obs = jnp.asarray(10 * rng.normal(size=(7, 5, OBS)), jnp.float32)  # any leading shape
+    action = fns["act"](params, obs)
+    assert action.shape == (7, 5, ACT) and float(jnp.max(jnp.abs(action))) <= 1.0
+    np.testing.assert_allclose(fns["act"](params, obs[0, 0]), action[0, 0], rtol=1e-6)
+    small_obs = jnp.asarray(0.01 * rng.normal(size=(4000, OBS)), jnp.float32)  # actions inside
+    clean = fns["act"](params, small_obs)
+    noisy = fns["explore"](params, small_obs, jax.random.PRNGKey(3))
+    assert float(jnp.max(jnp.abs(noisy))) <= 1.0
+    np.testing.assert_allclose(np.std(np.asarray(noisy - clean)), 0.1, rtol=0.05)
+    assert not np.allclose(noisy, fns["explore"](params, small_obs, jax.random.PRNGKey(4)))
+    loud = fns["explore"](params, small_obs * 1000, jax.random.PRNGKey(5))  # saturated actor
+    assert float(jnp.max(jnp.abs(loud))) <= 1.0
+
+
+# ----------------------------------------------------------------------------- probe environments
+# Each probe is an array of PROBE_ROWS transitions in a replay buffer; all share one compiled
+# update_many (obs_dim = act_dim = 1, gamma = 0.9).
+
+
+def _train_probe(obs, action, reward, next_obs, terminated, seed=0):
+    """Runs PROBE_UPDATES TD3 updates on the given (PROBE_ROWS,) probe transitions."""
+    data = jax.tree.map(jnp.float32, Transition(obs, action, reward, next_obs, terminated))
+    buffer = replay_insert(replay_init(example_transition(1, 1), PROBE_ROWS), data)
+    _, fns = _agent(PROBE, 1, 1)
+    init_key, train_key = jax.random.split(jax.random.PRNGKey(seed))
+    state, _ = fns["update_many"](_init(PROBE, init_key, 1, 1), _sample, buffer, train_key, PROBE_UPDATES)
+    return fns, state
+
+
+def _probe_q(fns, state, obs, action):
+    column = lambda v: jnp.asarray(np.reshape(v, (-1, 1)), jnp.float32)
+    return np.asarray(fns["critic_values"](state.critic_params, column(obs), column(action)))  # (2, N)
+
+
+def _uniform_columns(seed, count):
+    rng = np.random.default_rng(seed)
+    return [rng.uniform(-1, 1, (PROBE_ROWS, 1)) for _ in range(count)]
+
+
+def test_probe_constant_reward():
+    obs, action, next_obs = _uniform_columns(0, 3)
+    ones = np.ones(PROBE_ROWS)
+    fns, state = _train_probe(obs, action, ones, next_obs, ones)
+    grid_obs, grid_act = np.meshgrid(np.linspace(-1, 1, 9), np.linspace(-1, 1, 9))
+    np.testing.assert_allclose(_probe_q(fns, state, grid_obs, grid_act), 1.0, atol=0.08)
+
+
+def test_probe_reward_equals_observation():
+    obs, action, next_obs = _uniform_columns(1, 3)
+    fns, state = _train_probe(obs, action, obs[:, 0], next_obs, np.ones(PROBE_ROWS))
+    probe_obs = np.linspace(-0.9, 0.9, 19)
+    q = _probe_q(fns, state, probe_obs, np.zeros_like(probe_obs))
+    np.testing.assert_allclose(q, np.broadcast_to(probe_obs, q.shape), atol=0.1)
+
+
+def test_probe_one_step_discounting():
+    (action,) = _uniform_columns(2, 1)
+    second = (np.arange(PROBE_ROWS) % 2).astype(np.float64)  # 0: obs 0 -> obs 1, r 0; 1: obs 1 terminal, r 1
+    fns, state = _train_probe(second[:, None], action, second, np.ones((PROBE_ROWS, 1)), second)
+    actions = np.linspace(-1, 1, 5)
+    np.testing.assert_allclose(_probe_q(fns, state, np.ones(5), actions), 1.0, atol=0.05)
+    np.testing.assert_allclose(_probe_q(fns, state, np.zeros(5), actions), PROBE.gamma, atol=0.05)
+
+
+def test_probe_actor_finds_best_action():
+    obs, action, next_obs = _uniform_columns(3, 3)
+    reward = -((action[:, 0] - 0.5) ** 2)
+    fns, state = _train_probe(obs, action, reward, next_obs, np.ones(PROBE_ROWS))
+    chosen = np.asarray(fns["act"](state.actor_params, jnp.linspace(-1, 1, 11)[:, None]))
+    np.testing.assert_allclose(chosen, 0.5, atol=0.1)

@@ -1,0 +1,1 @@
+"""Flight stack (velocity -> attitude -> rate -> mixer) and the PD image-plane tracker."""

@@ -1,0 +1,1 @@
+"""Targets, camera and observation, rewards and the tracking environment."""

@@ -1,0 +1,86 @@
+"""Camera model and the observation vector, defined in one place.
+
+Pinhole camera on the UAV looking along +x (stabilized: level, following yaw only; or fixed to
+the body). The image-plane offset of the target is normalized so that +-1 is the image edge:
+
+    image_offset = (d_y / (d_x tan(hfov/2)),  d_z / (d_x tan(vfov/2)))
+
+with d the target's position in the camera frame (x optical axis, y left, z up). Positive
+offset means the target is left of / above the image centre, so a positive velocity command
+in y / z moves the UAV towards centring it.
+
+Observation (OBS_SIZE = 11), in this order:
+    image_offset (2)      as seen; held at the last seen value while out of view
+    offset_rate (2)       d(image_offset)/dt over one policy step, 1/s, clipped to +-OFFSET_RATE_CLIP
+    velocity (2)          UAV world velocity in y, z, divided by max_speed_m_s
+    acceleration (2)      UAV world acceleration in y, z over one policy step, / ACCEL_SCALE_M_S2
+    previous_action (2)   the last action in [-1, 1]
+    in_view (1)           1 when the target is inside the field of view, else 0
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from uavjax.control.flight_stack import quat_to_matrix
+
+OBS_FIELDS = (
+    ("image_offset", 2),
+    ("offset_rate", 2),
+    ("velocity", 2),
+    ("acceleration", 2),
+    ("previous_action", 2),
+    ("in_view", 1),
+)
+
+
+def _slices() -> dict[str, slice]:
+    start, out = 0, {}
+    for name, size in OBS_FIELDS:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+OBS_SLICES = _slices()
+OBS_SIZE = sum(size for _, size in OBS_FIELDS)
+ACTION_SIZE = 2
+OFFSET_RATE_CLIP = 5.0
+ACCEL_SCALE_M_S2 = 5.0
+
+
+def camera_rotation(quat, stabilized: bool) -> jnp.ndarray:
+    """Camera-to-world rotation: yaw only when stabilized (a gimbal), else the body's."""
+    rotation = quat_to_matrix(quat)
+    if not stabilized:  # static configuration choice, not a traced value
+        return rotation
+    heading = rotation[:2, 0] / jnp.maximum(jnp.linalg.norm(rotation[:2, 0]), 1e-9)
+    return jnp.array([[heading[0], -heading[1], 0.0], [heading[1], heading[0], 0.0], [0.0, 0.0, 1.0]])
+
+
+def image_offset(uav_position_m, quat, camera_offset_m, target_position_m, tan_half_fov, stabilized: bool):
+    """(offset (2,), in_view bool) of the target seen from the UAV's camera."""
+    camera_position = uav_position_m + quat_to_matrix(quat) @ camera_offset_m
+    relative = camera_rotation(quat, stabilized).T @ (target_position_m - camera_position)
+    depth = jnp.maximum(relative[0], 1e-3)
+    offset = relative[1:] / depth / tan_half_fov
+    in_view = (relative[0] > 1e-3) & jnp.all(jnp.abs(offset) <= 1.0)
+    return offset, in_view
+
+
+def build_observation(seen_offset, offset_rate, velocity_yz_m_s, accel_yz_m_s2, previous_action, in_view,
+                      max_speed_m_s) -> jnp.ndarray:
+    """Concatenates the observation fields in OBS_FIELDS order, scaled as documented above."""
+    return jnp.concatenate([
+        seen_offset,
+        jnp.clip(offset_rate, -OFFSET_RATE_CLIP, OFFSET_RATE_CLIP),
+        velocity_yz_m_s / max_speed_m_s,
+        accel_yz_m_s2 / ACCEL_SCALE_M_S2,
+        previous_action,
+        in_view.astype(jnp.float32)[None],
+    ])
+
+
+def obs_field(obs, name: str) -> jnp.ndarray:
+    """One named field of an observation (works on batched observations too)."""
+    return obs[..., OBS_SLICES[name]]

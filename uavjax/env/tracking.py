@@ -1,0 +1,256 @@
+"""The tracking environment: a quadrotor under its flight stack keeps a moving target centred.
+
+Pure API on brax's Env/State (so brax's trainers can run on it):
+
+    state = env.reset(key, params)          # one episode; vmap for many
+    state = env.step(state, action, params)  # one policy step = several physics substeps
+
+`params` (EnvParams) holds everything one may sweep or stage: scenario weights and ranges,
+reward weights, flight-stack gains. It is a pytree argument, so changing it never recompiles;
+leaving it out uses the env's defaults. Termination (target lost, out of the flight volume,
+flipped, diverged, or held when end_on_hold) is kept apart from truncation (time limit) in
+info["terminated"] / info["truncation"], so learners bootstrap through time limits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from mujoco import mjx
+
+from uavjax.config import Config, ConfigError, episode_steps, physics_dt, physics_substeps, policy_dt, validate
+from uavjax.control.flight_stack import (FlightStackParams, make_flight_stack_params, quat_to_matrix,
+                                         rotor_thrusts, velocity_command)
+from uavjax.env import observation as ob
+from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
+from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
+                                target_position)
+from uavjax.sim.model import QuadrotorModel, load_quadrotor
+
+
+@flax.struct.dataclass
+class EnvParams:
+    """Everything about an episode that may change without recompiling."""
+
+    scenarios: ScenarioRanges
+    reward: RewardParams
+    flight: FlightStackParams
+
+
+METRICS = ("image_error", "position_error_m", "in_view", "held", "lost", "out_of_bounds", "flipped",
+           "diverged") + tuple(f"reward/{t}" for t in TERMS)
+
+
+class TrackingEnv(Env):
+    """Quadrotor target tracking on MJX; one instance per static configuration."""
+
+    def __init__(self, config: Config = Config(), quad: QuadrotorModel | None = None):
+        validate(config)
+        self.config = config
+        env = config.env
+        self.quad = quad if quad is not None else load_quadrotor(env.mjcf_path, timestep_s=physics_dt(env))
+        self.quad.mj_model.opt.timestep = physics_dt(env)
+        self.mjx_model = mjx.put_model(self.quad.mj_model)
+        self.substeps = physics_substeps(env)
+        self.dt = policy_dt(env)
+        self.episode_steps = episode_steps(env)
+        self.tan_half_fov = jnp.array([math.tan(math.radians(env.camera_hfov_deg) / 2),
+                                       math.tan(math.radians(env.camera_vfov_deg) / 2)], jnp.float32)
+        self.centre = jnp.array([0.0, env.hover_height_m], jnp.float32)
+        self._template = mjx.make_data(self.mjx_model)
+        if env.trajectory_csv:
+            self._trajectory = load_trajectory_csv(env.trajectory_csv)
+        else:
+            self._trajectory = (np.array([0.0, 1.0], np.float32), np.zeros((2, 2), np.float32))
+        self.params = self.make_params()
+
+    # ------------------------------------------------------------------ parameters
+
+    def make_params(self, scenario_weights: dict[str, float] | None = None, reward_kind: str | None = None,
+                    dynamic_terms: bool = True) -> EnvParams:
+        """EnvParams from the config, optionally with other scenario weights or reward kind."""
+        env = self.config.env
+        weights = env.scenario_weights if scenario_weights is None else scenario_weights
+        dense = scenario_weights_array(weights)
+        if dense.sum() <= 0:
+            raise ConfigError("scenario weights must give some scenario a positive weight")
+        if dense[-1] > 0 and not env.trajectory_csv:
+            raise ConfigError("scenario 'csv' needs env.trajectory_csv")
+        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+        scenarios = ScenarioRanges(
+            scenario_weights=f32(dense),
+            fixed_half_range_m=f32(env.fixed_half_range_m),
+            square_side_m=f32(env.square_side_m),
+            circle_radius_m=f32(env.circle_radius_m),
+            target_speed_m_s=f32(env.target_speed_m_s),
+            blink_period_s=f32(env.blink_period_s),
+            trajectory_t_s=f32(self._trajectory[0]),
+            trajectory_yz_m=f32(self._trajectory[1]),
+        )
+        return EnvParams(
+            scenarios=scenarios,
+            reward=make_reward_params(self.config.reward, reward_kind, dynamic_terms),
+            flight=make_flight_stack_params(self.quad, self.config.flight),
+        )
+
+    # ------------------------------------------------------------------ brax Env interface
+
+    @property
+    def observation_size(self) -> int:
+        return ob.OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        return ob.ACTION_SIZE
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    def reset(self, rng: jax.Array, params: EnvParams | None = None) -> State:
+        """A new episode: UAV hovering near the centre, a freshly drawn target."""
+        params = self.params if params is None else params
+        env = self.config.env
+        key_target, key_start, key_next = jax.random.split(rng, 3)
+        target = sample_target(key_target, params.scenarios)
+        start_yz = self.centre + jax.random.uniform(key_start, (2,), minval=-1.0, maxval=1.0) * env.start_jitter_m
+        qpos = jnp.array([0.0, start_yz[0], start_yz[1], 1.0, 0.0, 0.0, 0.0])
+        hover = jnp.full((4,), self.quad.hover_thrust_n, jnp.float32)
+        target_world = self._target_world(jnp.zeros(()), target, params)
+        data = self._template.replace(
+            qpos=qpos, qvel=jnp.zeros(6), act=hover, ctrl=hover, time=jnp.zeros(()),
+            mocap_pos=self._template.mocap_pos.at[self.quad.target_mocap_id].set(target_world),
+        )
+        offset, in_view = self._image_offset(data, target_world)
+        zeros2 = jnp.zeros(2)
+        obs = ob.build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
+        info = {
+            "time_s": jnp.zeros(()),
+            "steps": jnp.zeros((), jnp.int32),
+            "target": target,
+            "target_position_m": target_world,
+            "image_offset": offset,
+            "seen_offset": offset,
+            "previous_action": zeros2,
+            "velocity_yz_m_s": zeros2,
+            "lost_s": jnp.zeros(()),
+            "held_s": jnp.zeros(()),
+            "terminated": jnp.zeros(()),
+            "truncation": jnp.zeros(()),
+            "rng": jax.random.key_data(key_next),
+        }
+        metrics = {name: jnp.zeros(()) for name in METRICS}
+        metrics["image_error"] = jnp.linalg.norm(offset)
+        return State(pipeline_state=data, obs=obs, reward=jnp.zeros(()), done=jnp.zeros(()), metrics=metrics,
+                     info=info)
+
+    def step(self, state: State, action: jax.Array, params: EnvParams | None = None) -> State:
+        """One policy step: the flight stack flies the velocity command for `substeps` physics steps."""
+        params = self.params if params is None else params
+        env, info = self.config.env, state.info
+        action = jnp.clip(jnp.nan_to_num(action), -1.0, 1.0)
+        command_yz = action * env.max_speed_m_s
+
+        def physics_step(data, _):
+            velocity_cmd = velocity_command(params.flight, data.qpos[:3], command_yz, jnp.zeros(()))
+            ctrl = rotor_thrusts(params.flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
+            return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), None
+
+        data, _ = jax.lax.scan(physics_step, state.pipeline_state, None, length=self.substeps)
+        time_s = info["time_s"] + self.dt
+        target_world = self._target_world(time_s, info["target"], params)
+        data = data.replace(mocap_pos=data.mocap_pos.at[self.quad.target_mocap_id].set(target_world))
+
+        diverged = ~(jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel)))
+        offset, in_view = self._image_offset(data, target_world)
+        offset = jnp.where(diverged, 0.0, offset)
+        in_view = in_view & ~diverged
+        seen_offset = jnp.where(in_view, offset, info["seen_offset"])
+        offset_rate = (seen_offset - info["seen_offset"]) / self.dt
+        velocity_yz = jnp.where(diverged, 0.0, data.qvel[1:3])
+        accel_yz = (velocity_yz - info["velocity_yz_m_s"]) / self.dt
+        image_error = jnp.linalg.norm(offset)
+
+        lost_s = jnp.where(in_view, 0.0, info["lost_s"] + self.dt)
+        held_s = jnp.where(image_error < env.tolerance, info["held_s"] + self.dt, 0.0)
+        position = jnp.where(diverged, 0.0, data.qpos[:3])
+        lost = lost_s >= env.lost_seconds
+        out_of_bounds = (
+            (jnp.abs(position[1]) > env.flight_half_extent_m[0])
+            | (jnp.abs(position[2] - env.hover_height_m) > env.flight_half_extent_m[1])
+            | (position[0] < -1.0) | (position[0] > env.standoff_m - 0.3)
+        )
+        body_z_up = quat_to_matrix(jnp.where(diverged, jnp.array([1.0, 0, 0, 0]), data.qpos[3:7]))[2, 2]
+        flipped = body_z_up < math.cos(math.radians(env.max_tilt_deg))
+        failed = lost | out_of_bounds | flipped | diverged
+        held = held_s >= env.hold_seconds
+        terminated = failed | (held & env.end_on_hold)
+        steps = info["steps"] + 1
+        truncation = (steps >= self.episode_steps) & ~terminated
+
+        terms = reward_terms(params.reward, image_error, jnp.linalg.norm(velocity_yz), jnp.linalg.norm(accel_yz),
+                             failed)
+        reward = sum(terms.values())
+        obs = ob.build_observation(seen_offset, offset_rate, velocity_yz, accel_yz, action, in_view,
+                                   env.max_speed_m_s)
+        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        metrics = {
+            "image_error": image_error,
+            "position_error_m": jnp.linalg.norm(target_world[1:] - position[1:]),
+            "in_view": in_view.astype(jnp.float32),
+            "held": held.astype(jnp.float32),
+            "lost": lost.astype(jnp.float32),
+            "out_of_bounds": out_of_bounds.astype(jnp.float32),
+            "flipped": flipped.astype(jnp.float32),
+            "diverged": diverged.astype(jnp.float32),
+            **{f"reward/{name}": value for name, value in terms.items()},
+        }
+        info = {
+            **info,
+            "time_s": time_s,
+            "steps": steps,
+            "target_position_m": target_world,
+            "image_offset": offset,
+            "seen_offset": seen_offset,
+            "previous_action": action,
+            "velocity_yz_m_s": velocity_yz,
+            "lost_s": lost_s,
+            "held_s": held_s,
+            "terminated": terminated.astype(jnp.float32),
+            "truncation": truncation.astype(jnp.float32),
+        }
+        done = (terminated | truncation).astype(jnp.float32)
+        return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
+
+    def step_autoreset(self, state: State, action: jax.Array, params: EnvParams | None = None):
+        """step, then a fresh episode (new key, new target) where done; returns (final, next) states.
+
+        `final` is the state the step produced (its obs is the true next observation for the
+        learner); `next` continues from a reset where the episode ended.
+        """
+        final = self.step(state, action, params)
+        fresh = self.reset(jax.random.wrap_key_data(final.info["rng"]), params)
+        done = final.done > 0
+        restarted = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, final)
+        return final, restarted
+
+    # ------------------------------------------------------------------ helpers
+
+    def _target_world(self, time_s, target, params: EnvParams) -> jnp.ndarray:
+        yz = self.centre + target_position(time_s, target, params.scenarios)
+        return jnp.array([self.config.env.standoff_m, yz[0], yz[1]])
+
+    def _image_offset(self, data, target_world):
+        return ob.image_offset(data.qpos[:3], data.qpos[3:7], jnp.asarray(self.quad.camera_offset_m, jnp.float32),
+                               target_world, self.tan_half_fov, self.config.env.camera_stabilized)
+
+
+def make_env(config: Config = Config()) -> TrackingEnv:
+    """The tracking env for a config (loads and checks the MJCF)."""
+    return TrackingEnv(config)

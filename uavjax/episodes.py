@@ -1,0 +1,91 @@
+"""Fixed-length evaluation episodes for any policy, and their tracking metrics.
+
+A policy is `policy(policy_params, obs) -> action` for one env; `run_episodes` vmaps it over
+episode keys and scans over time. Because policy_params is an argument, the same function is
+vmapped over PD gains (tuning) or over a stacked pool of actors (agent selection).
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+FAILED_ERROR = 2.0  # image error counted for every step after an episode failed (out of view is >= 1)
+
+
+@flax.struct.dataclass
+class Trace:
+    """Per-step record of a batch of episodes; arrays are (T, N, ...)."""
+
+    image_offset: jnp.ndarray  # (T, N, 2) true normalized offset
+    uav_yz_m: jnp.ndarray  # (T, N, 2)
+    target_yz_m: jnp.ndarray  # (T, N, 2)
+    action: jnp.ndarray  # (T, N, 2)
+    alive: jnp.ndarray  # (T, N) 1 until the step that terminated, 0 after
+    failed: jnp.ndarray  # (N,) 1 if the episode ended in failure (lost, out of bounds, flipped, diverged)
+    scenario_id: jnp.ndarray  # (N,)
+
+
+def run_episodes(env, policy: Callable, policy_params, keys: jax.Array, env_params=None,
+                 num_steps: int | None = None) -> Trace:
+    """Runs len(keys) episodes of num_steps (default: the env's episode length) without reset."""
+    num_steps = env.episode_steps if num_steps is None else num_steps
+    params = env.params if env_params is None else env_params
+
+    def one_episode(key):
+        state = env.reset(key, params)
+
+        def body(carry, _):
+            state, alive = carry
+            action = policy(policy_params, state.obs)
+            state = env.step(state, action, params)
+            failed = (state.metrics["lost"] + state.metrics["out_of_bounds"] + state.metrics["flipped"]
+                      + state.metrics["diverged"]) > 0
+            record = (state.info["image_offset"], state.pipeline_state.qpos[1:3],
+                      state.info["target_position_m"][1:], action, alive, failed & (alive > 0))
+            alive = alive * (1.0 - state.info["terminated"])
+            return (state, alive), record
+
+        (_, _), records = jax.lax.scan(body, (state, jnp.ones(())), None, length=num_steps)
+        offset, uav, target, action, alive, failed = records
+        return offset, uav, target, action, alive, jnp.any(failed), state.info["target"].scenario_id
+
+    offset, uav, target, action, alive, failed, scenario = jax.vmap(one_episode)(keys)
+    swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
+    return Trace(swap(offset), swap(uav), swap(target), swap(action), swap(alive), failed.astype(jnp.float32),
+                 scenario)
+
+
+def step_errors(trace: Trace) -> jnp.ndarray:
+    """(T, N) image error per step, FAILED_ERROR once an episode has failed."""
+    error = jnp.linalg.norm(trace.image_offset, axis=-1)
+    return jnp.where(trace.alive > 0, error, FAILED_ERROR)
+
+
+def episode_metrics(trace: Trace, tolerance: float, dt_s: float) -> dict[str, jnp.ndarray]:
+    """Per-episode (N,) metrics: mean/RMS errors, arrival time (s) and hold fraction."""
+    error = step_errors(trace)
+    axis_error = jnp.where(trace.alive[..., None] > 0, jnp.abs(trace.image_offset), FAILED_ERROR)
+    num_steps = error.shape[0]
+    inside = error < tolerance
+    arrived = jnp.any(inside, axis=0)
+    arrival_step = jnp.where(arrived, jnp.argmax(inside, axis=0), num_steps)
+    after_arrival = jnp.arange(num_steps)[:, None] >= arrival_step[None, :]
+    hold_fraction = jnp.sum(inside & after_arrival, axis=0) / jnp.maximum(jnp.sum(after_arrival, axis=0), 1)
+    position_error = jnp.linalg.norm(trace.target_yz_m - trace.uav_yz_m, axis=-1)
+    return {
+        "mean_error": error.mean(axis=0),
+        "mean_error_y": axis_error[..., 0].mean(axis=0),
+        "mean_error_z": axis_error[..., 1].mean(axis=0),
+        "rms_error_y": jnp.sqrt(jnp.mean(jnp.square(axis_error[..., 0]), axis=0)),
+        "rms_error_z": jnp.sqrt(jnp.mean(jnp.square(axis_error[..., 1]), axis=0)),
+        "mean_position_error_m": jnp.sum(position_error * trace.alive, axis=0) / jnp.maximum(trace.alive.sum(axis=0), 1),
+        "final_error": error[-1],
+        "arrival_time_s": arrival_step * dt_s,
+        "arrived": arrived.astype(jnp.float32),
+        "hold_fraction": jnp.where(arrived, hold_fraction, 0.0),
+        "failed": trace.failed,
+    }

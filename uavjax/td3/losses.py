@@ -1,0 +1,54 @@
+"""TD3 targets and losses as pure functions of parameters, a batch and explicit apply functions.
+
+`actor_fn(params, obs) -> action`, `critic_fn(params, obs, action) -> (2, B)` and
+`q1_fn(params, obs, action) -> (B,)` are the network apply functions with sizes bound.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+from uavjax.td3.types import Transition
+
+
+def smoothed_target_action(
+    actor_fn: Callable, target_actor_params: Any, next_obs: jax.Array, key: jax.Array,
+    policy_noise: float, noise_clip: float,
+) -> jax.Array:
+    """Target policy smoothing: clip(pi'(s') + clip(N(0, policy_noise), +-noise_clip), -1, 1)."""
+    action = actor_fn(target_actor_params, next_obs)  # (B, act_dim)
+    noise = policy_noise * jax.random.normal(key, action.shape, action.dtype)
+    noise = jnp.clip(noise, -noise_clip, noise_clip)
+    return jnp.clip(action + noise, -1.0, 1.0)
+
+
+def critic_target(
+    actor_fn: Callable, critic_fn: Callable, target_actor_params: Any, target_critic_params: Any,
+    batch: Transition, key: jax.Array, gamma: float, policy_noise: float, noise_clip: float,
+) -> jax.Array:
+    """Clipped double-Q target y = r + gamma * (1 - terminated) * min(Q1', Q2') (B,), no gradient."""
+    next_action = smoothed_target_action(
+        actor_fn, target_actor_params, batch.next_obs, key, policy_noise, noise_clip
+    )  # (B, act_dim)
+    next_q = critic_fn(target_critic_params, batch.next_obs, next_action)  # (2, B)
+    y = batch.reward + gamma * (1.0 - batch.terminated) * jnp.min(next_q, axis=0)  # (B,)
+    return jax.lax.stop_gradient(y)
+
+
+def critic_loss(
+    critic_fn: Callable, critic_params: Any, batch: Transition, target: jax.Array
+) -> tuple[jax.Array, jax.Array]:
+    """Sum over the twin critics of the batch-mean squared TD error, and the online Q (2, B)."""
+    q = critic_fn(critic_params, batch.obs, batch.action)  # (2, B)
+    loss = jnp.sum(jnp.mean(jnp.square(q - target[None, :]), axis=1))
+    return loss, q
+
+
+def actor_loss(
+    actor_fn: Callable, q1_fn: Callable, actor_params: Any, critic_params: Any, obs: jax.Array
+) -> jax.Array:
+    """Deterministic policy-gradient loss -mean(Q1(s, pi(s))) over obs (B, obs_dim)."""
+    return -jnp.mean(q1_fn(critic_params, obs, actor_fn(actor_params, obs)))
