@@ -27,7 +27,9 @@
 <mujoco model="uavjax_quadrotor">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.005" gravity="0 0 -9.81" density="0" viscosity="0">
-    <flag contact="disable"/>
+    <!-- A single free body without joints limits or constraints: skip those pipeline stages. -->
+    <flag contact="disable" constraint="disable" equality="disable" frictionloss="disable" limit="disable"
+          eulerdamp="disable"/>
   </option>
 
   <visual>

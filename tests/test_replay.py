@@ -8,6 +8,11 @@ import pytest
 from uavjax.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
 
 
+# jitted once per shape: eager dispatch compiles every small op separately, which is slow on CPU
+insert = jax.jit(replay_insert)
+sample = jax.jit(replay_sample, static_argnums=2)
+
+
 def _example():
     return {"x": jnp.zeros((2,), jnp.float32), "i": jnp.zeros((), jnp.int32)}
 
@@ -28,15 +33,15 @@ def test_init_shapes_and_capacity():
 
 def test_insert_wraps_around_modularly():
     buffer = replay_init(_example(), 5)
-    buffer = replay_insert(buffer, _items([1, 2, 3]))
+    buffer = insert(buffer, _items([1, 2, 3]))
     np.testing.assert_array_equal(buffer.data["i"], [1, 2, 3, 0, 0])
     assert int(buffer.insert_index) == 3 and int(buffer.size) == 3
-    buffer = replay_insert(buffer, _items([4, 5, 6, 7]))  # slots 3, 4, 0, 1
+    buffer = insert(buffer, _items([4, 5, 6, 7]))  # slots 3, 4, 0, 1
     np.testing.assert_array_equal(buffer.data["i"], [6, 7, 3, 4, 5])
     np.testing.assert_array_equal(buffer.data["x"][:, 0], [6, 7, 3, 4, 5])
     np.testing.assert_array_equal(buffer.data["x"][:, 1], [-6, -7, -3, -4, -5])
     assert int(buffer.insert_index) == 2 and int(buffer.size) == 5
-    buffer = replay_insert(buffer, _items([10, 11, 12, 13, 14]))  # a full lap from slot 2
+    buffer = insert(buffer, _items([10, 11, 12, 13, 14]))  # a full lap from slot 2
     np.testing.assert_array_equal(buffer.data["i"], [13, 14, 10, 11, 12])
     assert int(buffer.insert_index) == 2 and int(buffer.size) == 5
 
@@ -45,7 +50,7 @@ def test_size_caps_at_capacity():
     buffer = replay_init(_example(), 4)
     sizes = []
     for start in range(0, 9, 3):
-        buffer = replay_insert(buffer, _items(np.arange(start, start + 3)))
+        buffer = insert(buffer, _items(np.arange(start, start + 3)))
         sizes.append(int(buffer.size))
     assert sizes == [3, 4, 4]
     np.testing.assert_array_equal(buffer.data["i"], [8, 5, 6, 7])
@@ -53,16 +58,16 @@ def test_size_caps_at_capacity():
 
 def test_sample_only_filled_slots():
     buffer = replay_init(_example(), 100)
-    buffer = replay_insert(buffer, _items([11, 22, 33]))
-    batch = replay_sample(buffer, jax.random.PRNGKey(0), 2000)
+    buffer = insert(buffer, _items([11, 22, 33]))
+    batch = sample(buffer, jax.random.PRNGKey(0), 2000)
     assert batch["i"].shape == (2000,) and batch["x"].shape == (2000, 2)
     assert set(np.asarray(batch["i"]).tolist()) == {11, 22, 33}
     np.testing.assert_array_equal(batch["x"][:, 0], batch["i"])  # rows stay aligned
 
 
 def test_sample_is_roughly_uniform_over_filled_slots():
-    buffer = replay_insert(replay_init(_example(), 50), _items(np.arange(10)))
-    batch = replay_sample(buffer, jax.random.PRNGKey(1), 20000)
+    buffer = insert(replay_init(_example(), 50), _items(np.arange(10)))
+    batch = sample(buffer, jax.random.PRNGKey(1), 20000)
     counts = np.bincount(np.asarray(batch["i"]), minlength=10)
     assert counts.shape == (10,)
     np.testing.assert_allclose(counts / 20000, 0.1, atol=0.015)

@@ -14,12 +14,13 @@ import pytest
 
 from uavjax.config import TD3Config
 from uavjax.replay import replay_init, replay_insert, replay_sample
-from uavjax.td3 import NUM_CRITICS, TD3State, Transition, example_transition, make_td3
+from uavjax.td3 import NUM_CRITICS, TD3State, Transition, example_transition, make_optimizer, make_td3
 
 OBS, ACT = 3, 2  # sizes of the non-probe tests
 BASE = TD3Config(hidden_sizes=(16, 16), actor_lr=1e-3, critic_lr=1e-3, batch_size=32, gamma=0.9, tau=0.1)
-PROBE = TD3Config(hidden_sizes=(32, 32), actor_lr=1e-3, critic_lr=1e-3, batch_size=64, gamma=0.9, tau=0.1)
-PROBE_ROWS, PROBE_UPDATES = 512, 1500
+PROBE = TD3Config(hidden_sizes=(32, 32), actor_lr=3e-3, critic_lr=1e-3, batch_size=64, gamma=0.9, tau=0.1)
+PROBE_ROWS, PROBE_UPDATES = 512, 2000
+SEEDS = 4  # batch of the vmapped init
 METRICS = {"critic_loss", "actor_loss", "q_mean", "target_q_mean"}
 
 
@@ -28,7 +29,6 @@ def _agent(config: TD3Config, obs_dim: int = OBS, act_dim: int = ACT):
     """One agent per config with its jitted functions (so each compiles once per session)."""
     td3 = make_td3(config, obs_dim, act_dim)
     return td3, {
-        "init": jax.jit(td3.init),  # tests call _init, which shares it across configs
         "update": jax.jit(td3.update),
         "update_many": jax.jit(td3.update_many, static_argnames=("sample_fn", "num_updates")),
         "critic_target": jax.jit(td3.critic_target),
@@ -39,10 +39,18 @@ def _agent(config: TD3Config, obs_dim: int = OBS, act_dim: int = ACT):
     }
 
 
+@functools.lru_cache(maxsize=None)
+def _vmapped_init(hidden_sizes, obs_dim: int, act_dim: int):
+    """jit(vmap(init)) of an agent with these sizes; init reads no other config field."""
+    td3 = make_td3(TD3Config(hidden_sizes=hidden_sizes), obs_dim, act_dim)
+    return jax.jit(jax.vmap(td3.init))
+
+
 def _init(config: TD3Config, key, obs_dim: int = OBS, act_dim: int = ACT) -> TD3State:
-    """Initial state; shared by configs that differ only in fields init does not read."""
-    init_only = TD3Config(hidden_sizes=config.hidden_sizes, max_grad_norm=config.max_grad_norm)
-    return _agent(init_only, obs_dim, act_dim)[1]["init"](key)
+    """Initial state (no gradient clipping), sharing one compiled vmapped init across configs."""
+    assert config.max_grad_norm == 0
+    keys = jnp.broadcast_to(key, (SEEDS,) + key.shape)  # same batch shape as the vmap tests
+    return jax.tree.map(lambda leaf: leaf[0], _vmapped_init(config.hidden_sizes, obs_dim, act_dim)(keys))
 
 
 def _leaves_equal(a, b) -> bool:
@@ -180,16 +188,8 @@ def test_delayed_actor_and_polyak_targets(delay):
     assert counts and all(int(c) == 2 for c in counts)
 
 
-@functools.lru_cache(maxsize=None)
-def _vmapped_clipped_states():
-    """Four seeds of an agent with gradient clipping, initialised with vmap."""
-    config = dataclasses.replace(BASE, max_grad_norm=1.0, policy_delay=1)
-    td3, _ = _agent(config)
-    return config, jax.jit(jax.vmap(td3.init))(jax.random.split(jax.random.PRNGKey(0), 4))
-
-
 def test_vmap_init_gives_distinct_seeds():
-    _, states = _vmapped_clipped_states()
+    states = _vmapped_init(BASE.hidden_sizes, OBS, ACT)(jax.random.split(jax.random.PRNGKey(0), SEEDS))
     kernel = np.asarray(states.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"])
     assert kernel.shape == (4, OBS, 16)
     for i in range(4):
@@ -205,8 +205,16 @@ def test_vmap_init_gives_distinct_seeds():
 
 
 def test_update_with_gradient_clipping_under_vmap():
-    config, states = _vmapped_clipped_states()
+    config = dataclasses.replace(BASE, max_grad_norm=1.0, policy_delay=1)
     td3, _ = _agent(config)
+    states = _vmapped_init(BASE.hidden_sizes, OBS, ACT)(jax.random.split(jax.random.PRNGKey(0), SEEDS))
+    clipped = make_optimizer(config.actor_lr, config.max_grad_norm)  # same lr for both nets
+    states = states.replace(  # reuse the compiled init; swap in the clipped optimiser states
+        actor_opt_state=jax.vmap(clipped.init)(states.actor_params),
+        critic_opt_state=jax.vmap(clipped.init)(states.critic_params),
+    )
+    expected = jax.eval_shape(jax.vmap(td3.init), jax.random.split(jax.random.PRNGKey(0), SEEDS))
+    assert jax.tree.structure(expected) == jax.tree.structure(states)
     keys = jax.random.split(jax.random.PRNGKey(2), 4)
     new, metrics = jax.jit(jax.vmap(td3.update, in_axes=(0, None, 0)))(states, _random_batch(1, 16), keys)
     np.testing.assert_array_equal(new.update_count, [1, 1, 1, 1])
@@ -306,8 +314,14 @@ def test_probe_one_step_discounting():
 
 
 def test_probe_actor_finds_best_action():
-    obs, action, next_obs = _uniform_columns(3, 3)
+    """One-step bandit r = -(a - 0.5)^2 at a fixed obs; the actor must move to a = 0.5.
+
+    The observation is held at 0 because the argmax of a flat-topped Q is ill-conditioned: with a
+    random observation the critic's small value errors shift its argmax by ~0.1 per obs.
+    """
+    (action,) = _uniform_columns(3, 1)
     reward = -((action[:, 0] - 0.5) ** 2)
-    fns, state = _train_probe(obs, action, reward, next_obs, np.ones(PROBE_ROWS))
-    chosen = np.asarray(fns["act"](state.actor_params, jnp.linspace(-1, 1, 11)[:, None]))
-    np.testing.assert_allclose(chosen, 0.5, atol=0.1)
+    zeros = np.zeros((PROBE_ROWS, 1))
+    fns, state = _train_probe(zeros, action, reward, zeros, np.ones(PROBE_ROWS))
+    chosen = np.asarray(fns["act"](state.actor_params, jnp.zeros((1, 1))))
+    np.testing.assert_allclose(chosen, 0.5, atol=0.05)

@@ -93,9 +93,9 @@ class PDConfig:
 
     kp: float = 1.0
     kd: float = 0.05
-    tune_kp: tuple[float, ...] = (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0)
-    tune_kd: tuple[float, ...] = (0.0, 0.05, 0.1, 0.2, 0.3, 0.5)
-    tune_episodes: int = 64
+    tune_kp: tuple[float, ...] = (1.0, 2.0, 4.0, 6.0, 8.0, 12.0)
+    tune_kd: tuple[float, ...] = (0.0, 0.1, 0.2, 0.4)
+    tune_episodes: int = 16
 
 
 @dataclass(frozen=True)

@@ -59,6 +59,19 @@ def run_episodes(env, policy: Callable, policy_params, keys: jax.Array, env_para
                  scenario)
 
 
+def make_evaluator(env, policy: Callable):
+    """jit(fn(policy_params_batch (P, ...), keys (N,), env_params) -> metrics (P, N)); compiles once per shape."""
+
+    def evaluate(policy_params_batch, keys, env_params):
+        def one(policy_params):
+            trace = run_episodes(env, policy, policy_params, keys, env_params)
+            return episode_metrics(trace, env.config.env.tolerance, env.dt)
+
+        return jax.vmap(one)(policy_params_batch)
+
+    return jax.jit(evaluate)
+
+
 def step_errors(trace: Trace) -> jnp.ndarray:
     """(T, N) image error per step, FAILED_ERROR once an episode has failed."""
     error = jnp.linalg.norm(trace.image_offset, axis=-1)

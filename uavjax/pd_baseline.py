@@ -11,6 +11,7 @@ import itertools
 import json
 import sys
 import time
+import weakref
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +21,7 @@ from uavjax.config import Config, ConfigError, load_file, override
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv
-from uavjax.episodes import episode_metrics, run_episodes
+from uavjax.episodes import make_evaluator
 
 TUNING_SCENARIOS = ("fixed", "square", "blinking")
 
@@ -35,13 +36,16 @@ def scenario_keys(seed: int, scenario: str, episodes: int) -> jax.Array:
     return jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), sum(map(ord, scenario))), episodes)
 
 
+_EVALUATORS: "weakref.WeakKeyDictionary[TrackingEnv, object]" = weakref.WeakKeyDictionary()
+
+
 def evaluate_gains(env: TrackingEnv, gains: np.ndarray, scenario: str, episodes: int, seed: int) -> dict:
     """Per-gain, per-episode metrics (G, N) of PD gains (G, 2) on one scenario."""
+    if env not in _EVALUATORS:  # one compiled evaluator per env, reused across scenarios
+        _EVALUATORS[env] = make_evaluator(env, pd_policy)
     params = env.make_params(scenario_weights={scenario: 1.0})
     keys = scenario_keys(seed, scenario, episodes)
-    run = jax.jit(jax.vmap(lambda g: episode_metrics(run_episodes(env, pd_policy, g, keys, params),
-                                                      env.config.env.tolerance, env.dt)))
-    return jax.device_get(run(jnp.asarray(gains, jnp.float32)))
+    return jax.device_get(_EVALUATORS[env](jnp.asarray(gains, jnp.float32), keys, params))
 
 
 def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:

@@ -62,9 +62,20 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str, path: str, what: 
     return index
 
 
+PROJECT_ROOT = pathlib.Path(__file__).resolve().parents[2]
+
+
+def resolve_mjcf_path(path: str | pathlib.Path) -> pathlib.Path:
+    """A relative path is looked up in the working directory, then in the uavjax project root."""
+    path = pathlib.Path(path)
+    if path.is_absolute() or path.is_file():
+        return path
+    return PROJECT_ROOT / path if (PROJECT_ROOT / path).is_file() else path
+
+
 def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) -> QuadrotorModel:
     """Loads and checks a quadrotor MJCF; timestep_s overrides the file's physics step."""
-    path = pathlib.Path(path)
+    path = resolve_mjcf_path(path)
     if not path.is_file():
         raise ModelError(f"MJCF file not found: {path}")
     try:
@@ -110,7 +121,7 @@ def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) ->
         rotor_positions.append(mj_model.site_pos[site_id].copy())
         yaw_coefficients.append(float(gear[5]))
         max_thrust.append(float(mj_model.actuator_ctrlrange[actuator, 1]))
-        if mj_model.actuator_dyntype[actuator] in (mujoco.mjtDyn.mjDYN_FILTER, mujoco.mjtDyn.mjDYN_FILTEREXACT):
+        if int(mj_model.actuator_dyntype[actuator]) in (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT)):
             time_constants.append(float(mj_model.actuator_dynprm[actuator, 0]))
         else:
             time_constants.append(0.0)

@@ -1,0 +1,315 @@
+"""`python -m uavjax.train`: TD3 with PD-guided exploration over the fixed -> moving curriculum.
+
+    python -m uavjax.train                          # embedded default (preset cpu), minutes on a laptop
+    python -m uavjax.train --preset gpu --set train.total_env_steps=5e6
+    python -m uavjax.train --config experiments/configs/fm_multistage_expach.toml
+    python -m uavjax.train --resume runs/F-exp+ach-20261213-031500
+
+One host sync per epoch: the compiled epoch (learner.make_train) runs steps_per_epoch vector env
+steps and the epoch's gradient updates on the device; the host then logs one line of metrics,
+snapshots the actor into the agent pool every snapshot_every_epochs and writes a full checkpoint
+every checkpoint_every_epochs (and on Ctrl-C). Run-directory layout: uavjax/checkpoint.py.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import pathlib
+import shutil
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavjax import checkpoint as ckpt
+from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
+from uavjax.curriculum import Stage, run_label, stages
+from uavjax.env.tracking import TrackingEnv
+from uavjax.episodes import make_evaluator
+from uavjax.learner import StageParams, Trainer, TrainState, make_stage, make_train
+from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd
+from uavjax.presets import PRESETS, preset
+
+DEFAULT_PRESET = "cpu"
+
+
+class TrainingError(RuntimeError):
+    """Training cannot go on (non-finite loss or parameters); the last good checkpoint is kept."""
+
+
+def epochs_per_stage(config: Config, plan: list[Stage]) -> list[int]:
+    """Epoch count of each stage from the env-step budget."""
+    per_epoch = config.train.num_envs * config.train.steps_per_epoch
+    return [max(1, math.ceil(stage.fraction * config.train.total_env_steps / per_epoch)) for stage in plan]
+
+
+def tuned_pd_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | None) -> np.ndarray:
+    """The PD gains tuned on this plant (cached in run_dir/pd.json)."""
+    path = None if run_dir is None else run_dir / "pd.json"
+    if path is not None and path.is_file():
+        return np.asarray(ckpt.read_json(path)["tuned_gains"], np.float32)
+    gains, search = tune_pd(env, config)
+    if path is not None:
+        ckpt.write_json(path, {"tuned_gains": gains.tolist(), "search": search})
+    return gains
+
+
+def actor_policy(trainer: Trainer):
+    """The deterministic actor as a policy(params, obs) for evaluation."""
+    return lambda params, obs: trainer.td3.act(params, obs)
+
+
+def compare_with_pd(env: TrackingEnv, config: Config, trainer: Trainer, actor_params, pd_gains,
+                    scenarios=("fixed", "square")) -> dict:
+    """Mean image error etc. of the actor, tuned PD and default PD on evaluation episodes."""
+    evaluate = make_evaluator(env, actor_policy(trainer))
+    stacked = jax.tree.map(lambda x: x[None], actor_params)
+    pd_default = np.array([config.pd.kp, config.pd.kd], np.float32)
+    summary = {}
+    for scenario in scenarios:
+        keys = scenario_keys(config.eval.seed, scenario, config.eval.episodes)
+        rl = jax.device_get(evaluate(stacked, keys, env.make_params(scenario_weights={scenario: 1.0})))
+        pd = evaluate_gains(env, np.stack([np.asarray(pd_gains), pd_default]), scenario, config.eval.episodes,
+                            config.eval.seed)
+        summary[scenario] = {
+            name: {metric: float(np.mean(values[index])) for metric, values in source.items()}
+            for name, source, index in (("rl", rl, 0), ("pd_tuned", pd, 0), ("pd_default", pd, 1))
+        }
+    return summary
+
+
+def print_comparison(summary: dict) -> None:
+    """One table row per scenario and controller."""
+    print(f"{'scenario':9s} {'controller':11s} {'mean err':>9s} {'pos err m':>9s} {'arrival s':>9s} {'hold %':>7s} {'failed':>6s}")
+    for scenario, rows in summary.items():
+        for name, m in rows.items():
+            print(f"{scenario:9s} {name:11s} {m['mean_error']:9.4f} {m['mean_position_error_m']:9.4f} "
+                  f"{m['arrival_time_s']:9.2f} {100 * m['hold_fraction']:7.1f} {m['failed']:6.2f}")
+
+
+class MetricsLog:
+    """metrics.jsonl (one line an epoch), and TensorBoard scalars when tensorboardX is installed."""
+
+    def __init__(self, run_dir: pathlib.Path):
+        self.path = run_dir / "metrics.jsonl"
+        self.writer = None
+        try:
+            from tensorboardX import SummaryWriter  # optional
+
+            self.writer = SummaryWriter(str(run_dir / "tensorboard"))
+        except ImportError:
+            pass
+
+    def write(self, record: dict) -> None:
+        with self.path.open("a") as handle:
+            handle.write(json.dumps(record) + "\n")
+        if self.writer is not None:
+            for name, value in record.items():
+                if isinstance(value, (int, float)):
+                    self.writer.add_scalar(name, value, record["env_steps"])
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+def _check_finite(metrics: dict, epoch: int) -> None:
+    bad = [name for name, value in metrics.items() if name.startswith("td3/") and not np.isfinite(value)]
+    if bad:
+        raise TrainingError(f"non-finite {', '.join(bad)} at epoch {epoch}; stopped, last good checkpoint kept")
+
+
+def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress: bool = True) -> dict:
+    """Trains one seed into run_dir (resuming from its newest checkpoint if asked); returns the summary."""
+    run_dir = pathlib.Path(run_dir)
+    env = TrackingEnv(config)
+    plan = stages(config)
+    epochs = epochs_per_stage(config, plan)
+    if not resume:
+        ckpt.write_json(run_dir / "config.json", {**ckpt.run_header(), "label": run_label(config),
+                                                  "config": to_dict(config)})
+    pd_gains = tuned_pd_gains(env, config, run_dir)
+    stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
+    trainer = make_train(config, env)
+    init = jax.jit(trainer.init)
+    epoch_fn = jax.jit(trainer.epoch, donate_argnums=0)
+    restart = jax.jit(trainer.restart, static_argnums=2)
+
+    state = init(jax.random.PRNGKey(config.train.seed), stage_params[0])
+    position = {"stage": 0, "epoch_in_stage": 0, "epoch": 0, "wall_s": 0.0}
+    pool: list = []
+    pool_info: list[dict] = []
+    checkpoint_dir = run_dir / "checkpoints"
+    if resume:
+        step, saved = ckpt.restore_state(checkpoint_dir, {"train": _checkpointable(state, config),
+                                                           "position": _position_tree(position)})
+        state = _merge_restored(state, saved["train"], config)
+        position = {k: (float(v) if k == "wall_s" else int(v)) for k, v in saved["position"].items()}
+        pool, pool_info = _load_stage_pool(run_dir, position["stage"])
+        print(f"resumed {run_dir} at epoch {position['epoch']} (stage {position['stage'] + 1}, "
+              f"{int(state.env_steps)} env steps)")
+
+    log = MetricsLog(run_dir)
+    total_epochs = sum(epochs)
+    bar = _progress_bar(total_epochs, position["epoch"], progress)
+    start_wall = time.time() - position["wall_s"]
+    compile_s = None
+
+    def save_checkpoint(current: TrainState) -> None:
+        position["wall_s"] = time.time() - start_wall
+        ckpt.save_state(checkpoint_dir, position["epoch"], {"train": _checkpointable(current, config),
+                                                             "position": _position_tree(position)})
+        ckpt.save_pool(run_dir, position["stage"] + 1, pool, pool_info)
+
+    pending = None
+    try:
+        for stage_index in range(position["stage"], len(plan)):
+            stage, params = plan[stage_index], stage_params[stage_index]
+            if stage_index > position["stage"] or (position["epoch_in_stage"] == 0 and stage_index > 0):
+                position.update(stage=stage_index, epoch_in_stage=0)
+                pool, pool_info = [], []
+                state = restart(state, params, not config.curriculum.keep_buffer)
+            while position["epoch_in_stage"] < epochs[stage_index]:
+                tick = time.time()
+                pending, metrics = epoch_fn(state, params)
+                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}  # the epoch's one host sync
+                state, pending = pending, None
+                elapsed = time.time() - tick
+                compile_s = elapsed if compile_s is None else compile_s
+                position["epoch"] += 1
+                position["epoch_in_stage"] += 1
+                _check_finite(metrics, position["epoch"])
+                record = {"epoch": position["epoch"], "stage": stage.name, "wall_s": time.time() - start_wall,
+                          "env_steps_per_s": config.train.num_envs * config.train.steps_per_epoch / elapsed,
+                          **metrics}
+                log.write(record)
+                bar.set_postfix_str(f"{stage.name} {record['env_steps_per_s']:.3g} steps/s "
+                                    f"err {metrics['image_error']:.3f}", refresh=False)
+                bar.update(1)
+                if position["epoch_in_stage"] % config.train.snapshot_every_epochs == 0 or \
+                        position["epoch_in_stage"] == epochs[stage_index]:
+                    pool.append(jax.device_get(state.td3.actor_params))
+                    pool_info.append({"stage": stage_index + 1, "stage_name": stage.name,
+                                      "epoch": position["epoch"], "env_steps": int(metrics["env_steps"])})
+                if position["epoch"] % config.train.checkpoint_every_epochs == 0:
+                    save_checkpoint(state)
+            ckpt.save_pool(run_dir, stage_index + 1, pool, pool_info)
+    except KeyboardInterrupt:
+        current = pending if pending is not None else state
+        jax.block_until_ready(current)
+        save_checkpoint(current)
+        bar.close()
+        log.close()
+        print(f"\ninterrupted: checkpoint saved at epoch {position['epoch']}; continue with "
+              f"python -m uavjax.train --resume {run_dir}")
+        raise
+    finally:
+        bar.close()
+        log.close()
+    save_checkpoint(state)
+    wall = time.time() - start_wall
+    comparison = compare_with_pd(env, config, trainer, state.td3.actor_params, pd_gains)
+    summary = {"label": run_label(config), "wall_s": wall, "first_epoch_s_incl_compile": compile_s,
+               "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains)),
+               "final_agent_vs_pd": comparison}
+    ckpt.write_json(run_dir / "summary.json", summary)
+    return summary
+
+
+def _checkpointable(state: TrainState, config: Config):
+    """The TrainState pytree to save (the replay buffer only if train.checkpoint_buffer)."""
+    return state if config.train.checkpoint_buffer else state.replace(buffer=None)
+
+
+def _merge_restored(state: TrainState, restored, config: Config) -> TrainState:
+    restored = jax.tree.map(jnp.asarray, restored)
+    if config.train.checkpoint_buffer:
+        return restored
+    return restored.replace(buffer=state.buffer)
+
+
+def _position_tree(position: dict) -> dict:
+    return {k: np.asarray(v, np.float64 if k == "wall_s" else np.int64) for k, v in position.items()}
+
+
+def _load_stage_pool(run_dir: pathlib.Path, stage_index: int) -> tuple[list, list]:
+    directory = run_dir / "pool" / f"stage{stage_index + 1}"
+    if ckpt.latest_step(directory) is None:
+        return [], []
+    stacked, info = ckpt.load_pool_stage(directory)
+    count = len(info)
+    return [jax.tree.map(lambda x: x[i], stacked) for i in range(count)], info
+
+
+def _progress_bar(total: int, initial: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, initial=initial, disable=not enabled, unit="epoch", dynamic_ncols=True,
+                mininterval=1.0)
+
+
+def build_config(args) -> Config:
+    """Preset, then config file, then --set overrides (the one override mechanism)."""
+    config = preset(args.preset)
+    if args.config:
+        config = override(config, load_file(args.config))
+    return override(config, args.set)
+
+
+def main(argv=None) -> int:
+    """CLI entry point."""
+    parser = argparse.ArgumentParser(prog="python -m uavjax.train", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--preset", default=DEFAULT_PRESET, help=f"one of {', '.join(PRESETS)} (default {DEFAULT_PRESET})")
+    parser.add_argument("--config", help="TOML or JSON file of overrides, applied after the preset")
+    parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="overrides, applied last")
+    parser.add_argument("--run-dir", help="run directory (default runs/<label>-<time>)")
+    parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its newest checkpoint")
+    parser.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = parser.parse_args(argv)
+    try:
+        if args.resume:
+            run_dir = pathlib.Path(args.resume)
+            saved = ckpt.read_json(run_dir / "config.json")
+            if saved.get("uavjax_version") != ckpt.run_header()["uavjax_version"]:
+                raise ConfigError(f"run {run_dir} was written by uavjax {saved.get('uavjax_version')}, "
+                                  f"this is {ckpt.run_header()['uavjax_version']}")
+            config = from_dict(saved["config"])
+            if args.set or args.config:
+                raise ConfigError("--resume continues the saved config; drop --set / --config")
+            if ckpt.latest_step(run_dir / "checkpoints") is None:
+                raise ConfigError(f"run {run_dir} has no checkpoint to resume from")
+        else:
+            config = build_config(args)
+            stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+            run_dir = pathlib.Path(args.run_dir or f"runs/{run_label(config)}-{stamp}")
+            if run_dir.exists() and any(run_dir.iterdir()):
+                if not args.overwrite:
+                    raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
+                shutil.rmtree(run_dir)
+            run_dir.mkdir(parents=True, exist_ok=True)
+        print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
+              f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps")
+        summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
+    except (ConfigError, ckpt.CheckpointError, TrainingError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    print(f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s "
+          f"(first epoch incl. compile {summary['first_epoch_s_incl_compile']:.1f} s)")
+    print(f"final agent vs PD (tuned gains kp={summary['pd_gains'][0]:.2f} kd={summary['pd_gains'][1]:.2f}), "
+          f"{config.eval.episodes} evaluation episodes per scenario:")
+    print_comparison(summary["final_agent_vs_pd"])
+    print(f"run directory: {run_dir}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
