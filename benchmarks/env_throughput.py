@@ -316,7 +316,7 @@ def main(argv=None) -> int:
         rows.append(row)
         print(f"batch {batch}: env {row['env_physics_steps_per_s']:.3g} phys/s (compile {row['env_compile_s']:.1f} s), "
               f"bare {row['bare_physics_steps_per_s']:.3g} phys/s (compile {row['bare_compile_s']:.1f} s), "
-              f"C {row.get('c_physics_steps_per_s', float('nan')):.3g} phys/s, {row['wall_s']:.0f} s", flush=True)
+              f"C {_fmt(row.get('c_physics_steps_per_s'))} phys/s, {row['wall_s']:.0f} s", flush=True)
         dump()
 
     info["load_average_at_end"] = _loadavg()

@@ -119,10 +119,13 @@ def test_observation_fields_match_the_physics(mixed):
 def test_previous_action_is_the_clipped_action(mixed):
     _, r = mixed
     fly = h.group(r, "fly_out")
+    np.testing.assert_array_equal(fly["action"], np.broadcast_to([1.5, 0.0], (32, STEPS, 2)))
     np.testing.assert_array_equal(obs_field(fly["obs"], "previous_action"), np.broadcast_to([1.0, 0.0], (32, STEPS, 2)))
+    # clipped to +1, so the UAV flies at max speed, not 1.5 x max speed
+    speed = fly["qvel"][:, 40:60, 1]  # 1.6 .. 2.4 s: settled, still inside the volume
+    np.testing.assert_allclose(speed, h.CONFIG.env.max_speed_m_s, atol=0.02)
     pd = h.group(r, "pd")
-    np.testing.assert_allclose(obs_field(pd["obs"], "previous_action"), np.clip(pd["action"], -1, 1), atol=1e-7)
-    assert np.abs(pd["action"]).max() > 1.0  # the clip was exercised (kp * offset saturates)
+    np.testing.assert_allclose(obs_field(pd["obs"], "previous_action"), pd["action"], atol=1e-7)
 
 
 def test_in_view_flag_is_zero_outside_the_field_of_view(mixed):

@@ -43,7 +43,7 @@ CONFIG = override(Config(), [
 # Per-episode behaviour of the "mixed" plan: name -> episode slice.
 GROUPS = {
     "zero": slice(0, 32),  # action 0, random fixed target: runs to the time limit
-    "fly_out": slice(32, 64),  # action +1 in y, no auto-reset: leaves the flight volume
+    "fly_out": slice(32, 64),  # action +1.5 in y (the env clips it to +1), no auto-reset: leaves the flight volume
     "fly_out_reset": slice(64, 96),  # action +1 in y with step_autoreset: several episodes in a row
     "nan": slice(96, 128),  # NaN actions
     "out_of_view": slice(128, 160),  # action 0, target placed outside the field of view
@@ -142,7 +142,8 @@ def behaviour(plan: str, n: int = EPISODES) -> dict[str, np.ndarray]:
         return b
     assert plan == "mixed" and n == EPISODES, (plan, n)
     g = GROUPS
-    b["bias"][g["fly_out"]] = b["bias"][g["fly_out_reset"]] = (1.0, 0.0)
+    b["bias"][g["fly_out"]] = (1.5, 0.0)
+    b["bias"][g["fly_out_reset"]] = (1.0, 0.0)
     b["place_target"][g["fly_out"]] = True
     b["target_yz"][g["fly_out"]] = FLY_OUT_TARGET_YZ
     b["autoreset"][g["fly_out_reset"]] = b["autoreset"][g["pd"]] = True

@@ -65,7 +65,7 @@ def test_tune_pd_returns_the_argmin_of_its_objective(tuned):
     _, config, best, search = tuned
     grid, objective = np.asarray(search["grid"]), np.asarray(search["objective"])
     assert grid.shape == (4, 2) and objective.shape == (4,)
-    assert {tuple(g) for g in grid.tolist()} == {(0.0, 0.0), (0.0, 0.3), (6.0, 0.0), (6.0, 0.3)}
+    np.testing.assert_allclose(sorted(grid.tolist()), [[0.0, 0.0], [0.0, 0.3], [6.0, 0.0], [6.0, 0.3]], rtol=1e-6)
     np.testing.assert_array_equal(best, grid[np.argmin(objective)])
     per_scenario = np.array([search["per_scenario"][s] for s in ("fixed", "square")])
     np.testing.assert_allclose(objective, per_scenario.mean(axis=0), rtol=1e-6)

@@ -43,7 +43,8 @@ def test_dynamic_terms_bounded_zero_at_rest_and_monotone(term, weight, scale):
     r = np.asarray(jax.vmap(term, in_axes=(None, 0))(PARAMS, x))
     assert r[0] == 0.0
     assert np.all(r <= 0) and np.all(r >= -weight - 1e-7)
-    assert np.all(np.diff(r) <= 0) and np.all(np.diff(r[:len(r) // 4]) < 0)  # strictly where it is not yet flat
+    assert np.all(np.diff(r) <= 0)
+    assert np.all(np.diff(r[np.asarray(x) <= 3 * scale]) < 0)  # strictly, where float32 does not yet saturate
     assert r[-1] == pytest.approx(-weight, abs=1e-6)  # saturates at -w
     assert r[np.searchsorted(np.asarray(x), scale)] == pytest.approx(weight * (np.exp(-1) - 1), rel=1e-2)
     # symmetric in the sign of the input (speeds are norms, but the term must not care)

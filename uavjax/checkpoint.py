@@ -117,7 +117,7 @@ def load_pool_stage(directory: pathlib.Path) -> tuple[Any, list[dict]]:
         raise CheckpointError(f"no agent snapshots in {directory}")
     try:
         with _manager(directory, None) as manager:
-            restored = manager.restore(step)
+            restored = manager.restore(step, args=ocp.args.StandardRestore())
     except Exception as error:  # orbax raises many types for truncated files
         raise CheckpointError(f"cannot read agent pool {directory}: {str(error).strip()[:200]}") from None
     return restored["actors"], read_json(pathlib.Path(directory) / "pool.json")["agents"]

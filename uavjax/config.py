@@ -93,8 +93,8 @@ class PDConfig:
 
     kp: float = 1.0
     kd: float = 0.05
-    tune_kp: tuple[float, ...] = (1.0, 2.0, 4.0, 6.0, 8.0, 12.0)
-    tune_kd: tuple[float, ...] = (0.0, 0.1, 0.2, 0.4)
+    tune_kp: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0)
+    tune_kd: tuple[float, ...] = (0.0, 0.2, 0.4, 0.8, 1.2)
     tune_episodes: int = 16
 
 

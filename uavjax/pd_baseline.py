@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavjax.compile_cache import enable_compilation_cache
 from uavjax.config import Config, ConfigError, load_file, override
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
@@ -61,6 +62,7 @@ def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tup
 
 def main(argv=None) -> int:
     """CLI: tune the PD on this plant and print default vs tuned errors per scenario."""
+    enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.pd_baseline", description=__doc__)
     parser.add_argument("--config", help="TOML or JSON file of overrides")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")

@@ -8,7 +8,7 @@ PRESETS: dict[str, dict] = {
     # The embedded default: trains on a 2-core laptop CPU in minutes.
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
-        "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 1.0,
+        "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 5_000, "pd_mix_steps": 150_000, "checkpoint_buffer": True},
         "curriculum": {"training_type": "F"},
     },

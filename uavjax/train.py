@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavjax.compile_cache import enable_compilation_cache
 from uavjax import checkpoint as ckpt
 from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
 from uavjax.curriculum import Stage, run_label, stages
@@ -263,6 +264,7 @@ def build_config(args) -> Config:
 
 def main(argv=None) -> int:
     """CLI entry point."""
+    enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", default=DEFAULT_PRESET, help=f"one of {', '.join(PRESETS)} (default {DEFAULT_PRESET})")

@@ -1,7 +1,7 @@
 """Actor and twin-critic MLPs (flax.linen) with pure init/apply functions.
 
-The twin critics are one Q network whose init and apply are vmapped over a leading ensemble
-axis, so every critic parameter leaf has shape (2, ...).
+The twin critics are one Q network: two independent inits stacked on a leading ensemble axis
+(every critic parameter leaf has shape (2, ...)) and an apply vmapped over that axis.
 """
 
 from __future__ import annotations
@@ -64,9 +64,12 @@ def actor_apply(hidden_sizes: Sequence[int], act_dim: int, params: Any, obs: jax
 
 def critic_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array) -> Any:
     """Twin critic parameters, each leaf stacked on a leading axis of NUM_CRITICS."""
+    # Independent inits stacked (not vmapped): same result, but XLA on CPU compiles vmapped
+    # threefry much more slowly.
     net = QNetwork(tuple(hidden_sizes))
-    keys = jax.random.split(key, NUM_CRITICS)
-    return jax.vmap(lambda k: net.init(k, jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))))(keys)
+    dummy_obs, dummy_action = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+    members = [net.init(k, dummy_obs, dummy_action) for k in jax.random.split(key, NUM_CRITICS)]
+    return jax.tree.map(lambda *leaves: jnp.stack(leaves), *members)
 
 
 def critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
