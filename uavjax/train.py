@@ -125,8 +125,12 @@ def _check_finite(metrics: dict, epoch: int) -> None:
         raise TrainingError(f"non-finite {', '.join(bad)} at epoch {epoch}; stopped, last good checkpoint kept")
 
 
-def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress: bool = True) -> dict:
-    """Trains one seed into run_dir (resuming from its newest checkpoint if asked); returns the summary."""
+def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress: bool = True,
+          evaluate: bool = True) -> dict:
+    """Trains one seed into run_dir (resuming from its newest checkpoint if asked); returns the summary.
+
+    evaluate=False skips the final comparison against the PD (summary without final_agent_vs_pd).
+    """
     run_dir = pathlib.Path(run_dir)
     env = TrackingEnv(config)
     plan = stages(config)
@@ -214,10 +218,10 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
         log.close()
     save_checkpoint(state)
     wall = time.time() - start_wall
-    comparison = compare_with_pd(env, config, trainer, state.td3.actor_params, pd_gains)
     summary = {"label": run_label(config), "wall_s": wall, "first_epoch_s_incl_compile": compile_s,
-               "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains)),
-               "final_agent_vs_pd": comparison}
+               "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
+    if evaluate:
+        summary["final_agent_vs_pd"] = compare_with_pd(env, config, trainer, state.td3.actor_params, pd_gains)
     ckpt.write_json(run_dir / "summary.json", summary)
     return summary
 

@@ -1,0 +1,153 @@
+"""The training loop: compile-once across stages, resume == uninterrupted, vmapped seeds, CLI errors."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from uavjax import checkpoint as ckpt
+from uavjax import train as train_module
+from uavjax.config import PD_MIX_SCHEDULES, override
+from uavjax.curriculum import run_label, stages
+from uavjax.env.tracking import TrackingEnv
+from uavjax.learner import make_stage, make_train, pd_mix_probability
+from uavjax.presets import preset
+
+GAINS = [4.0, 0.2]
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    config = override(preset("tiny"), {"curriculum": {"training_type": "FM", "schedule": "multistage",
+                                                     "staged_reward": True}})
+    env = TrackingEnv(config)
+    return config, env, make_train(config, env)
+
+
+def test_epoch_compiles_once_across_stages_and_reward_staging(tiny):
+    config, env, trainer = tiny
+    traces = []
+
+    def counted(state, stage):
+        traces.append(1)
+        return trainer.epoch(state, stage)
+
+    epoch = jax.jit(counted)
+    plan = stages(config)
+    assert [s.dynamic_terms for s in plan] == [False, True]
+    params = [make_stage(config, env, s.scenario_weights, GAINS, s.dynamic_terms) for s in plan]
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(0), params[0])
+    for stage in params + [make_stage(config, env, {"square": 1.0}, [1.0, 0.0], True, reward_kind="linear")]:
+        state, metrics = epoch(state, stage)
+    jax.block_until_ready(state)
+    assert len(traces) == 1
+    assert int(state.env_steps) == 3 * config.train.num_envs * config.train.steps_per_epoch
+    assert np.isfinite(float(metrics["image_error"]))
+
+
+def test_vmapped_seeds_give_distinct_agents(tiny):
+    config, env, trainer = tiny
+    stage = make_stage(config, env, {"fixed": 1.0}, GAINS)
+    keys = jax.random.split(jax.random.PRNGKey(3), 4)
+    states = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(keys, stage)
+    states, metrics = jax.jit(jax.vmap(trainer.epoch, in_axes=(0, None)))(states, stage)
+    kernels = np.asarray(jax.tree.leaves(states.td3.actor_params)[1]).reshape(4, -1)
+    for i in range(4):
+        for j in range(i + 1, 4):
+            assert not np.allclose(kernels[i], kernels[j])
+    assert metrics["image_error"].shape == (4,)
+
+
+@pytest.mark.parametrize("schedule", PD_MIX_SCHEDULES)
+def test_pd_mix_schedules(tiny, schedule):
+    config, env, _ = tiny
+    config = override(config, [f"train.pd_mix_schedule={schedule}", "train.pd_mix_start=0.8",
+                               "train.pd_mix_end=0.2", "train.pd_mix_steps=100"])
+    stage = make_stage(config, env, {"fixed": 1.0}, GAINS)
+    values = [float(pd_mix_probability(stage, jnp.asarray(t))) for t in (0, 50, 100, 1000)]
+    expected = {
+        "off": [0.0, 0.0, 0.0, 0.0],
+        "constant": [0.8, 0.8, 0.8, 0.8],
+        "linear_decay": [0.8, 0.5, 0.2, 0.2],
+        "exponential_decay": [0.8, 0.2 + 0.6 * np.exp(-0.5), 0.2 + 0.6 * np.exp(-1.0), 0.2 + 0.6 * np.exp(-10.0)],
+    }[schedule]
+    np.testing.assert_allclose(values, expected, atol=1e-6)
+
+
+def test_curriculum_labels_and_stages():
+    base = preset("tiny")
+    cases = {
+        ("F", "multistage", "linear", False): ("F-lin", ["stage1-fixed"]),
+        ("FM", "multistage", "exponential+achievement", False): ("FM-multistage-exp+ach", ["stage1-fixed", "stage2-moving"]),
+        ("FM", "one-stage", "achievement", False): ("FM-one-stage-ach", ["combinatory"]),
+        ("FM", "multistage", "exponential", True): ("FM-multistage-exp-staged", ["stage1-fixed", "stage2-moving"]),
+    }
+    for (kind, schedule, reward, staged), (label, names) in cases.items():
+        config = override(base, {"curriculum": {"training_type": kind, "schedule": schedule, "staged_reward": staged},
+                                 "reward": {"kind": reward}})
+        assert run_label(config) == label
+        assert [s.name for s in stages(config)] == names
+        assert abs(sum(s.fraction for s in stages(config)) - 1.0) < 1e-9
+
+
+def _prepare_run(run_dir, config):
+    """A run directory whose PD gains are already tuned (skips the search in tests)."""
+    run_dir.mkdir(parents=True)
+    ckpt.write_json(run_dir / "pd.json", {"tuned_gains": GAINS})
+    return run_dir
+
+
+def _metrics(run_dir):
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def test_interrupt_and_resume_matches_uninterrupted(tmp_path, monkeypatch):
+    config = override(preset("tiny"), {"curriculum": {"training_type": "FM"},
+                                       "train": {"total_env_steps": 640, "checkpoint_every_epochs": 100}})
+    whole = _prepare_run(tmp_path / "whole", config)
+    train_module.train(config, whole, progress=False, evaluate=False)
+
+    broken = _prepare_run(tmp_path / "broken", config)
+    original_write = train_module.MetricsLog.write
+
+    def write_then_interrupt(self, record):
+        original_write(self, record)
+        if record["epoch"] == 7:  # inside stage 2 (4 epochs per stage)... stage 1 has 8 epochs: mid stage 1
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(train_module.MetricsLog, "write", write_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        train_module.train(config, broken, progress=False, evaluate=False)
+    assert ckpt.latest_step(broken / "checkpoints") == 7
+    monkeypatch.setattr(train_module.MetricsLog, "write", original_write)
+    train_module.train(config, broken, resume=True, progress=False, evaluate=False)
+
+    a, b = _metrics(whole), _metrics(broken)
+    assert [r["epoch"] for r in b] == list(range(1, len(a) + 1))
+    for ra, rb in zip(a, b):
+        for name in ("image_error", "reward", "td3/critic_loss", "td3/actor_loss", "env_steps", "updates"):
+            assert ra[name] == pytest.approx(rb[name], rel=1e-5, abs=1e-6), (ra["epoch"], name)
+    pool_a, info_a = ckpt.load_pool(whole)
+    pool_b, info_b = ckpt.load_pool(broken)
+    assert info_a == info_b
+    for x, y in zip(jax.tree.leaves(pool_a), jax.tree.leaves(pool_b)):
+        np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6)
+
+
+def test_cli_refuses_existing_run_dir_and_bad_override(tmp_path, capsys):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    (run_dir / "metrics.jsonl").write_text("{}\n")
+    assert train_module.main(["--preset", "tiny", "--run-dir", str(run_dir)]) == 2
+    message = capsys.readouterr().err.strip()
+    assert "exists" in message and "--resume" in message and "\n" not in message
+    assert train_module.main(["--preset", "tiny", "--set", "td3.lrr=1"]) == 2
+    assert "unknown config key 'td3.lrr'" in capsys.readouterr().err
+    assert train_module.main(["--preset", "nope"]) == 2
+    assert "unknown preset" in capsys.readouterr().err
+    assert train_module.main(["--resume", str(tmp_path / "missing")]) == 2
+    assert "missing file" in capsys.readouterr().err
