@@ -53,10 +53,7 @@ def test_jit_reset_and_step_shapes():
     assert state.obs.shape == (11,) and state.obs.dtype == jnp.float32
     assert np.all(np.isfinite(state.obs))
     assert float(state.done) == 0 and float(state.reward) == 0
-    stepped = jax.eval_shape(env.step, state, jnp.zeros(2))  # traces step without a second compile
-    assert stepped.obs.shape == (11,) and stepped.obs.dtype == jnp.float32
-    assert stepped.reward.shape == () and stepped.done.shape == ()
-    assert jax.tree.structure(stepped.metrics) == jax.tree.structure(state.metrics)
+    assert set(state.metrics) == set(h.run("mixed")[1]["metrics"])  # step (jitted in the rollout) logs the same
 
 
 def test_rollout_shapes_and_no_nan(mixed):
@@ -64,6 +61,7 @@ def test_rollout_shapes_and_no_nan(mixed):
     assert first["obs"].shape == (h.EPISODES, 11)
     assert r["obs"].shape == (h.EPISODES, STEPS, 11)
     assert r["reward"].shape == r["done"].shape == (h.EPISODES, STEPS)
+    assert all(v.shape == (h.EPISODES, STEPS) for v in r["metrics"].values())
     for name in ("obs", "next_obs", "reward"):
         assert np.all(np.isfinite(r[name])), name
     for name, value in r["metrics"].items():
@@ -256,18 +254,19 @@ def test_nan_action_gives_finite_obs_and_acts_as_zero(mixed):
 
 def test_rollout_compiles_once_for_all_scenarios_and_reward_kinds():
     signature = (h.EPISODES, STEPS)
-    outputs = [h.call(h.env().make_params())]
-    for scenarios, kind in h.COMBOS:
-        outputs.append(h.run("mixed", scenarios, kind))
-    outputs.append(h.run("mixed", None, None, False))  # staged reward
+    outputs = [h.run("mixed")] + [h.run("mixed", *combo) for combo in h.COMBOS]
     assert h.TRACES[signature] == 1, dict(h.TRACES)
     if hasattr(h.rollout_fn(), "_cache_size"):
         assert h.rollout_fn()._cache_size() == len([s for s in h.TRACES if h.TRACES[s]])
     # ...and the parameters really reached the traced code
     zero = h.GROUPS["zero"]
-    for (scenarios, _), (first, _) in zip(h.COMBOS, outputs[1:]):
-        np.testing.assert_array_equal(first["scenario_id"][zero], SCENARIOS.index(scenarios[0][0]))
-    np.testing.assert_array_equal(outputs[0][0]["scenario_id"][zero], SCENARIOS.index("fixed"))
-    linear, exp_ach = outputs[1][1]["metrics"], outputs[4][1]["metrics"]
-    assert np.abs(linear["reward/error"]).max() > 0 and np.abs(linear["reward/velocity"]).max() == 0
-    assert np.abs(exp_ach["reward/error"]).max() == 0 and np.abs(exp_ach["reward/velocity"]).max() > 0
+    scenarios = ["fixed"] + [combo[0][0][0] for combo in h.COMBOS]
+    assert scenarios == ["fixed", "square", "circle", "blinking"]
+    for name, (first, _) in zip(scenarios, outputs):
+        np.testing.assert_array_equal(first["scenario_id"][zero], SCENARIOS.index(name))
+    default, linear, staged, exponential = (out[1]["metrics"] for out in outputs)
+    nonzero = lambda m, t: np.abs(m[f"reward/{t}"]).max() > 0  # noqa: E731
+    assert [nonzero(default, t) for t in ("error", "velocity", "achievement")] == [False, True, True]
+    assert [nonzero(linear, t) for t in ("error", "velocity", "achievement")] == [True, False, False]
+    assert [nonzero(staged, t) for t in ("error", "velocity", "achievement")] == [False, False, True]
+    assert [nonzero(exponential, t) for t in ("error", "velocity", "achievement")] == [True, True, False]

@@ -54,12 +54,12 @@ OUT_OF_VIEW_YZ = (2.0, 0.0)  # metres from the centre: 2 m to the side at ~1.9 m
 PLACED_YZ = (0.3, 0.2)
 FLY_OUT_TARGET_YZ = (0.8, 0.0)  # far side of the fixed range: in view for longest while flying +y
 
-# (scenario weights, reward kind) pairs of the trace-count test; other modules reuse these runs
+# (scenario weights, reward kind, dynamic terms) of the trace-count test, besides the default run (fixed,
+# exponential+achievement); the reward and target tests reuse these runs, so they cost no extra calls
 COMBOS = (
-    ((("fixed", 1.0),), "linear"),
-    ((("square", 1.0),), "exponential"),
-    ((("circle", 1.0),), "achievement"),
-    ((("blinking", 1.0),), "exponential+achievement"),
+    ((("square", 1.0),), "linear", True),
+    ((("circle", 1.0),), "exponential+achievement", False),  # staged reward
+    ((("blinking", 1.0),), "exponential", True),
 )
 
 TRACES = collections.Counter()  # Python traces of rollout_fn's body, per (batch, steps) signature

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavjax.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
+from uavjax.replay import ReplayBuffer, replay_init, replay_insert, replay_sample, replay_sampler
 
 
 # jitted once per shape: eager dispatch compiles every small op separately, which is slow on CPU
@@ -115,3 +115,10 @@ def test_insert_rejects_bad_batches():
         replay_insert(buffer, {"x": jnp.zeros((2, 3)), "i": jnp.zeros((2,), jnp.int32)})
     with pytest.raises(ValueError, match="structure"):
         replay_insert(buffer, {"x": jnp.zeros((2, 2))})
+
+
+def test_replay_sampler_is_stable_and_samples():
+    assert replay_sampler(4) is replay_sampler(4) and replay_sampler(4) is not replay_sampler(5)
+    buffer = insert(replay_init(_example(), 10), _items([5, 6]))
+    batch = jax.jit(replay_sampler(64))(buffer, jax.random.PRNGKey(0))
+    assert batch["i"].shape == (64,) and set(np.asarray(batch["i"]).tolist()) == {5, 6}

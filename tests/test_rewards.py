@@ -154,9 +154,9 @@ def test_env_reward_is_the_sum_of_logged_terms_default_kind():
 
 
 def test_env_linear_reward_is_minus_the_image_error():
-    scenarios, kind = h.COMBOS[0]
-    assert kind == "linear"
-    _, r = h.run("mixed", scenarios, kind)
+    combo = h.COMBOS[0]
+    assert combo[1] == "linear"
+    _, r = h.run("mixed", *combo)
     _check_sum_and_names(r)
     m = r["metrics"]
     np.testing.assert_allclose(m["reward/error"], -m["image_error"] / h.CONFIG.reward.error_scale, rtol=1e-6)
@@ -165,9 +165,25 @@ def test_env_linear_reward_is_minus_the_image_error():
 
 
 def test_env_staged_reward_has_no_dynamic_terms():
-    _, r = h.run("mixed", None, None, False)
+    combo = h.COMBOS[1]
+    assert combo[1:] == ("exponential+achievement", False)
+    _, r = h.run("mixed", *combo)
     _check_sum_and_names(r)
     m = r["metrics"]
     np.testing.assert_array_equal(m["reward/velocity"], 0.0)
     np.testing.assert_array_equal(m["reward/acceleration"], 0.0)
     assert m["reward/achievement"].max() > 0
+
+
+def test_env_exponential_reward_has_error_and_dynamic_terms():
+    combo = h.COMBOS[2]
+    assert combo[1:] == ("exponential", True)
+    _, r = h.run("mixed", *combo)
+    _check_sum_and_names(r)
+    m, cfg = r["metrics"], h.CONFIG.reward
+    np.testing.assert_allclose(m["reward/error"], -m["image_error"] / cfg.error_scale, rtol=1e-6)
+    np.testing.assert_array_equal(m["reward/achievement"], 0.0)
+    velocity_cfg = cfg.velocity_weight, cfg.velocity_scale_m_s
+    speed = np.linalg.norm(r["qvel"][..., 1:3], axis=-1)
+    expected = velocity_cfg[0] * (np.exp(-(speed / velocity_cfg[1]) ** 2) - 1)
+    np.testing.assert_allclose(m["reward/velocity"], expected, atol=1e-5)

@@ -127,11 +127,12 @@ def test_csv_scenario_through_target_position(tmp_path):
     path = _write(tmp_path / "path.csv", "t,y,z\n0,0.1,0.1\n2,0.5,-0.3\n")
     times, yz = load_trajectory_csv(path)
     ranges = _ranges({"csv": 1.0}, times, yz)
-    target = sample_target(jax.random.PRNGKey(0), ranges)
-    assert int(target.scenario_id) == SCENARIOS.index("csv")
-    at = jax.jit(target_position)
-    np.testing.assert_allclose(at(1.0, target, ranges), [0.3, -0.1], atol=1e-6)
-    np.testing.assert_allclose(at(5.0, target, ranges), [0.5, -0.3], atol=1e-6)
+    targets = draw_many(_draw_keys(2), ranges)
+    np.testing.assert_array_equal(targets.scenario_id, SCENARIOS.index("csv"))
+    target = jax.tree.map(lambda x: x[0], targets)
+    at = jax.jit(jax.vmap(target_position, in_axes=(0, None, None)))
+    np.testing.assert_allclose(at(jnp.array([-1.0, 1.0, 5.0]), target, ranges), [[0.1, 0.1], [0.3, -0.1], [0.5, -0.3]],
+                               atol=1e-6)
 
 
 # ----------------------------------------------------------------------------- scenario draws
@@ -141,20 +142,24 @@ def _ranges(weights, times=np.array([0.0, 1.0]), yz=np.zeros((2, 2))):
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return ScenarioRanges(scenario_weights=f(scenario_weights_array(weights)), fixed_half_range_m=f([0.8, 0.5]),
                           square_side_m=f([0.6, 1.2]), circle_radius_m=f([0.3, 0.6]), target_speed_m_s=f([0.2, 0.5]),
-                          blink_period_s=f([2.0, 3.0]), trajectory_t_s=f(times), trajectory_yz_m=f(yz))
+                          blink_period_s=f([2.0, 3.0]), blink_half_range_m=f([0.6, 0.45]), trajectory_t_s=f(times), trajectory_yz_m=f(yz))
 
 
 draw_many = jax.jit(jax.vmap(sample_target, in_axes=(0, None)))
 
 
+def _draw_keys(seed, n=4000):  # one batch size for every draw: one compile
+    return jax.random.split(jax.random.PRNGKey(seed), n)
+
+
 @pytest.mark.parametrize("name", ["fixed", "square", "circle", "blinking"])
 def test_single_weight_always_draws_that_scenario(name):
-    targets = draw_many(jax.random.split(jax.random.PRNGKey(0), 500), _ranges({name: 1.0}))
+    targets = draw_many(_draw_keys(0), _ranges({name: 1.0}))
     np.testing.assert_array_equal(targets.scenario_id, SCENARIOS.index(name))
 
 
 def test_weights_set_the_scenario_frequencies():
-    targets = draw_many(jax.random.split(jax.random.PRNGKey(1), 4000), _ranges({"fixed": 1.0, "circle": 3.0}))
+    targets = draw_many(_draw_keys(1), _ranges({"fixed": 1.0, "circle": 3.0}))
     ids = np.asarray(targets.scenario_id)
     assert set(np.unique(ids)) == {SCENARIOS.index("fixed"), SCENARIOS.index("circle")}
     assert np.mean(ids == SCENARIOS.index("circle")) == pytest.approx(0.75, abs=0.03)
@@ -188,9 +193,9 @@ def test_fixed_target_held_constant_in_the_env():
 
 
 def test_square_target_in_the_env_runs_along_a_square():
-    scenarios, kind = h.COMBOS[1]
-    assert scenarios == (("square", 1.0),)
-    _, r = h.run("mixed", scenarios, kind)
+    combo = h.COMBOS[0]
+    assert combo[0] == (("square", 1.0),)
+    _, r = h.run("mixed", *combo)
     g = h.group(r, "zero")
     env_cfg = h.CONFIG.env
     yz = g["target_position_m"][..., 1:] - [0.0, env_cfg.hover_height_m]

@@ -50,16 +50,26 @@ def _init(config: TD3Config, key, obs_dim: int = OBS, act_dim: int = ACT) -> TD3
     """Initial state (no gradient clipping), sharing one compiled vmapped init across configs."""
     assert config.max_grad_norm == 0
     keys = jnp.broadcast_to(key, (SEEDS,) + key.shape)  # same batch shape as the vmap tests
-    return jax.tree.map(lambda leaf: leaf[0], _vmapped_init(config.hidden_sizes, obs_dim, act_dim)(keys))
+    return _first(_vmapped_init(config.hidden_sizes, obs_dim, act_dim)(keys))
+
+
+_first = jax.jit(lambda tree: jax.tree.map(lambda leaf: leaf[0], tree))  # one program, not one per leaf
+
+
+def _device(tree):
+    """numpy leaves -> float32 device arrays (a plain transfer, no per-shape conversion program)."""
+    return jax.tree.map(lambda leaf: jnp.asarray(np.asarray(leaf, np.float32)), tree)
 
 
 def _leaves_equal(a, b) -> bool:
-    return all(np.array_equal(x, y) for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)))
+    a_leaves, b_leaves = jax.tree.leaves(a), jax.tree.leaves(b)
+    assert len(a_leaves) == len(b_leaves)
+    return all(np.array_equal(x, y) for x, y in zip(a_leaves, b_leaves))
 
 
 def _random_batch(seed, n, obs_dim=OBS, act_dim=ACT) -> Transition:
     rng = np.random.default_rng(seed)
-    return jax.tree.map(jnp.float32, Transition(
+    return _device(Transition(
         obs=rng.normal(size=(n, obs_dim)),
         action=rng.uniform(-1, 1, (n, act_dim)),
         reward=rng.normal(size=n),
@@ -68,7 +78,11 @@ def _random_batch(seed, n, obs_dim=OBS, act_dim=ACT) -> Transition:
     ))
 
 
+SAMPLER_TRACES = []  # _sample appends once each time update_many's scan body is traced
+
+
 def _sample(buffer, key):
+    SAMPLER_TRACES.append(1)
     return replay_sample(buffer, key, PROBE.batch_size)
 
 
@@ -82,7 +96,7 @@ def _constant_params(state, actor_bias, critic_biases):
     last = actor["params"]["MLP_0"]["Dense_2"]
     last["bias"] = jnp.full_like(last["bias"], actor_bias)
     critic = zero(state.critic_params)
-    critic["params"]["MLP_0"]["Dense_2"]["bias"] = jnp.asarray(critic_biases, jnp.float32)[:, None]
+    critic["params"]["MLP_0"]["Dense_2"]["bias"] = _device(np.asarray(critic_biases)[:, None])
     return actor, critic
 
 
@@ -117,7 +131,8 @@ def test_critic_target_matches_hand_computation_with_random_params():
     _, fns = _agent(NOISELESS)
     state = _init(NOISELESS, jax.random.PRNGKey(7))
     batch = _random_batch(8, 6).replace(terminated=jnp.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0]))
-    y = fns["critic_target"](state.actor_params, state.critic_params, batch, jax.random.PRNGKey(9))
+    with jax.default_matmul_precision("highest"):  # GPUs default to TF32 for float32 matmuls
+        y = fns["critic_target"](state.actor_params, state.critic_params, batch, jax.random.PRNGKey(9))
 
     def layers(tree, index=None):
         dense = tree["params"]["MLP_0"]
@@ -138,7 +153,7 @@ def test_critic_target_matches_hand_computation_with_random_params():
 def test_target_policy_smoothing_is_clipped():
     _, fns = _agent(NOISY)
     state = _init(NOISY, jax.random.PRNGKey(0))
-    next_obs = jnp.asarray(3 * np.random.default_rng(1).normal(size=(500, OBS)), jnp.float32)
+    next_obs = _device(3 * np.random.default_rng(1).normal(size=(500, OBS)))
     clean = np.asarray(fns["act"](state.target_actor_params, next_obs))
     smoothed = np.asarray(fns["target_action"](state.target_actor_params, next_obs, jax.random.PRNGKey(2)))
     assert smoothed.shape == (500, ACT)
@@ -153,12 +168,21 @@ def test_target_policy_smoothing_is_clipped():
 # ----------------------------------------------------------------------------- schedule
 
 
-@pytest.mark.parametrize("delay", [2, 3])
-def test_delayed_actor_and_polyak_targets(delay):
+def _with_fresh_optimizers(state: TD3State, config: TD3Config) -> TD3State:
+    """Replaces the optimiser states by fresh ones for config (e.g. with gradient clipping)."""
+    actor_opt = make_optimizer(config.actor_lr, config.max_grad_norm)
+    critic_opt = make_optimizer(config.critic_lr, config.max_grad_norm)
+    return state.replace(actor_opt_state=actor_opt.init(state.actor_params),
+                         critic_opt_state=critic_opt.init(state.critic_params))
+
+
+@pytest.mark.parametrize("delay, max_grad_norm", [(2, 0.0), (3, 0.5)])
+def test_delayed_actor_and_polyak_targets(delay, max_grad_norm):
     tau = BASE.tau
-    config = dataclasses.replace(BASE, policy_delay=delay)
-    _, fns = _agent(config)
-    state = _init(config, jax.random.PRNGKey(0))
+    config = dataclasses.replace(BASE, policy_delay=delay, max_grad_norm=max_grad_norm)
+    td3, fns = _agent(config)
+    state = _with_fresh_optimizers(_init(BASE, jax.random.PRNGKey(0)), config)
+    assert jax.tree.structure(jax.eval_shape(td3.init, jax.random.PRNGKey(0))) == jax.tree.structure(state)
     batch = _random_batch(1, 32)
     for step in range(1, 2 * delay + 1):
         new, metrics = fns["update"](state, batch, jax.random.PRNGKey(100 + step))
@@ -204,44 +228,41 @@ def test_vmap_init_gives_distinct_seeds():
     assert isinstance(states, TD3State)
 
 
-def test_update_with_gradient_clipping_under_vmap():
-    config = dataclasses.replace(BASE, max_grad_norm=1.0, policy_delay=1)
-    td3, _ = _agent(config)
+def test_update_under_vmap_keeps_the_delay_per_seed():
+    td3, _ = _agent(BASE)  # policy_delay 2: lax.cond becomes a select under vmap
     states = _vmapped_init(BASE.hidden_sizes, OBS, ACT)(jax.random.split(jax.random.PRNGKey(0), SEEDS))
-    clipped = make_optimizer(config.actor_lr, config.max_grad_norm)  # same lr for both nets
-    states = states.replace(  # reuse the compiled init; swap in the clipped optimiser states
-        actor_opt_state=jax.vmap(clipped.init)(states.actor_params),
-        critic_opt_state=jax.vmap(clipped.init)(states.critic_params),
-    )
-    expected = jax.eval_shape(jax.vmap(td3.init), jax.random.split(jax.random.PRNGKey(0), SEEDS))
-    assert jax.tree.structure(expected) == jax.tree.structure(states)
-    keys = jax.random.split(jax.random.PRNGKey(2), 4)
-    new, metrics = jax.jit(jax.vmap(td3.update, in_axes=(0, None, 0)))(states, _random_batch(1, 16), keys)
-    np.testing.assert_array_equal(new.update_count, [1, 1, 1, 1])
-    assert all(v.shape == (4,) and np.all(np.isfinite(v)) for v in metrics.values())
-    assert not _leaves_equal(new.actor_params, states.actor_params)  # delay 1: actor every step
-    assert len(set(np.asarray(metrics["critic_loss"]).tolist())) == 4  # seeds stay independent
+    update = jax.jit(jax.vmap(td3.update, in_axes=(0, None, 0)))
+    batch = _random_batch(1, 16)
+    first, metrics = update(states, batch, jax.random.split(jax.random.PRNGKey(2), SEEDS))
+    second, _ = update(first, batch, jax.random.split(jax.random.PRNGKey(3), SEEDS))
+    np.testing.assert_array_equal(second.update_count, [2] * SEEDS)
+    assert all(v.shape == (SEEDS,) and np.all(np.isfinite(v)) for v in metrics.values())
+    assert len(set(np.asarray(metrics["critic_loss"]).tolist())) == SEEDS  # seeds stay independent
+    assert _leaves_equal(first.actor_params, states.actor_params)
+    assert _leaves_equal(first.target_critic_params, states.target_critic_params)
+    assert not _leaves_equal(second.actor_params, first.actor_params)
+    kernel = lambda s: np.asarray(s.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"])
+    assert all(not np.allclose(kernel(second)[i], kernel(first)[i]) for i in range(SEEDS))
 
 
 # ----------------------------------------------------------------------------- jit and acting
 
 
 def test_update_many_compiles_once():
-    td3, fns = _agent(BASE)
-    traces = []
-
-    def train(state, buffer, key):
-        traces.append(1)  # runs only while tracing
-        return td3.update_many(state, _sample, buffer, key, 5)
-
-    train = jax.jit(train)
-    empty = replay_init(example_transition(OBS, ACT), 200)
-    state = _init(BASE, jax.random.PRNGKey(0))
+    """Two calls with equal shapes trace once (it may already be compiled by a probe test)."""
+    _, fns = _agent(PROBE, 1, 1)
+    state = _init(PROBE, jax.random.PRNGKey(0), 1, 1)
+    empty = replay_init(example_transition(1, 1), PROBE_ROWS)
+    before = len(SAMPLER_TRACES)
     for i in range(2):
-        buffer = replay_insert(empty, _random_batch(10 + i, 100))
-        state, metrics = train(state, buffer, jax.random.PRNGKey(20 + i))
-    assert len(traces) == 1
-    assert int(state.update_count) == 10
+        rows = _random_batch(10 + i, PROBE_ROWS // 2, 1, 1)  # half full, different data each call
+        state, metrics = fns["update_many"](state, _sample, replay_insert(empty, rows),
+                                            jax.random.PRNGKey(20 + i), PROBE_UPDATES)
+        if i == 0:
+            after_first = len(SAMPLER_TRACES)
+    assert after_first - before <= 1
+    assert len(SAMPLER_TRACES) == after_first  # the second call did not trace again
+    assert int(state.update_count) == 2 * PROBE_UPDATES
     assert set(metrics) == METRICS and all(np.ndim(v) == 0 and np.isfinite(v) for v in metrics.values())
 
 
@@ -249,11 +270,13 @@ def test_act_and_explore_shapes_and_bounds():
     _, fns = _agent(BASE)  # exploration_noise 0.1
     params = _init(BASE, jax.random.PRNGKey(0)).actor_params
     rng = np.random.default_rng(1)
-    obs = jnp.asarray(10 * rng.normal(size=(7, 5, OBS)), jnp.float32)  # any leading shape
-    action = fns["act"](params, obs)
+    obs = _device(10 * rng.normal(size=(7, 5, OBS)))  # any leading shape
+    with jax.default_matmul_precision("highest"):  # GPUs default to TF32 for float32 matmuls
+        action = fns["act"](params, obs)
+        single = fns["act"](params, obs[0, 0])
     assert action.shape == (7, 5, ACT) and float(jnp.max(jnp.abs(action))) <= 1.0
-    np.testing.assert_allclose(fns["act"](params, obs[0, 0]), action[0, 0], rtol=1e-6)
-    small_obs = jnp.asarray(0.01 * rng.normal(size=(4000, OBS)), jnp.float32)  # actions inside
+    np.testing.assert_allclose(single, action[0, 0], rtol=1e-5, atol=1e-6)
+    small_obs = _device(0.01 * rng.normal(size=(4000, OBS)))  # actions inside
     clean = fns["act"](params, small_obs)
     noisy = fns["explore"](params, small_obs, jax.random.PRNGKey(3))
     assert float(jnp.max(jnp.abs(noisy))) <= 1.0
@@ -270,7 +293,7 @@ def test_act_and_explore_shapes_and_bounds():
 
 def _train_probe(obs, action, reward, next_obs, terminated, seed=0):
     """Runs PROBE_UPDATES TD3 updates on the given (PROBE_ROWS,) probe transitions."""
-    data = jax.tree.map(jnp.float32, Transition(obs, action, reward, next_obs, terminated))
+    data = _device(Transition(obs, action, reward, next_obs, terminated))
     buffer = replay_insert(replay_init(example_transition(1, 1), PROBE_ROWS), data)
     _, fns = _agent(PROBE, 1, 1)
     init_key, train_key = jax.random.split(jax.random.PRNGKey(seed))
@@ -279,7 +302,7 @@ def _train_probe(obs, action, reward, next_obs, terminated, seed=0):
 
 
 def _probe_q(fns, state, obs, action):
-    column = lambda v: jnp.asarray(np.reshape(v, (-1, 1)), jnp.float32)
+    column = lambda v: _device(np.reshape(v, (-1, 1)))
     return np.asarray(fns["critic_values"](state.critic_params, column(obs), column(action)))  # (2, N)
 
 

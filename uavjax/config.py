@@ -47,6 +47,9 @@ class EnvConfig:
     circle_radius_m: tuple[float, float] = (0.3, 0.6)
     target_speed_m_s: tuple[float, float] = (0.2, 0.5)  # square and circle speed range
     blink_period_s: tuple[float, float] = (2.0, 3.0)
+    # blinking positions: +-y, +-z; small enough that a jump (at most twice this) stays inside the
+    # field of view of a centred camera (half width at the 1.92 m camera depth: 1.34 m x 1.00 m)
+    blink_half_range_m: tuple[float, float] = (0.6, 0.45)
     trajectory_csv: str = ""  # (t, y, z) waypoints relative to the centre; "" = none
     scenario_weights: dict[str, float] = field(default_factory=lambda: {"fixed": 1.0})
     # episode completion
@@ -334,7 +337,7 @@ def validate(config: Config) -> None:
         value = getattr(env, name)
         if not 0 < value < 170:
             raise ConfigError(f"config env.{name} must be in (0, 170) degrees, got {value}")
-    for name in ("fixed_half_range_m", "flight_half_extent_m"):
+    for name in ("fixed_half_range_m", "blink_half_range_m", "flight_half_extent_m"):
         for v in getattr(env, name):
             _positive(f"env.{name}", v)
     for name in ("square_side_m", "circle_radius_m", "target_speed_m_s", "blink_period_s"):

@@ -33,7 +33,7 @@ PRESETS: dict[str, dict] = {
     # One GPU: thousands of parallel episodes, large learner batches.
     "gpu": {
         "td3": {"hidden_sizes": [256, 256], "batch_size": 4096, "buffer_size": 2_000_000},
-        "train": {"num_envs": 4096, "total_env_steps": 20_000_000, "steps_per_epoch": 10, "updates_per_step": 4.0,
+        "train": {"num_envs": 4096, "total_env_steps": 20_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
                   "warmup_env_steps": 100_000, "pd_mix_steps": 5_000_000, "checkpoint_buffer": False,
                   "snapshot_every_epochs": 5, "checkpoint_every_epochs": 50},
         "curriculum": {"training_type": "FM", "schedule": "multistage"},

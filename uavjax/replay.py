@@ -7,7 +7,8 @@ capacity and the whole buffer can live inside jit / scan.
 
 from __future__ import annotations
 
-from typing import Any
+import functools
+from typing import Any, Callable
 
 import flax
 import jax
@@ -62,7 +63,7 @@ def replay_insert(buffer: ReplayBuffer, items: Any) -> ReplayBuffer:
     capacity = buffer.capacity
     slots = (buffer.insert_index + jnp.arange(n, dtype=jnp.int32)) % capacity  # (n,), distinct
     data = jax.tree.map(
-        lambda store, x: store.at[slots].set(x.astype(store.dtype), unique_indices=True),
+        lambda store, x: store.at[slots].set(jnp.asarray(x, store.dtype), unique_indices=True),
         buffer.data,
         items,
     )
@@ -81,3 +82,13 @@ def replay_sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Any:
     """
     slots = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))  # (batch,)
     return jax.tree.map(lambda store: store[slots], buffer.data)
+
+
+@functools.lru_cache(maxsize=None)
+def replay_sampler(batch_size: int) -> Callable[[ReplayBuffer, jax.Array], Any]:
+    """`(buffer, key) -> batch` sampler; the same object for equal batch_size (a stable jit static arg)."""
+
+    def sample(buffer: ReplayBuffer, key: jax.Array) -> Any:
+        return replay_sample(buffer, key, batch_size)
+
+    return sample

@@ -30,6 +30,7 @@ class ScenarioRanges:
     circle_radius_m: jnp.ndarray  # (2,)
     target_speed_m_s: jnp.ndarray  # (2,)
     blink_period_s: jnp.ndarray  # (2,)
+    blink_half_range_m: jnp.ndarray  # (2,) +-y, +-z of the blinking positions
     trajectory_t_s: jnp.ndarray  # (N,) increasing waypoint times
     trajectory_yz_m: jnp.ndarray  # (N, 2)
 
@@ -144,7 +145,7 @@ def target_position(t_s, params: TargetParams, ranges: ScenarioRanges) -> jnp.nd
         params.fixed_yz_m,
         square_position(t_s, side, params.speed_m_s, params.phase, params.direction),
         circle_position(t_s, radius, params.speed_m_s, params.phase, params.direction),
-        blinking_position(t_s, params.blink_period_s, params.blink_key, ranges.fixed_half_range_m),
+        blinking_position(t_s, params.blink_period_s, params.blink_key, ranges.blink_half_range_m),
         trajectory_position(t_s, ranges.trajectory_t_s, ranges.trajectory_yz_m),
     ])
     return candidates[params.scenario_id]

@@ -90,6 +90,7 @@ class TrackingEnv(Env):
             circle_radius_m=f32(env.circle_radius_m),
             target_speed_m_s=f32(env.target_speed_m_s),
             blink_period_s=f32(env.blink_period_s),
+            blink_half_range_m=f32(env.blink_half_range_m),
             trajectory_t_s=f32(self._trajectory[0]),
             trajectory_yz_m=f32(self._trajectory[1]),
         )

@@ -1,0 +1,33 @@
+"""One tiny trained run per test session, shared by test_select.py and test_evaluate.py.
+
+Preset tiny, fixed-target training (F), 480 env steps = 12 epochs -> 6 pool snapshots, PD gains
+prewritten to pd.json (skips the PD search), no final evaluation. Built on first use and reused.
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+from uavjax import checkpoint as ckpt
+from uavjax.config import override
+from uavjax.presets import preset
+from uavjax.train import train
+
+TUNED_GAINS = [4.0, 0.2]
+POOL_SIZE = 6
+_BUILT: dict[str, pathlib.Path] = {}
+
+
+def tiny_config():
+    """The tiny run's config."""
+    return override(preset("tiny"), {"curriculum": {"training_type": "F"}, "train": {"total_env_steps": 480}})
+
+
+def tiny_run_dir(tmp_path_factory) -> pathlib.Path:
+    """The session's tiny run directory (trained on the first call)."""
+    if "run" not in _BUILT:
+        run_dir = tmp_path_factory.mktemp("tiny_run")
+        ckpt.write_json(run_dir / "pd.json", {"tuned_gains": TUNED_GAINS})
+        train(tiny_config(), run_dir, progress=False, evaluate=False)
+        _BUILT["run"] = run_dir
+    return _BUILT["run"]

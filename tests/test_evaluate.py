@@ -1,0 +1,117 @@
+"""Evaluation of a tiny run: statistics and error reductions, figures, the episode video and its fallback."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+from _tiny_run import TUNED_GAINS, tiny_run_dir
+
+from uavjax import evaluate as ev
+from uavjax import video
+
+EPISODES = 3
+SCENARIOS = ("fixed", "square")
+WAYPOINTS = np.array([[0.0, -0.3, 0.1], [1.0, 0.2, -0.1], [2.0, 0.3, 0.2]])  # t, y, z
+
+
+@pytest.fixture(scope="module")
+def evaluated(tmp_path_factory):
+    run_dir = tiny_run_dir(tmp_path_factory)
+    folder = tmp_path_factory.mktemp("evaluation")
+    csv_path = folder / "trajectory.csv"
+    csv_path.write_text("t,y,z\n" + "".join(f"{t},{y},{z}\n" for t, y, z in WAYPOINTS))
+    out = folder / "out"
+    evaluation = ev.evaluate([run_dir], out, episodes=EPISODES, scenarios=SCENARIOS, trajectory_csv=str(csv_path))
+    return out, evaluation
+
+
+def test_every_figure_is_written(evaluated):
+    out, evaluation = evaluated
+    label = evaluation["rl_controllers"][0]
+    expected = {f"{kind}_{s}.png" for kind in ("boxplot", "time_response", "path") for s in SCENARIOS + ("csv",)}
+    expected |= {f"policy_surface_{ev.file_name(label)}.png", f"policy_evolution_{ev.file_name(label)}.png"}
+    assert set(evaluation["figures"]) == expected
+    for name in expected:
+        assert (out / name).stat().st_size > 1000, name
+    report = (out / "evaluation.md").read_text()
+    assert all(f"## {s}" in report for s in SCENARIOS + ("csv",)) and "reduction vs PD tuned %" in report
+
+
+def test_json_has_per_axis_statistics_and_error_reductions(evaluated):
+    out, _ = evaluated
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    label = evaluation["runs"][0]["label"]
+    assert label == "F-exp+ach" and evaluation["runs"][0]["tuned_gains"] == pytest.approx(TUNED_GAINS)
+    assert evaluation["controllers"] == [label, ev.PD_TUNED, ev.PD_DEFAULT]
+    assert evaluation["scenarios"] == list(SCENARIOS) + ["csv"] and evaluation["episodes"] == EPISODES
+    for scenario in evaluation["scenarios"]:
+        rows = evaluation["results"][scenario]
+        with np.load(out / evaluation["traces"][scenario]) as traces:
+            errors = np.where(traces["alive"][..., None] > 0, np.abs(traces["image_offset"]), evaluation["failed_error"])
+            np.testing.assert_array_equal(traces["target_yz_m"][0], traces["target_yz_m"][2])  # the same episodes
+        assert errors.shape[:3] == (3, evaluation["episode_steps"], EPISODES)
+        for index, name in enumerate(evaluation["controllers"]):
+            for axis_index, axis in enumerate(("y", "z")):
+                stats = rows[name][f"error_{axis}"]
+                assert set(stats) == set(ev.STATISTICS)
+                values = errors[index, ..., axis_index]
+                np.testing.assert_allclose([stats["mean"], stats["median"], stats["rms"], stats["max"], stats["p90"],
+                                            stats["p95"]],
+                                           [values.mean(), np.median(values), np.sqrt(np.mean(values ** 2)),
+                                            values.max(), np.percentile(values, 90), np.percentile(values, 95)],
+                                           rtol=1e-5, atol=1e-6)
+            assert 0 <= rows[name]["hold_percent"] <= 100 and 0 <= rows[name]["failure_rate"] <= 1
+            assert 0 < rows[name]["arrival_time_s"] <= evaluation["episode_steps"] * evaluation["dt_s"] + 1e-6
+        reductions = rows[label]["error_reduction_percent"]
+        assert set(reductions) == {ev.PD_TUNED, ev.PD_DEFAULT}
+        for pd, reduction in reductions.items():
+            for key in ("image_error", "error_y", "error_z"):
+                pd_mean, rl_mean = rows[pd][key]["mean"], rows[label][key]["mean"]
+                assert reduction[key] == pytest.approx(100 * (pd_mean - rl_mean) / pd_mean, rel=1e-6)
+        assert "error_reduction_percent" not in rows[ev.PD_TUNED]
+
+
+def test_csv_scenario_follows_the_waypoints(evaluated):
+    out, evaluation = evaluated
+    with np.load(out / evaluation["traces"]["csv"]) as traces:
+        target, dt_s = traces["target_yz_m"][0, :, 0], float(traces["dt_s"])
+    time_s = (np.arange(len(target)) + 1) * dt_s
+    expected = np.stack([np.interp(time_s, WAYPOINTS[:, 0], WAYPOINTS[:, 1]),
+                         1.5 + np.interp(time_s, WAYPOINTS[:, 0], WAYPOINTS[:, 2])], axis=1)
+    np.testing.assert_allclose(target, expected, atol=1e-5)
+
+
+def test_episode_video_is_written(evaluated):
+    out, evaluation = evaluated
+    assert evaluation["video"]["scenario"] == "square"
+    assert evaluation["video"]["renderer"] in ("matplotlib", "mujoco-egl", "mujoco-osmesa") or \
+        evaluation["video"]["renderer"].startswith("mujoco-")
+    assert (out / evaluation["video"]["file"]).stat().st_size > 1000
+
+
+def test_video_fallback_animation(evaluated, tmp_path, capsys):
+    out, evaluation = evaluated
+    with np.load(out / "traces" / "square.npz") as data:
+        traces = {k: data[k] for k in data.files}
+    names = (evaluation["rl_controllers"][0], ev.PD_TUNED)
+    path, renderer = video.render_episode(tmp_path / "forced.gif", traces, names, 2.0, renderer="matplotlib")
+    assert renderer == "matplotlib" and path.stat().st_size > 1000
+    with Image.open(path) as gif:
+        assert gif.n_frames == evaluation["episode_steps"]
+    assert capsys.readouterr().out == ""  # asked for: no notice
+    short = {k: (v[:, :8] if np.ndim(v) >= 3 else v) for k, v in traces.items()}  # 8 steps: the same path, faster
+    path, renderer = video.render_episode(tmp_path / "no_model.gif", short, names, 2.0, model=None)
+    assert renderer == "matplotlib" and path.stat().st_size > 1000
+    assert capsys.readouterr().out.count("\n") == 1  # one notice line
+
+
+def test_cli_errors_are_one_line(tmp_path, capsys):
+    assert ev.main([str(tmp_path), "--scenarios", "fixed,spiral"]) == 2
+    assert "unknown scenario(s) spiral" in capsys.readouterr().err
+    assert ev.main([str(tmp_path), "--scenarios", "csv"]) == 2
+    assert "needs --trajectory" in capsys.readouterr().err
+    assert ev.main([str(tmp_path / "missing")]) == 2
+    assert "missing file" in capsys.readouterr().err
