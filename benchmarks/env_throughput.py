@@ -293,14 +293,16 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             e = bench_env(env, batch, steps, repeats)
             row.update(env_compile_s=e["compile_s"], env_run_s=e["run_s"], env_steps_per_s=e["steps_per_s"],
-                       env_physics_steps_per_s=e["physics_steps_per_s"], env_finite=e["finite"])
+                       env_physics_steps_per_s=e["physics_steps_per_s"], env_finite=e["finite"],
+                       env_times_s=e["times_s"])
             b = bench_bare(env, batch, physics_steps, repeats)
             row.update(bare_compile_s=b["compile_s"], bare_run_s=b["run_s"],
-                       bare_physics_steps_per_s=b["physics_steps_per_s"], bare_finite=b["finite"],
+                       bare_physics_steps_per_s=b["physics_steps_per_s"], bare_finite=b["finite"], bare_times_s=b["times_s"],
                        ratio_env_bare=e["physics_steps_per_s"] / b["physics_steps_per_s"])
             if batch <= args.c_max_batch:
                 c = bench_c(env, batch, physics_steps, repeats, nthread)
-                row.update(c_run_s=c["run_s"], c_physics_steps_per_s=c["physics_steps_per_s"], c_finite=c["finite"])
+                row.update(c_run_s=c["run_s"], c_physics_steps_per_s=c["physics_steps_per_s"], c_finite=c["finite"],
+                           c_times_s=c["times_s"])
             row["wall_s"] = time.perf_counter() - t0
         except Exception as error:  # out of memory (XlaRuntimeError RESOURCE_EXHAUSTED) or anything else
             text = f"{type(error).__name__}: {str(error).strip().splitlines()[0] if str(error).strip() else ''}"

@@ -270,3 +270,21 @@ def test_rollout_compiles_once_for_all_scenarios_and_reward_kinds():
     assert [nonzero(linear, t) for t in ("error", "velocity", "achievement")] == [True, False, False]
     assert [nonzero(staged, t) for t in ("error", "velocity", "achievement")] == [False, False, True]
     assert [nonzero(exponential, t) for t in ("error", "velocity", "achievement")] == [True, True, False]
+
+
+def test_brax_training_wrappers_run_the_env():
+    """brax's own wrapper stack (episode limit, vmap, auto-reset) accepts the env unchanged."""
+    from brax.envs.wrappers import training
+
+    from uavjax.config import Config
+    from uavjax.env.tracking import TrackingEnv
+
+    env = TrackingEnv(Config())
+    wrapped = training.wrap(env, episode_length=5)
+    state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
+    step = jax.jit(wrapped.step)
+    for _ in range(6):
+        state = step(state, jnp.ones((3, 2)) * 0.3)
+    assert state.obs.shape == (3, env.observation_size)
+    assert np.all(np.isfinite(np.asarray(state.obs)))
+    assert np.all(np.asarray(state.info["steps"]) == 1)  # brax's counter restarted after its 5-step limit

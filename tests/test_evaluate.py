@@ -87,8 +87,8 @@ def test_csv_scenario_follows_the_waypoints(evaluated):
 def test_episode_video_is_written(evaluated):
     out, evaluation = evaluated
     assert evaluation["video"]["scenario"] == "square"
-    assert evaluation["video"]["renderer"] in ("matplotlib", "mujoco-egl", "mujoco-osmesa") or \
-        evaluation["video"]["renderer"].startswith("mujoco-")
+    renderer = evaluation["video"]["renderer"]
+    assert renderer == "matplotlib" or renderer.startswith("mujoco-")  # EGL/OSMesa where they work
     assert (out / evaluation["video"]["file"]).stat().st_size > 1000
 
 

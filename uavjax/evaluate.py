@@ -6,7 +6,7 @@
 For each run: its chosen agent (selection.json; `uavjax.select` runs first where it is missing),
 then the PD with the run's tuned gains (pd.json) and with the default gains (config pd.kp, pd.kd).
 Every controller flies the same N test episodes per scenario (pd_baseline.scenario_keys): one
-compiled call per scenario, vmapped over controllers, records one Trace (C, T, N, ...). Per
+compiled function, vmapped over controllers, records one Trace (C, T, N, ...) per scenario. Per
 controller and scenario: |image error| statistics per axis over all steps of all episodes (steps
 after a failure count as episodes.FAILED_ERROR, as in episode_metrics), arrival time, hold %,
 failure rate, and the error reduction 100 (pd - rl) / pd of the mean error against each PD.
@@ -32,6 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavjax import checkpoint as ckpt
+from uavjax import plots
+from uavjax import video as video_module
 from uavjax.compile_cache import enable_compilation_cache
 from uavjax.config import Config, ConfigError, from_dict, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
@@ -234,8 +236,6 @@ def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s:
 def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scenarios=TEST_SCENARIOS,
              trajectory_csv: str | None = None, video: bool = True, video_renderer: str = "auto") -> dict:
     """Evaluates the runs' chosen agents and the PDs; writes the results, figures and video to out_dir."""
-    from uavjax import plots, video as video_module
-
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     scenarios = tuple(scenarios)

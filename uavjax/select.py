@@ -139,7 +139,8 @@ def select(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    enable_compilation_cache()
+    if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
+        enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.select", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run_dir")

@@ -133,7 +133,7 @@ class TrackingEnv(Env):
         obs = ob.build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
         info = {
             "time_s": jnp.zeros(()),
-            "steps": jnp.zeros((), jnp.int32),
+            "episode_step": jnp.zeros((), jnp.int32),
             "target": target,
             "target_position_m": target_world,
             "image_offset": offset,
@@ -192,7 +192,7 @@ class TrackingEnv(Env):
         failed = lost | out_of_bounds | flipped | diverged
         held = held_s >= env.hold_seconds
         terminated = failed | (held & env.end_on_hold)
-        steps = info["steps"] + 1
+        steps = info["episode_step"] + 1
         truncation = (steps >= self.episode_steps) & ~terminated
 
         terms = reward_terms(params.reward, image_error, jnp.linalg.norm(velocity_yz), jnp.linalg.norm(accel_yz),
@@ -215,7 +215,7 @@ class TrackingEnv(Env):
         info = {
             **info,
             "time_s": time_s,
-            "steps": steps,
+            "episode_step": steps,
             "target_position_m": target_world,
             "image_offset": offset,
             "seen_offset": seen_offset,
