@@ -27,6 +27,7 @@ import numpy as np
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from experiments.report import write_report  # noqa: E402
 from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import REWARDS, Config, override  # noqa: E402
 from uavjax.curriculum import run_label, stages  # noqa: E402
@@ -128,10 +129,13 @@ def test_controllers(evaluate, env: TrackingEnv, config: Config, chosen, pd_gain
     return out
 
 
-def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print) -> dict:
+def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, env_steps: int | None = None) -> dict:
     """The whole experiment; returns the results dict also written to out/results.json."""
     out.mkdir(parents=True, exist_ok=True)
-    base = override(preset("cpu"), SIZES[size])
+    sizes = json.loads(json.dumps(SIZES[size]))
+    if env_steps:
+        sizes["train"]["total_env_steps"] = env_steps
+    base = override(preset("cpu"), sizes)
     env = TrackingEnv(base)
     trainer = make_train(base, env)
     start = time.time()
@@ -141,7 +145,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print) 
 
     evaluate = make_evaluator(env, actor_policy_for(base, env))
     results = {"size": size, "seeds": seeds, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
-               "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd], "config": SIZES[size],
+               "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd], "config": sizes,
                "agents": {}}
     for overrides in agent_types(smoke):
         config = override(base, overrides)
@@ -163,12 +167,9 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print) 
         fixed = np.mean(tests["fixed"]["rl"]["mean_error"])
         log(f"  {label}: {train_s:.0f} s, pool {len(info)}, chosen epochs {results['agents'][label]['chosen_epoch']}, "
             f"fixed-target test error {fixed:.4f} (tuned PD {np.mean(tests['fixed']['pd_tuned']['mean_error']):.4f})")
+        results["wall_s"] = time.time() - start
         (out / "results.json").write_text(json.dumps(results))
-    results["wall_s"] = time.time() - start
-    (out / "results.json").write_text(json.dumps(results))
-    from experiments.report import write_report
-
-    write_report(results, out)
+        write_report(results, out)  # after every agent type: a cut-off run still leaves a report
     return results
 
 
@@ -179,10 +180,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--size", choices=sorted(SIZES), help="default: gpu on a GPU, else cpu")
     parser.add_argument("--smoke", action="store_true", help="tiny sizes and a reduced grid (tests)")
+    parser.add_argument("--env-steps", type=int, help="env steps per seed and agent type (default: the size's)")
     args = parser.parse_args(argv)
     enable_compilation_cache()
     size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
-    run(size, list(range(args.seeds)), pathlib.Path(args.out), args.smoke)
+    run(size, list(range(args.seeds)), pathlib.Path(args.out), args.smoke, env_steps=args.env_steps)
     print(f"wrote {args.out}/report.md")
     return 0
 

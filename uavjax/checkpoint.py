@@ -1,6 +1,6 @@
 """Run-directory files: self-describing, atomically written checkpoints, agent pools and JSON.
 
-Layout of a run directory (see docs/run_directory.md):
+Layout of a run directory (also in the README):
 
     config.json            the full Config, and the uavjax version that wrote it
     metrics.jsonl          one line per epoch
