@@ -54,7 +54,7 @@ SIZES = {
     "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
               "train": {"num_envs": 4, "total_env_steps": 160, "steps_per_epoch": 10, "warmup_env_steps": 40,
                         "pd_mix_steps": 100, "snapshot_every_epochs": 1},
-              "env": {"episode_seconds": 1.0},
+              "env": {"episode_seconds": 2.0},
               "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2}, "eval": {"episodes": 3}},
 }
 
