@@ -16,6 +16,7 @@ import argparse
 import pathlib
 import sys
 import time
+import weakref
 
 import jax
 import numpy as np
@@ -48,10 +49,22 @@ def actor_policy_for(config: Config, env: TrackingEnv):
     return lambda params, obs: td3.act(params, obs)
 
 
+_EVALUATORS: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDictionary()
+
+
+def _evaluator(env: TrackingEnv, config: Config):
+    """One compiled actor evaluator per env and network shape, reused across calls."""
+    per_env = _EVALUATORS.setdefault(env, {})
+    key = tuple(config.td3.hidden_sizes)
+    if key not in per_env:
+        per_env[key] = make_evaluator(env, actor_policy_for(config, env))
+    return per_env[key]
+
+
 def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: int, seed: int,
                  chunk: int = 256) -> dict[str, np.ndarray]:
     """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P)."""
-    evaluate = make_evaluator(env, actor_policy_for(config, env))
+    evaluate = _evaluator(env, config)
     count = jax.tree.leaves(actors)[0].shape[0]
     per_scenario = []
     for index, scenario in enumerate(scenarios):
