@@ -61,7 +61,10 @@ SIZES = {
 
 def agent_types(smoke: bool) -> list[dict]:
     """Curriculum/reward overrides of every agent type of the experiment."""
-    rewards = ("linear", "exponential+achievement") if smoke else REWARDS
+    # exp+ach and linear first: a run cut short by a time limit still has the main comparison
+    rewards = ("linear", "exponential+achievement") if smoke else (
+        "exponential+achievement", "linear", "exponential", "achievement")
+    assert set(rewards) <= set(REWARDS)
     types = []
     for reward in rewards:
         types.append({"curriculum": {"training_type": "F"}, "reward": {"kind": reward}})
