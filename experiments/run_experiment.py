@@ -77,7 +77,9 @@ def train_seeds(config: Config, env: TrackingEnv, trainer, pd_gains, seeds: list
     """Trains all seeds of one agent type together (vmap); returns the pool (P, S, ...) and its info."""
     plan = stages(config)
     epochs = epochs_per_stage(config, plan)
-    params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
+    # the env is shared by every agent type, so the type's reward kind is passed explicitly
+    params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms, reward_kind=config.reward.kind)
+              for s in plan]
     keys = jax.vmap(jax.random.PRNGKey)(np.asarray(seeds))
     init = _compiled(trainer, "init")
     epoch = _compiled(trainer, "epoch")
@@ -89,11 +91,12 @@ def train_seeds(config: Config, env: TrackingEnv, trainer, pd_gains, seeds: list
             state = restart(state, stage_params)
         for index in range(stage_epochs):
             state, metrics = epoch(state, stage_params)
-            error = float(jax.device_get(metrics["image_error"]).mean())  # one host sync per epoch
+            error, reward = (float(v.mean()) for v in jax.device_get((metrics["image_error"], metrics["reward"])))
             count += 1
             if (index + 1) % config.train.snapshot_every_epochs == 0 or index + 1 == stage_epochs:
                 snapshots.append(jax.device_get(state.td3.actor_params))
-                info.append({"stage": stage_index + 1, "epoch": count, "train_image_error": error})
+                info.append({"stage": stage_index + 1, "epoch": count, "train_image_error": error,
+                             "train_reward": reward})
         log(f"    {stage.name}: {stage_epochs} epochs, last training image error {error:.4f}")
     pool = jax.tree.map(lambda *xs: np.stack(xs), *snapshots)  # (P, S, ...)
     return pool, info
@@ -163,6 +166,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
         tests = test_controllers(evaluate, env, config, chosen, pd_gains)
         results["agents"][label] = {
             "train_s": train_s, "pool_size": len(info), "chosen": chosen_index,
+            "last_train_reward": info[-1]["train_reward"],
             "chosen_epoch": [info[c]["epoch"] for c in chosen_index],
             "test": {sc: {ctrl: {k: v.tolist() for k, v in m.items()} for ctrl, m in d.items()}
                      for sc, d in tests.items()},

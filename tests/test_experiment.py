@@ -14,6 +14,9 @@ def test_experiment_smoke_writes_report_tables_claims_and_figures(tmp_path):
         assert len(agent["chosen"]) == 2  # one chosen agent per seed
         per_seed = agent["test"]["fixed"]["rl"]["mean_error"]
         assert len(per_seed) == 2 and len(per_seed[0]) == 3  # seeds x episodes
+    # the reward kind reaches training: the linear reward is never positive, exp+ach is not linear
+    assert results["agents"]["F-lin"]["last_train_reward"] < 0
+    assert results["agents"]["F-lin"]["last_train_reward"] != results["agents"]["F-exp+ach"]["last_train_reward"]
     saved = json.loads((tmp_path / "results.json").read_text())
     assert set(saved["agents"]) == labels
     report = (tmp_path / "report.md").read_text()
