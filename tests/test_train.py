@@ -151,3 +151,25 @@ def test_cli_refuses_existing_run_dir_and_bad_override(tmp_path, capsys):
     assert "unknown preset" in capsys.readouterr().err
     assert train_module.main(["--resume", str(tmp_path / "missing")]) == 2
     assert "missing file" in capsys.readouterr().err
+
+
+def test_corrupted_checkpoint_is_a_one_line_error(tmp_path):
+    state = {"a": np.arange(6.0), "b": {"c": np.ones((2, 3), np.float32)}}
+    ckpt.save_state(tmp_path / "checkpoints", 3, state)
+    step, restored = ckpt.restore_state(tmp_path / "checkpoints", state)
+    assert step == 3
+    np.testing.assert_array_equal(restored["b"]["c"], state["b"]["c"])
+    for path in (tmp_path / "checkpoints" / "3").rglob("*"):
+        if path.is_file() and path.stat().st_size > 0 and "METADATA" not in path.name:
+            path.write_bytes(b"\x00garbage" * 4)
+    with pytest.raises(ckpt.CheckpointError) as error:
+        ckpt.restore_state(tmp_path / "checkpoints", state)
+    assert "cannot restore checkpoint" in str(error.value) and "\n" not in str(error.value)
+
+
+def test_resume_refuses_a_run_from_another_version(tmp_path, capsys):
+    run_dir = tmp_path / "old"
+    ckpt.write_json(run_dir / "config.json", {"uavjax_version": "0.0.1", "config": {}})
+    assert train_module.main(["--resume", str(run_dir)]) == 2
+    message = capsys.readouterr().err.strip()
+    assert "written by uavjax 0.0.1" in message and "\n" not in message
