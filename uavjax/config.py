@@ -153,6 +153,17 @@ class TrainConfig:
 
 
 @dataclass(frozen=True)
+class DisturbanceConfig:
+    """Wind, gusts and sensing faults (all off by default); see uavjax/env/disturbances.py."""
+
+    wind_force_n: tuple[float, float] = (0.0, 0.0)  # steady wind magnitude range, N, random YZ direction
+    gust_force_std_n: float = 0.0
+    gust_time_constant_s: float = 0.5
+    offset_noise_std: float = 0.0  # normalized image units
+    dropout_probability: float = 0.0
+
+
+@dataclass(frozen=True)
 class EvalConfig:
     """Validation and test episodes."""
 
@@ -170,6 +181,7 @@ class Config:
     curriculum: CurriculumConfig = CurriculumConfig()
     train: TrainConfig = TrainConfig()
     eval: EvalConfig = EvalConfig()
+    disturbance: DisturbanceConfig = DisturbanceConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -392,3 +404,10 @@ def validate(config: Config) -> None:
     if not 0 < cur.stage1_fraction <= 1:
         raise ConfigError(f"config curriculum.stage1_fraction must be in (0, 1], got {cur.stage1_fraction}")
     _positive("eval.episodes", config.eval.episodes)
+    dist = config.disturbance
+    _range("disturbance.wind_force_n", dist.wind_force_n)
+    _non_negative("disturbance.gust_force_std_n", dist.gust_force_std_n)
+    _non_negative("disturbance.offset_noise_std", dist.offset_noise_std)
+    _positive("disturbance.gust_time_constant_s", dist.gust_time_constant_s)
+    if not 0 <= dist.dropout_probability <= 1:
+        raise ConfigError(f"config disturbance.dropout_probability must be in [0, 1], got {dist.dropout_probability}")

@@ -28,6 +28,7 @@ from uavjax.config import Config, ConfigError, episode_steps, physics_dt, physic
 from uavjax.control.flight_stack import (FlightStackParams, make_flight_stack_params, quat_to_matrix,
                                          rotor_thrusts, velocity_command)
 from uavjax.env import observation as ob
+from uavjax.env.disturbances import DisturbanceParams, gust_step, make_disturbance_params, sample_wind, sense
 from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
 from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
                                 target_position)
@@ -41,6 +42,7 @@ class EnvParams:
     scenarios: ScenarioRanges
     reward: RewardParams
     flight: FlightStackParams
+    disturbance: DisturbanceParams
 
 
 METRICS = ("image_error", "position_error_m", "in_view", "held", "lost", "out_of_bounds", "flipped",
@@ -98,6 +100,7 @@ class TrackingEnv(Env):
             scenarios=scenarios,
             reward=make_reward_params(self.config.reward, reward_kind, dynamic_terms),
             flight=make_flight_stack_params(self.quad, self.config.flight),
+            disturbance=make_disturbance_params(self.config.disturbance),
         )
 
     # ------------------------------------------------------------------ brax Env interface
@@ -145,6 +148,8 @@ class TrackingEnv(Env):
             "terminated": jnp.zeros(()),
             "truncation": jnp.zeros(()),
             "rng": jax.random.key_data(key_next),
+            "wind_n": sample_wind(jax.random.fold_in(rng, 7), params.disturbance),
+            "gust_n": zeros2,
         }
         metrics = {name: jnp.zeros(()) for name in METRICS}
         metrics["image_error"] = jnp.linalg.norm(offset)
@@ -157,13 +162,19 @@ class TrackingEnv(Env):
         env, info = self.config.env, state.info
         action = jnp.clip(jnp.nan_to_num(action), -1.0, 1.0)
         command_yz = action * env.max_speed_m_s
+        step_key = jax.random.fold_in(jax.random.wrap_key_data(info["rng"]), info["episode_step"])
+        key_gust, key_sense = jax.random.split(step_key)
+        gust = gust_step(key_gust, info["gust_n"], params.disturbance, self.dt)
+        disturbance_force = jnp.concatenate([jnp.zeros(1), info["wind_n"] + gust, jnp.zeros(3)])
+        start = state.pipeline_state
+        start = start.replace(xfrc_applied=start.xfrc_applied.at[self.quad.body_id].set(disturbance_force))
 
         def physics_step(data, _):
             velocity_cmd = velocity_command(params.flight, data.qpos[:3], command_yz, jnp.zeros(()))
             ctrl = rotor_thrusts(params.flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
             return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), None
 
-        data, _ = jax.lax.scan(physics_step, state.pipeline_state, None, length=self.substeps)
+        data, _ = jax.lax.scan(physics_step, start, None, length=self.substeps)
         time_s = info["time_s"] + self.dt
         target_world = self._target_world(time_s, info["target"], params)
         data = data.replace(mocap_pos=data.mocap_pos.at[self.quad.target_mocap_id].set(target_world))
@@ -172,13 +183,14 @@ class TrackingEnv(Env):
         offset, in_view = self._image_offset(data, target_world)
         offset = jnp.where(diverged, 0.0, offset)
         in_view = in_view & ~diverged
-        seen_offset = jnp.where(in_view, offset, info["seen_offset"])
+        sensed_offset, detected = sense(key_sense, offset, in_view, params.disturbance)
+        seen_offset = jnp.where(detected, sensed_offset, info["seen_offset"])
         offset_rate = (seen_offset - info["seen_offset"]) / self.dt
         velocity_yz = jnp.where(diverged, 0.0, data.qvel[1:3])
         accel_yz = (velocity_yz - info["velocity_yz_m_s"]) / self.dt
         image_error = jnp.linalg.norm(offset)
 
-        lost_s = jnp.where(in_view, 0.0, info["lost_s"] + self.dt)
+        lost_s = jnp.where(detected, 0.0, info["lost_s"] + self.dt)
         held_s = jnp.where(image_error < env.tolerance, info["held_s"] + self.dt, 0.0)
         position = jnp.where(diverged, 0.0, data.qpos[:3])
         lost = lost_s >= env.lost_seconds
@@ -198,7 +210,7 @@ class TrackingEnv(Env):
         terms = reward_terms(params.reward, image_error, jnp.linalg.norm(velocity_yz), jnp.linalg.norm(accel_yz),
                              failed)
         reward = sum(terms.values())
-        obs = ob.build_observation(seen_offset, offset_rate, velocity_yz, accel_yz, action, in_view,
+        obs = ob.build_observation(seen_offset, offset_rate, velocity_yz, accel_yz, action, detected,
                                    env.max_speed_m_s)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         metrics = {
@@ -223,6 +235,7 @@ class TrackingEnv(Env):
             "velocity_yz_m_s": velocity_yz,
             "lost_s": lost_s,
             "held_s": held_s,
+            "gust_n": gust,
             "terminated": terminated.astype(jnp.float32),
             "truncation": truncation.astype(jnp.float32),
         }
