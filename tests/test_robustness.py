@@ -1,0 +1,30 @@
+"""experiments/robustness.py on the session's tiny run: curves, table and figure are written."""
+
+import json
+
+import pytest
+from _tiny_run import tiny_run_dir
+
+from experiments import robustness
+from uavjax.select import select
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    run = tiny_run_dir(tmp_path_factory)
+    if not (run / "selection.json").is_file():
+        select(run, episodes=2)
+    return run
+
+
+def test_robustness_curves_are_written(run_dir, tmp_path, monkeypatch):
+    monkeypatch.setattr(robustness, "SWEEPS", {"wind_force_n": ("steady wind (N)", [0.0, 1.0]),
+                                               "dropout_probability": ("dropped detections", [0.0, 0.5])})
+    result = robustness.curves(run_dir, episodes=2, scenario="fixed")
+    robustness.write(result, tmp_path)
+    saved = json.loads((tmp_path / "robustness.json").read_text())
+    assert [r["level"] for r in saved["sweeps"]["wind_force_n"]] == [0.0, 1.0]
+    calm, windy = saved["sweeps"]["wind_force_n"]
+    assert windy["pd_tuned"] > calm["pd_tuned"]  # 1 N of wind costs the PD tracking accuracy
+    assert (tmp_path / "robustness.png").stat().st_size > 1000
+    assert "| level | RL | PD tuned |" in (tmp_path / "robustness.md").read_text()
