@@ -23,6 +23,7 @@ import jax.numpy as jnp
 
 from uavjax.config import PD_MIX_SCHEDULES, Config
 from uavjax.env.tracking import EnvParams, TrackingEnv
+from uavjax.leaves import f32
 from uavjax.pd_baseline import pd_policy
 from uavjax.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
 from uavjax.td3 import TD3, TD3State, Transition, example_transition, make_td3
@@ -69,7 +70,6 @@ def make_stage(config: Config, env: TrackingEnv, scenario_weights: dict, pd_gain
                reward_kind: str | None = None) -> StageParams:
     """StageParams for given scenario weights and PD gains, the mix schedule taken from config.train."""
     train = config.train
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return StageParams(
         env=env.make_params(scenario_weights=scenario_weights, reward_kind=reward_kind, dynamic_terms=dynamic_terms),
         pd_gains=f32(pd_gains),

@@ -14,6 +14,7 @@ import flax.struct
 import jax.numpy as jnp
 
 from uavjax.config import FlightStackConfig
+from uavjax.leaves import f32
 from uavjax.sim.model import QuadrotorModel
 
 GRAVITY_M_S2 = 9.81
@@ -39,7 +40,6 @@ class FlightStackParams:
 
 def make_flight_stack_params(quad: QuadrotorModel, gains: FlightStackConfig) -> FlightStackParams:
     """Collects the plant's constants (from the MJCF) and the cascade gains."""
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return FlightStackParams(
         mass_kg=f32(quad.mass_kg),
         inertia_kg_m2=f32(quad.inertia_kg_m2),

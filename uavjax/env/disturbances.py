@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from uavjax.config import DisturbanceConfig
+from uavjax.leaves import f32
 
 
 @flax.struct.dataclass
@@ -30,7 +31,6 @@ class DisturbanceParams:
 
 def make_disturbance_params(config: DisturbanceConfig) -> DisturbanceParams:
     """Leaves from the config section."""
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return DisturbanceParams(
         wind_force_n=f32(config.wind_force_n),
         gust_force_std_n=f32(config.gust_force_std_n),

@@ -12,6 +12,7 @@ import flax.struct
 import jax.numpy as jnp
 
 from uavjax.config import REWARDS, ConfigError, RewardConfig
+from uavjax.leaves import f32
 
 TERMS = ("error", "velocity", "acceleration", "achievement", "termination")
 
@@ -47,7 +48,6 @@ def make_reward_params(config: RewardConfig, kind: str | None = None, dynamic_te
     weights = list(KIND_WEIGHTS[kind])
     if not dynamic_terms:
         weights[1] = weights[2] = 0.0
-    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return RewardParams(
         weights=f32(weights),
         error_scale=f32(config.error_scale),

@@ -32,6 +32,7 @@ from uavjax.env.disturbances import DisturbanceParams, gust_step, make_disturban
 from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
 from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
                                 target_position)
+from uavjax.leaves import f32
 from uavjax.sim.model import QuadrotorModel, load_quadrotor
 
 
@@ -84,7 +85,6 @@ class TrackingEnv(Env):
             raise ConfigError("scenario weights must give some scenario a positive weight")
         if dense[-1] > 0 and not env.trajectory_csv:
             raise ConfigError("scenario 'csv' needs env.trajectory_csv")
-        f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
         scenarios = ScenarioRanges(
             scenario_weights=f32(dense),
             fixed_half_range_m=f32(env.fixed_half_range_m),
