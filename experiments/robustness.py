@@ -17,16 +17,14 @@ import sys
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from uavjax import checkpoint as ckpt  # noqa: E402
 from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
-from uavjax.episodes import make_evaluator  # noqa: E402
-from uavjax.pd_baseline import pd_policy, scenario_keys  # noqa: E402
-from uavjax.select import actor_policy_for, load_run  # noqa: E402
+from uavjax.pd_baseline import pd_evaluator, scenario_keys  # noqa: E402
+from uavjax.select import actor_evaluator, load_run  # noqa: E402
 
 SWEEPS = {
     "wind_force_n": ("steady wind (N)", [0.0, 0.25, 0.5, 1.0, 1.5]),
@@ -49,8 +47,8 @@ def curves(run_dir: pathlib.Path, episodes: int, scenario: str) -> dict:
     actors, _ = ckpt.load_pool(run_dir)
     chosen = jax.tree.map(lambda x: x[selection["chosen"]][None], actors)
     pd_gains = jnp.asarray([ckpt.read_json(run_dir / "pd.json")["tuned_gains"]], jnp.float32)
-    rl_eval = make_evaluator(env, actor_policy_for(config, env))
-    pd_eval = make_evaluator(env, pd_policy)
+    rl_eval = actor_evaluator(env, config)
+    pd_eval = pd_evaluator(env)
     keys = scenario_keys(config.eval.seed, scenario, episodes)
     base = env.make_params(scenario_weights={scenario: 1.0})
     result = {"run": str(run_dir), "scenario": scenario, "episodes": episodes, "sweeps": {}}

@@ -32,11 +32,10 @@ from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import REWARDS, Config, override  # noqa: E402
 from uavjax.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.episodes import make_evaluator  # noqa: E402
 from uavjax.learner import make_stage, make_train  # noqa: E402
 from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
-from uavjax.select import VALIDATION_SEED_OFFSET, choose  # noqa: E402
+from uavjax.select import VALIDATION_SEED_OFFSET, actor_evaluator, choose  # noqa: E402
 from uavjax.train import epochs_per_stage  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")
@@ -147,9 +146,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
     start = time.time()
     pd_gains, _ = tune_pd(env, base)
     log(f"tuned PD gains kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f} ({time.time() - start:.1f} s)")
-    from uavjax.select import actor_policy_for
-
-    evaluate = make_evaluator(env, actor_policy_for(base, env))
+    evaluate = actor_evaluator(env, base)
     results = {"size": size, "seeds": seeds, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
                "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd], "config": sizes,
                "agents": {}}

@@ -40,13 +40,18 @@ def scenario_keys(seed: int, scenario: str, episodes: int) -> jax.Array:
 _EVALUATORS: "weakref.WeakKeyDictionary[TrackingEnv, object]" = weakref.WeakKeyDictionary()
 
 
+def pd_evaluator(env: TrackingEnv):
+    """The env's compiled PD evaluator (make_evaluator with pd_policy), built once and reused."""
+    if env not in _EVALUATORS:
+        _EVALUATORS[env] = make_evaluator(env, pd_policy)
+    return _EVALUATORS[env]
+
+
 def evaluate_gains(env: TrackingEnv, gains: np.ndarray, scenario: str, episodes: int, seed: int) -> dict:
     """Per-gain, per-episode metrics (G, N) of PD gains (G, 2) on one scenario."""
-    if env not in _EVALUATORS:  # one compiled evaluator per env, reused across scenarios
-        _EVALUATORS[env] = make_evaluator(env, pd_policy)
     params = env.make_params(scenario_weights={scenario: 1.0})
     keys = scenario_keys(seed, scenario, episodes)
-    return jax.device_get(_EVALUATORS[env](jnp.asarray(gains, jnp.float32), keys, params))
+    return jax.device_get(pd_evaluator(env)(jnp.asarray(gains, jnp.float32), keys, params))
 
 
 def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:

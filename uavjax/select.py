@@ -52,7 +52,7 @@ def actor_policy_for(config: Config, env: TrackingEnv):
 _EVALUATORS: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDictionary()
 
 
-def _evaluator(env: TrackingEnv, config: Config):
+def actor_evaluator(env: TrackingEnv, config: Config):
     """One compiled actor evaluator per env and network shape, reused across calls."""
     per_env = _EVALUATORS.setdefault(env, {})
     key = tuple(config.td3.hidden_sizes)
@@ -64,7 +64,7 @@ def _evaluator(env: TrackingEnv, config: Config):
 def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: int, seed: int,
                  chunk: int = 256) -> dict[str, np.ndarray]:
     """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P)."""
-    evaluate = _evaluator(env, config)
+    evaluate = actor_evaluator(env, config)
     count = jax.tree.leaves(actors)[0].shape[0]
     per_scenario = []
     for index, scenario in enumerate(scenarios):

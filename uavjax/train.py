@@ -31,10 +31,10 @@ from uavjax import checkpoint as ckpt
 from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
 from uavjax.curriculum import Stage, run_label, stages
 from uavjax.env.tracking import TrackingEnv
-from uavjax.episodes import make_evaluator
-from uavjax.learner import StageParams, Trainer, TrainState, make_stage, make_train
+from uavjax.learner import TrainState, make_stage, make_train
 from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd
 from uavjax.presets import PRESETS, preset
+from uavjax.select import actor_evaluator
 
 DEFAULT_PRESET = "cpu"
 
@@ -60,15 +60,10 @@ def tuned_pd_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | Non
     return gains
 
 
-def actor_policy(trainer: Trainer):
-    """The deterministic actor as a policy(params, obs) for evaluation."""
-    return lambda params, obs: trainer.td3.act(params, obs)
-
-
-def compare_with_pd(env: TrackingEnv, config: Config, trainer: Trainer, actor_params, pd_gains,
+def compare_with_pd(env: TrackingEnv, config: Config, actor_params, pd_gains,
                     scenarios=("fixed", "square")) -> dict:
     """Mean image error etc. of the actor, tuned PD and default PD on evaluation episodes."""
-    evaluate = make_evaluator(env, actor_policy(trainer))
+    evaluate = actor_evaluator(env, config)
     stacked = jax.tree.map(lambda x: x[None], actor_params)
     pd_default = np.array([config.pd.kp, config.pd.kd], np.float32)
     summary = {}
@@ -221,7 +216,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     summary = {"label": run_label(config), "wall_s": wall, "first_epoch_s_incl_compile": compile_s,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     if evaluate:
-        summary["final_agent_vs_pd"] = compare_with_pd(env, config, trainer, state.td3.actor_params, pd_gains)
+        summary["final_agent_vs_pd"] = compare_with_pd(env, config, state.td3.actor_params, pd_gains)
     ckpt.write_json(run_dir / "summary.json", summary)
     return summary
 

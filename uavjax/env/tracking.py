@@ -19,7 +19,6 @@ import math
 import flax.struct
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
