@@ -9,3 +9,5 @@ nvidia-smi --query-gpu=name --format=csv,noheader
 python3 benchmarks/select_throughput.py --agents 1000 --episodes 64 2>&1 | grep -v -i warp | tee "$out/select_throughput.log"
 timeout "$limit" python3 experiments/run_experiment.py --out "$out/report" --seeds "$seeds" --env-steps "$steps" 2>&1 \
   | grep -v -i warp | tee "$out/experiment.log"
+# the device returns at most 8 files: the report folder travels as one archive
+tar czf "$out/report.tgz" -C "$out" report && rm -rf "$out/report"
