@@ -10,6 +10,8 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "env_throughput.py"
 COLUMNS = ("batch", "env compile s", "env steps/s", "env physics steps/s", "bare mjx physics steps/s",
@@ -34,3 +36,72 @@ def test_env_throughput_smoke(tmp_path):
     result = json.loads(out.read_text())
     assert [r["batch"] for r in result["rows"]] == [1, 4] and not result["errors"]
     assert all(r["env_finite"] and r["bare_finite"] and r["c_finite"] for r in result["rows"])
+
+
+def _run_script(name: str, *args, python=sys.executable, timeout=600):
+    """Runs benchmarks/<name> --smoke with args; returns stdout (asserting exit 0)."""
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    proc = subprocess.run([python, str(ROOT / "benchmarks" / name), "--smoke", *args], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return proc.stdout
+
+
+def _table_header(stdout: str, first: str) -> list[str]:
+    line = next(line for line in stdout.splitlines() if line.startswith(f"| {first}"))
+    return [c.strip() for c in line.strip("|").split("|")]
+
+
+def test_time_to_solve_smoke(tmp_path):
+    out = tmp_path / "tts.json"
+    stdout = _run_script("time_to_solve.py", "--no-stop", "--json", str(out))
+    assert "| quantity | value |" in stdout and "| env steps | wall s |" in stdout
+    result = json.loads(out.read_text())
+    assert result["env_steps_run"] == 240 and len(result["curve"]) == result["epochs_run"] == 6
+    assert set(result["timing"]) >= {"startup_s", "pd_baseline_s", "compile_s", "epochs_s", "eval_s"}
+    for point in result["curve"]:  # finite errors of the latest and the selected snapshot on both test scenarios
+        assert all(0.0 <= point[w][s] < 10 for w in ("latest", "selected") for s in ("fixed", "square"))
+    assert [p["env_steps"] for p in result["curve"]] == [40 * (i + 1) for i in range(6)]
+
+
+def test_scaling_smoke(tmp_path):
+    out = tmp_path / "scaling.json"
+    stdout = _run_script("scaling.py", "--json", str(out))
+    for first in ("batch", "buffer", "agents"):
+        assert _table_header(stdout, first)
+    result = json.loads(out.read_text())
+    assert not result["errors"]
+    assert [r["batch_size"] for r in result["rows"]["batch"]] == [8, 16]
+    assert [r["pool_size"] for r in result["rows"]["pool"]] == [1, 2]
+    assert all(r["buffer_bytes"] > 0 for r in result["rows"]["buffer"])
+
+
+CRAZYFLOW_PYTHON = pathlib.Path(os.environ.get("CRAZYFLOW_PYTHON", "/work/venv-crazyflow/bin/python"))
+
+
+@pytest.mark.skipif(not CRAZYFLOW_PYTHON.exists(), reason="crazyflow's venv (see benchmarks/RESULTS.md) not here")
+def test_crazyflow_smoke(tmp_path):
+    out = tmp_path / "cf.json"
+    stdout = _run_script("crazyflow_throughput.py", "--casadi", "stub", "--json", str(out), python=str(CRAZYFLOW_PYTHON))
+    assert "crazyflow physics steps/s" in _table_header(stdout, "batch")
+    result = json.loads(out.read_text())
+    assert [r["batch"] for r in result["rows"]] == [1, 4] and all(r["finite"] for r in result["rows"])
+    assert result["meta"]["casadi"] == "stub" and all(r["freq_hz"] == 200 for r in result["rows"])
+
+
+@pytest.mark.slow
+def test_profile_stages_smoke(tmp_path):
+    out = tmp_path / "profile.json"
+    stdout = _run_script("profile_stages.py", "--json", str(out))
+    assert "learn share" in _table_header(stdout, "variant")
+    row = json.loads(out.read_text())["rows"]["base"]
+    assert all(row[k]["s"] > 0 for k in ("full_epoch", "collect_only", "learn_only", "evaluation"))
+
+
+@pytest.mark.slow
+def test_brax_head_to_head_smoke(tmp_path):
+    out = tmp_path / "h2h.json"
+    stdout = _run_script("brax_head_to_head.py", "--algos", "ours,sac", "--json", str(out))
+    assert "to PD both: steps / s" in _table_header(stdout, "algorithm")
+    results = json.loads(out.read_text())["results"]
+    assert set(results) == {"ours", "sac"} and all("error" not in r and r["curve"] for r in results.values())

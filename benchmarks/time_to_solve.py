@@ -1,0 +1,297 @@
+"""Time-to-solve: wall-clock from launch until the selected agent beats the tuned PD on fixed AND square.
+
+    python benchmarks/time_to_solve.py --size gpu                  # one H100: 1024 envs, 2M env steps budget
+    python benchmarks/time_to_solve.py --size cpu --time-cap 180   # this CPU, capped
+    python benchmarks/time_to_solve.py --smoke                     # tiny, for the test suite
+
+The training loop is uavjax's (learner.make_train: compiled epoch of collect + TD3 updates, one
+host sync per epoch) over the config's curriculum (default FM-multistage, achievement reward, the
+type that beat the tuned PD on all three scenarios in the GPU experiment). Every --eval-every
+epochs the actor is snapshotted and scored in ONE compiled call on the validation episodes
+(fixed, square, blinking; uavjax.select's seeds) and on the test episodes (fixed, square; the same
+keys as the PD's). The selected agent is uavjax.select.choose over all snapshots so far (Pareto
+front of arrival time and hold %, then lowest mean error on validation); "solved" = its mean test
+image error is below the tuned PD's on both fixed and square.
+
+Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, so the
+report splits the wall-clock into start-up, compile, PD baseline, training epochs, evaluation and
+host time. Learning-curve records (env steps, wall-clock, training-only wall-clock, test errors
+of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
+"""
+
+from __future__ import annotations
+
+import time
+
+LAUNCH = time.perf_counter()  # before the heavy imports: "from launch" includes them
+
+import argparse  # noqa: E402
+import functools  # noqa: E402
+import json  # noqa: E402
+import pathlib  # noqa: E402
+import sys  # noqa: E402
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from uavjax.config import Config, override  # noqa: E402
+from uavjax.curriculum import run_label, stages  # noqa: E402
+from uavjax.env.tracking import TrackingEnv  # noqa: E402
+from uavjax.episodes import episode_metrics, run_episodes  # noqa: E402
+from uavjax.learner import make_stage, make_train  # noqa: E402
+from uavjax.pd_baseline import evaluate_gains, pd_policy, scenario_keys, tune_pd  # noqa: E402
+from uavjax.presets import preset  # noqa: E402
+from uavjax.select import VALIDATION_SEED_OFFSET, actor_policy_for, choose, validation_scenarios  # noqa: E402
+from uavjax.train import epochs_per_stage  # noqa: E402
+
+TEST_SCENARIOS = ("fixed", "square")
+TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result on this plant (RESULTS.md); --pd-gains tune re-tunes
+
+SIZES = {
+    # the GPU experiment's size (experiments/run_experiment.py "gpu") with its winning agent type
+    "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
+            "train": {"num_envs": 1024, "total_env_steps": 2_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
+                      "warmup_env_steps": 50_000, "pd_mix_steps": 1_000_000},
+            "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
+            "eval": {"episodes": 64}},
+    "cpu": {"td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
+            "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
+                      "warmup_env_steps": 5_000, "pd_mix_steps": 150_000},
+            "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
+            "eval": {"episodes": 16}},
+    "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
+              "train": {"num_envs": 4, "total_env_steps": 240, "steps_per_epoch": 10, "warmup_env_steps": 40,
+                        "pd_mix_steps": 100},
+              "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
+              "env": {"episode_seconds": 2.0}, "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2},
+              "eval": {"episodes": 3}},
+}
+EVAL_EVERY = {"gpu": 10, "cpu": 4, "smoke": 1}
+
+
+def build_config(size: str, sets: list[str]) -> Config:
+    """The size's config (on top of preset cpu), then --set overrides."""
+    return override(override(preset("cpu"), SIZES[size]), sets)
+
+
+def make_set_evaluator(env: TrackingEnv, policy):
+    """jit(fn(policy_params (P, ...), keys (K, N), env_params stacked (K,)) -> metrics (K, P, N)).
+
+    One call scores every policy on K episode sets (scenario x seed), so a periodic evaluation is
+    one dispatch instead of one per scenario.
+    """
+
+    def evaluate(params_batch, key_sets, param_sets):
+        def one_set(keys, env_params):
+            def one(params):
+                return episode_metrics(run_episodes(env, policy, params, keys, env_params), env.config.env.tolerance,
+                                       env.dt)
+            return jax.vmap(one)(params_batch)
+        return jax.vmap(one_set)(key_sets, param_sets)
+
+    return evaluate
+
+
+def episode_sets(env: TrackingEnv, config: Config) -> tuple[list[str], jax.Array, object]:
+    """Names, keys (K, N) and stacked env params of the validation sets, then the test sets."""
+    names, keys, params = [], [], []
+    validation_seed = config.eval.seed + VALIDATION_SEED_OFFSET
+    for index, scenario in enumerate(validation_scenarios(config)):  # uavjax.select's validation keys
+        names.append(f"val/{scenario}")
+        keys.append(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(validation_seed), index),
+                                     config.eval.episodes))
+        params.append(env.make_params(scenario_weights={scenario: 1.0}))
+    for scenario in TEST_SCENARIOS:  # the PD's test keys
+        names.append(f"test/{scenario}")
+        keys.append(scenario_keys(config.eval.seed, scenario, config.eval.episodes))
+        params.append(env.make_params(scenario_weights={scenario: 1.0}))
+    return names, jnp.stack(keys), jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+
+
+def pd_baseline(env: TrackingEnv, config: Config, gains_arg: str) -> tuple[np.ndarray, dict]:
+    """Tuned PD gains (given or re-tuned) and its mean test error per test scenario."""
+    if gains_arg == "tune":
+        gains, _ = tune_pd(env, config)
+    else:
+        gains = np.array([float(g) for g in gains_arg.split(",")], np.float32)
+    errors = {s: float(np.mean(evaluate_gains(env, gains[None], s, config.eval.episodes, config.eval.seed)["mean_error"]))
+              for s in TEST_SCENARIOS}
+    return np.asarray(gains, np.float32), errors
+
+
+class Clock:
+    """Named wall-clock accumulators (seconds)."""
+
+    def __init__(self):
+        self.totals: dict[str, float] = {}
+
+    def add(self, name: str, seconds: float) -> None:
+        """Adds seconds to a named total."""
+        self.totals[name] = self.totals.get(name, 0.0) + seconds
+
+
+def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), eval_every: int = 10,
+        stop_when_solved: bool = True, time_cap_s: float | None = None, log=print) -> dict:
+    """Trains until solved (or budget / time cap); returns the timing split, curve and outcome."""
+    clock = Clock()
+    clock.add("startup_s", time.perf_counter() - LAUNCH)
+    tick = time.perf_counter()
+    env = TrackingEnv(config)
+    plan = stages(config)
+    epochs = epochs_per_stage(config, plan)
+    trainer = make_train(config, env)
+    clock.add("startup_s", time.perf_counter() - tick)
+
+    tick = time.perf_counter()
+    pd_gains, pd_errors = pd_baseline(env, config, pd_gains_arg)
+    clock.add("pd_baseline_s", time.perf_counter() - tick)
+    log(f"PD gains kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f}: test error "
+        + ", ".join(f"{s} {e:.4f}" for s, e in pd_errors.items()) + f" ({clock.totals['pd_baseline_s']:.1f} s)")
+
+    stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
+    names, key_sets, param_sets = episode_sets(env, config)
+    td3 = trainer.td3
+    policy = actor_policy_for(config, env)
+
+    # ---- AOT compile of everything the loop calls (timed apart)
+    tick = time.perf_counter()
+    key0 = jax.random.PRNGKey(config.train.seed)
+    init = jax.jit(trainer.init).lower(key0, stage_params[0]).compile()
+    state_shape = jax.eval_shape(trainer.init, key0, stage_params[0])
+    epoch = jax.jit(trainer.epoch, donate_argnums=0).lower(state_shape, stage_params[0]).compile()
+    restart = jax.jit(functools.partial(trainer.restart, clear_buffer=not config.curriculum.keep_buffer)).lower(
+        state_shape, stage_params[0]).compile()
+    actor_shape = jax.eval_shape(lambda p: jax.tree.map(lambda x: x[None], p), state_shape.td3.actor_params)
+    evaluate = jax.jit(make_set_evaluator(env, policy)).lower(actor_shape, key_sets, param_sets).compile()
+    clock.add("compile_s", time.perf_counter() - tick)
+    log(f"compiled init, epoch, restart, evaluator in {clock.totals['compile_s']:.1f} s")
+    del td3
+
+    state = init(key0, stage_params[0])
+    validation = [i for i, n in enumerate(names) if n.startswith("val/")]
+    tests = {s: names.index(f"test/{s}") for s in TEST_SCENARIOS}
+    scores: dict[str, list] = {"arrival_time_s": [], "hold_fraction": [], "mean_error": []}
+    test_errors: list[dict] = []
+    curve: list[dict] = []
+    solved = None
+    count = 0
+    per_epoch = config.train.num_envs * config.train.steps_per_epoch
+    done = False
+    for stage_index, (stage, params, stage_epochs) in enumerate(zip(plan, stage_params, epochs)):
+        if stage_index > 0:
+            state = restart(state, params)
+        for index in range(stage_epochs):
+            tick = time.perf_counter()
+            state, metrics = epoch(state, params)
+            train_error = float(jax.device_get(metrics["image_error"]))  # the epoch's one host sync
+            clock.add("epochs_s", time.perf_counter() - tick)
+            count += 1
+            last_of_stage = index + 1 == stage_epochs
+            if count % eval_every and not last_of_stage:
+                continue
+            tick = time.perf_counter()
+            actor = jax.tree.map(lambda x: x[None], state.td3.actor_params)
+            result = {k: np.asarray(v)[:, 0] for k, v in jax.device_get(evaluate(actor, key_sets, param_sets)).items()}
+            clock.add("eval_s", time.perf_counter() - tick)
+            tick = time.perf_counter()
+            for name in scores:
+                scores[name].append(float(np.mean(result[name][validation])))
+            test_errors.append({s: float(np.mean(result["mean_error"][i])) for s, i in tests.items()})
+            chosen, _ = choose({k: np.asarray(v) for k, v in scores.items()})
+            selected = test_errors[chosen]
+            wall = time.perf_counter() - LAUNCH
+            train_wall = clock.totals["compile_s"] + clock.totals["epochs_s"]
+            record = {"epoch": count, "stage": stage.name, "env_steps": count * per_epoch, "wall_s": wall,
+                      "train_wall_s": train_wall, "train_image_error": train_error,
+                      "latest": test_errors[-1], "selected": selected, "selected_index": chosen,
+                      "beats_pd": {s: selected[s] < pd_errors[s] for s in TEST_SCENARIOS}}
+            curve.append(record)
+            if solved is None and all(record["beats_pd"].values()):
+                solved = record
+                log(f"SOLVED at epoch {count} ({record['env_steps']} env steps): {wall:.1f} s from launch")
+            clock.add("host_s", time.perf_counter() - tick)
+            log(f"epoch {count:4d} {stage.name:14s} {record['env_steps']:9d} steps  {wall:7.1f} s  "
+                f"latest fixed {record['latest']['fixed']:.4f} square {record['latest']['square']:.4f}  "
+                f"selected #{chosen} fixed {selected['fixed']:.4f} square {selected['square']:.4f}")
+            if (solved is not None and stop_when_solved) or (time_cap_s is not None and wall > time_cap_s):
+                done = True
+                break
+        if done:
+            break
+    total = time.perf_counter() - LAUNCH
+    accounted = sum(clock.totals.values())
+    clock.add("other_host_s", max(0.0, total - accounted))
+    return {"label": run_label(config), "device": jax.devices()[0].device_kind, "backend": jax.default_backend(),
+            "jax": jax.__version__, "pd_gains": pd_gains.tolist(), "pd_errors": pd_errors,
+            "solved": solved, "epochs_run": count, "env_steps_run": count * per_epoch,
+            "total_wall_s": total, "timing": clock.totals, "curve": curve,
+            "config": {"num_envs": config.train.num_envs, "total_env_steps": config.train.total_env_steps,
+                       "steps_per_epoch": config.train.steps_per_epoch,
+                       "updates_per_step": config.train.updates_per_step, "batch_size": config.td3.batch_size,
+                       "hidden_sizes": list(config.td3.hidden_sizes), "eval_every_epochs": eval_every,
+                       "eval_episodes": config.eval.episodes}}
+
+
+def summary_table(result: dict) -> str:
+    """Markdown: the outcome and the wall-clock split."""
+    s, t = result["solved"], result["timing"]
+    rows = [("agent type", result["label"]), ("device", f"{result['device']} ({result['backend']}, jax {result['jax']})"),
+            ("config", ", ".join(f"{k} {v}" for k, v in result["config"].items())),
+            ("tuned PD test error fixed / square", " / ".join(f"{result['pd_errors'][k]:.4f}" for k in TEST_SCENARIOS)),
+            ("solved", "no" if s is None else f"yes, at {s['env_steps']:,} env steps (epoch {s['epoch']})"),
+            ("time to solve from launch s", "-" if s is None else f"{s['wall_s']:.1f}"),
+            ("selected agent test error fixed / square at solve",
+             "-" if s is None else " / ".join(f"{s['selected'][k]:.4f}" for k in TEST_SCENARIOS)),
+            ("env steps run", f"{result['env_steps_run']:,}"), ("total wall s", f"{result['total_wall_s']:.1f}")]
+    rows += [(f"  {name}", f"{value:.1f}") for name, value in t.items()]
+    return "\n".join(["| quantity | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows])
+
+
+def curve_table(result: dict) -> str:
+    """Markdown: the learning curve (test errors of the latest and the selected snapshot)."""
+    lines = ["| env steps | wall s | train-only wall s | latest fixed | latest square | selected fixed | selected square |",
+             "|---|---|---|---|---|---|---|"]
+    for r in result["curve"]:
+        lines.append(f"| {r['env_steps']:,} | {r['wall_s']:.1f} | {r['train_wall_s']:.1f} | {r['latest']['fixed']:.4f} "
+                     f"| {r['latest']['square']:.4f} | {r['selected']['fixed']:.4f} | {r['selected']['square']:.4f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """CLI: run, print the tables, write --json."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--size", choices=sorted(SIZES), default=None, help="default: gpu on a GPU, else cpu")
+    parser.add_argument("--smoke", action="store_true", help="size smoke, XLA optimisations off")
+    parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE")
+    parser.add_argument("--eval-every", type=int, default=None, help="epochs between evaluations")
+    parser.add_argument("--pd-gains", default=",".join(map(str, TUNED_PD_GAINS)), help="'kp,kd' or 'tune'")
+    parser.add_argument("--time-cap", type=float, default=None, help="stop after this many seconds from launch")
+    parser.add_argument("--no-stop", action="store_true", help="train the whole budget (full learning curve)")
+    parser.add_argument("--json", help="write the result here")
+    args = parser.parse_args(argv)
+    size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
+    if args.smoke:
+        jax.config.update("jax_disable_most_optimizations", True)
+    config = build_config(size, args.set)
+    print(f"# time to solve  size {size}  {run_label(config)}  jax {jax.__version__}  {jax.devices()[0].device_kind}",
+          flush=True)
+    result = run(config, args.pd_gains, args.eval_every or EVAL_EVERY[size], not args.no_stop, args.time_cap,
+                 log=lambda m: print(m, flush=True))
+    result["size"] = size
+    result["argv"] = sys.argv[1:] if argv is None else list(argv)
+    if args.json:
+        pathlib.Path(args.json).write_text(json.dumps(result, indent=2))
+    print()
+    print(summary_table(result))
+    print()
+    print(curve_table(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
