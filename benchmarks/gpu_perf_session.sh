@@ -5,15 +5,18 @@
 #   bash benchmarks/gpu_perf_session.sh "$OUT"            # on the GPU machine; carry [".whl", ".whl-peers"]
 #   bash benchmarks/gpu_perf_session.sh /tmp/out --smoke  # this CPU: every part at smoke size (minutes)
 #
-# Every part runs under its own timeout, clipped to what is left of TOTAL_S, and writes its JSON to
-# OUT as it goes; all output goes to OUT/session.log. At most 8 files in OUT: session.log,
-# tts.json, h2h.json, env.json, crazyflow.json, profile.json, scaling.json, trace.tar.gz.
+# Every part runs under its own timeout, clipped to what is left of TOTAL_S (default 530 s), and
+# writes its JSON into $res; after every part $res is packed again into OUT/results.tar.gz, so a
+# cut-off session still returns what finished. All output goes to OUT/session.log. OUT holds three
+# files: session.log, results.tar.gz (tts_cold, tts_warm, h2h, env, crazyflow, profile, scaling
+# .json), trace.tar.gz (jax.profiler trace of three training epochs, dropped if over 15 MB).
 set -uo pipefail
 out=${1:?output folder}; shift
 smoke=""; [[ "${1:-}" == "--smoke" ]] && smoke="--smoke"
 mkdir -p "$out"
 log="$out/session.log"
-TOTAL_S=${TOTAL_S:-525}
+TOTAL_S=${TOTAL_S:-530}
+res=/tmp/perf_results; rm -rf "$res"; mkdir -p "$res"
 t0=$(date +%s)
 export PYTHONUNBUFFERED=1 UAVJAX_COMPILATION_CACHE=off
 
@@ -41,36 +44,44 @@ part() {
   echo "== $name (timeout ${limit} s) at $(( $(date +%s) - t0 )) s: $*" | tee -a "$log"
   timeout -k 5 "$limit" "$@" 2>&1 | grep -v -i -E "warp|^WARNING: All log messages" | tee -a "$log"
   echo "== $name: rc ${PIPESTATUS[0]} at $(( $(date +%s) - t0 )) s" | tee -a "$log"
+  tar -czf "$out/results.tar.gz" -C "$(dirname "$res")" "$(basename "$res")"
 }
 
 if [[ -z "$smoke" ]]; then
-  # 2. time to solve (the issue's target: < 60 s on one H100); --no-stop keeps training to the 2M budget so
-  #    the same run gives our learning curve for part 3 (the solve time is the first solved evaluation)
-  part time_to_solve 130 $PY benchmarks/time_to_solve.py --size gpu --no-stop --json "$out/tts.json"
-  # 3. brax SAC and PPO on the same env, same 2M env-step budget; ours from the run above
-  part brax_head_to_head 170 $PY benchmarks/brax_head_to_head.py --size gpu --algos sac,ppo,ours \
-       --ours-json "$out/tts.json" --json "$out/h2h.json"
+  # 2. time to solve (target < 60 s on one H100), cold: every function compiled (4 threads), the persistent
+  #    cache filled; --no-stop trains the whole 2M budget so the same run is our curve for part 3
+  part time_to_solve_cold 130 $PY benchmarks/time_to_solve.py --size gpu --no-stop --compile-cache /tmp/xla-tts \
+       --json "$res/tts_cold.json"
+  # 2b/4. the same launch again with the cache warm (compile -> load), stopping when solved
+  part time_to_solve_warm 60 $PY benchmarks/time_to_solve.py --size gpu --compile-cache /tmp/xla-tts \
+       --json "$res/tts_warm.json"
+  # 3. brax SAC and PPO on the same env, same 2M env-step budget; ours from the cold run above
+  part brax_head_to_head 165 $PY benchmarks/brax_head_to_head.py --size gpu --algos sac,ppo,ours \
+       --ours-json "$res/tts_cold.json" --json "$res/h2h.json"
   # 1. env throughput beside crazyflow (same sizes, same 160 physics steps per scan, 200 Hz)
-  part env_throughput 75 $PY benchmarks/env_throughput.py --sizes 1024,65536,262144 --steps 20 --repeats 3 \
-       --time-budget 50 --json "$out/env.json"
-  part crazyflow 60 env PYTHONPATH="$CF_PATH" $CF_PY benchmarks/crazyflow_throughput.py --sizes 1024,65536,262144 \
-       --steps 20 --time-budget 40 --json "$out/crazyflow.json"
+  part env_throughput 65 $PY benchmarks/env_throughput.py --sizes 1024,65536,262144 --steps 20 --repeats 3 \
+       --time-budget 45 --json "$res/env.json"
+  part crazyflow 50 env PYTHONPATH="$CF_PATH" $CF_PY benchmarks/crazyflow_throughput.py --sizes 1024,65536,262144 \
+       --steps 20 --time-budget 35 --json "$res/crazyflow.json"
   # 4. where the epoch time goes (collect / learn / eval / host sync) + a jax.profiler trace
-  part profile 60 $PY benchmarks/profile_stages.py --size gpu --repeats 5 --trace /tmp/trace --json "$out/profile.json"
+  part profile 55 $PY benchmarks/profile_stages.py --size gpu --repeats 5 --trace /tmp/trace --json "$res/profile.json"
   # 5. scaling of time and memory with learner batch, buffer and pool size
-  part scaling 75 $PY benchmarks/scaling.py --time-budget 22 --json "$out/scaling.json"
+  part scaling 60 $PY benchmarks/scaling.py --time-budget 15 --json "$res/scaling.json"
 else
-  part time_to_solve 300 $PY benchmarks/time_to_solve.py --smoke --no-stop --json "$out/tts.json"
-  part brax_head_to_head 400 $PY benchmarks/brax_head_to_head.py --smoke --algos sac,ours --ours-json "$out/tts.json" \
-       --json "$out/h2h.json"
-  part env_throughput 200 $PY benchmarks/env_throughput.py --smoke --json "$out/env.json"
+  part time_to_solve_cold 300 $PY benchmarks/time_to_solve.py --smoke --no-stop --compile-cache /tmp/xla-tts-smoke \
+       --json "$res/tts_cold.json"
+  part time_to_solve_warm 300 $PY benchmarks/time_to_solve.py --smoke --compile-cache /tmp/xla-tts-smoke \
+       --json "$res/tts_warm.json"
+  part brax_head_to_head 400 $PY benchmarks/brax_head_to_head.py --smoke --algos sac,ours --ours-json "$res/tts_cold.json" \
+       --json "$res/h2h.json"
+  part env_throughput 200 $PY benchmarks/env_throughput.py --smoke --json "$res/env.json"
   if [[ -x "$CF_PY" ]]; then
-    part crazyflow 200 env PYTHONPATH="$CF_PATH" $CF_PY benchmarks/crazyflow_throughput.py --smoke --json "$out/crazyflow.json"
+    part crazyflow 200 env PYTHONPATH="$CF_PATH" $CF_PY benchmarks/crazyflow_throughput.py --smoke --json "$res/crazyflow.json"
   else
     echo "== crazyflow: skipped, no $CF_PY" | tee -a "$log"
   fi
-  part profile 300 $PY benchmarks/profile_stages.py --smoke --trace /tmp/trace_smoke --json "$out/profile.json"
-  part scaling 300 $PY benchmarks/scaling.py --smoke --json "$out/scaling.json"
+  part profile 300 $PY benchmarks/profile_stages.py --smoke --trace /tmp/trace_smoke --json "$res/profile.json"
+  part scaling 300 $PY benchmarks/scaling.py --smoke --json "$res/scaling.json"
 fi
 trace=/tmp/trace; [[ -n "$smoke" ]] && trace=/tmp/trace_smoke
 if [[ -d $trace ]]; then  # the device returns files up to 16 MiB

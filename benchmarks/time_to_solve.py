@@ -13,9 +13,10 @@ keys as the PD's). The selected agent is uavjax.select.choose over all snapshots
 front of arrival time and hold %, then lowest mean error on validation); "solved" = its mean test
 image error is below the tuned PD's on both fixed and square.
 
-Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, so the
-report splits the wall-clock into start-up, compile, PD baseline, training epochs, evaluation and
-host time. Learning-curve records (env steps, wall-clock, training-only wall-clock, test errors
+Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, in
+--compile-threads threads (XLA compiles with the GIL released), together with the PD baseline's
+test episodes (its own compile + run), so the report splits the wall-clock into start-up, PD
+tuning (only with --pd-gains tune), compile (+ PD baseline), training epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock, test errors
 of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
 """
 
@@ -26,6 +27,7 @@ import time
 LAUNCH = time.perf_counter()  # before the heavy imports: "from launch" includes them
 
 import argparse  # noqa: E402
+import concurrent.futures  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
 import pathlib  # noqa: E402
@@ -44,7 +46,7 @@ from uavjax.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.episodes import episode_metrics, run_episodes  # noqa: E402
 from uavjax.learner import make_stage, make_train  # noqa: E402
-from uavjax.pd_baseline import evaluate_gains, pd_policy, scenario_keys, tune_pd  # noqa: E402
+from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 from uavjax.select import VALIDATION_SEED_OFFSET, actor_policy_for, choose, validation_scenarios  # noqa: E402
 from uavjax.train import epochs_per_stage  # noqa: E402
@@ -113,15 +115,23 @@ def episode_sets(env: TrackingEnv, config: Config) -> tuple[list[str], jax.Array
     return names, jnp.stack(keys), jax.tree.map(lambda *xs: jnp.stack(xs), *params)
 
 
+def pd_test_errors(env: TrackingEnv, config: Config, gains: np.ndarray) -> dict:
+    """Mean test image error of PD gains on each test scenario (the PD's test keys)."""
+    return {s: float(np.mean(evaluate_gains(env, gains[None], s, config.eval.episodes, config.eval.seed)["mean_error"]))
+            for s in TEST_SCENARIOS}
+
+
+def pd_gains_from(env: TrackingEnv, config: Config, gains_arg: str) -> np.ndarray:
+    """The PD gains 'kp,kd', or tune_pd's choice for 'tune'."""
+    if gains_arg == "tune":
+        return np.asarray(tune_pd(env, config)[0], np.float32)
+    return np.array([float(g) for g in gains_arg.split(",")], np.float32)
+
+
 def pd_baseline(env: TrackingEnv, config: Config, gains_arg: str) -> tuple[np.ndarray, dict]:
     """Tuned PD gains (given or re-tuned) and its mean test error per test scenario."""
-    if gains_arg == "tune":
-        gains, _ = tune_pd(env, config)
-    else:
-        gains = np.array([float(g) for g in gains_arg.split(",")], np.float32)
-    errors = {s: float(np.mean(evaluate_gains(env, gains[None], s, config.eval.episodes, config.eval.seed)["mean_error"]))
-              for s in TEST_SCENARIOS}
-    return np.asarray(gains, np.float32), errors
+    gains = pd_gains_from(env, config, gains_arg)
+    return gains, pd_test_errors(env, config, gains)
 
 
 class Clock:
@@ -136,7 +146,8 @@ class Clock:
 
 
 def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), eval_every: int = 10,
-        stop_when_solved: bool = True, time_cap_s: float | None = None, log=print) -> dict:
+        stop_when_solved: bool = True, time_cap_s: float | None = None, compile_threads: int = 4,
+        log=print) -> dict:
     """Trains until solved (or budget / time cap); returns the timing split, curve and outcome."""
     clock = Clock()
     clock.add("startup_s", time.perf_counter() - LAUNCH)
@@ -148,28 +159,39 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     clock.add("startup_s", time.perf_counter() - tick)
 
     tick = time.perf_counter()
-    pd_gains, pd_errors = pd_baseline(env, config, pd_gains_arg)
+    pd_gains = pd_gains_from(env, config, pd_gains_arg)  # given gains: instant; 'tune': the grid search
     clock.add("pd_baseline_s", time.perf_counter() - tick)
-    log(f"PD gains kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f}: test error "
-        + ", ".join(f"{s} {e:.4f}" for s, e in pd_errors.items()) + f" ({clock.totals['pd_baseline_s']:.1f} s)")
 
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     names, key_sets, param_sets = episode_sets(env, config)
     td3 = trainer.td3
     policy = actor_policy_for(config, env)
 
-    # ---- AOT compile of everything the loop calls (timed apart)
+    # ---- AOT compile of everything the loop calls (timed apart); in threads: XLA compiles with the GIL released
     tick = time.perf_counter()
     key0 = jax.random.PRNGKey(config.train.seed)
-    init = jax.jit(trainer.init).lower(key0, stage_params[0]).compile()
     state_shape = jax.eval_shape(trainer.init, key0, stage_params[0])
-    epoch = jax.jit(trainer.epoch, donate_argnums=0).lower(state_shape, stage_params[0]).compile()
-    restart = jax.jit(functools.partial(trainer.restart, clear_buffer=not config.curriculum.keep_buffer)).lower(
-        state_shape, stage_params[0]).compile()
     actor_shape = jax.eval_shape(lambda p: jax.tree.map(lambda x: x[None], p), state_shape.td3.actor_params)
-    evaluate = jax.jit(make_set_evaluator(env, policy)).lower(actor_shape, key_sets, param_sets).compile()
+    jobs = {
+        "epoch": lambda: jax.jit(trainer.epoch, donate_argnums=0).lower(state_shape, stage_params[0]).compile(),
+        "evaluate": lambda: jax.jit(make_set_evaluator(env, policy)).lower(actor_shape, key_sets, param_sets).compile(),
+        "init": lambda: jax.jit(trainer.init).lower(key0, stage_params[0]).compile(),
+        "restart": lambda: jax.jit(functools.partial(trainer.restart, clear_buffer=not config.curriculum.keep_buffer)
+                                   ).lower(state_shape, stage_params[0]).compile(),
+    }
+    jobs["pd"] = lambda: pd_test_errors(env, config, pd_gains)  # the PD's test errors (compile + run)
+    if compile_threads > 1:
+        with concurrent.futures.ThreadPoolExecutor(compile_threads) as pool:
+            futures = {name: pool.submit(job) for name, job in jobs.items()}
+            compiled = {name: future.result() for name, future in futures.items()}
+    else:
+        compiled = {name: job() for name, job in jobs.items()}
+    init, epoch, restart, evaluate = (compiled[k] for k in ("init", "epoch", "restart", "evaluate"))
+    pd_errors = compiled.pop("pd")
     clock.add("compile_s", time.perf_counter() - tick)
-    log(f"compiled init, epoch, restart, evaluator in {clock.totals['compile_s']:.1f} s")
+    log(f"compiled init, epoch, restart, evaluator and ran the PD baseline in {clock.totals['compile_s']:.1f} s "
+        f"({compile_threads} threads); PD kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f} test error "
+        + ", ".join(f"{s} {e:.4f}" for s, e in pd_errors.items()))
     del td3
 
     state = init(key0, stage_params[0])
@@ -234,7 +256,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
                        "steps_per_epoch": config.train.steps_per_epoch,
                        "updates_per_step": config.train.updates_per_step, "batch_size": config.td3.batch_size,
                        "hidden_sizes": list(config.td3.hidden_sizes), "eval_every_epochs": eval_every,
-                       "eval_episodes": config.eval.episodes}}
+                       "eval_episodes": config.eval.episodes, "compile_threads": compile_threads}}
 
 
 def summary_table(result: dict) -> str:
@@ -272,16 +294,25 @@ def main(argv=None) -> int:
     parser.add_argument("--pd-gains", default=",".join(map(str, TUNED_PD_GAINS)), help="'kp,kd' or 'tune'")
     parser.add_argument("--time-cap", type=float, default=None, help="stop after this many seconds from launch")
     parser.add_argument("--no-stop", action="store_true", help="train the whole budget (full learning curve)")
+    parser.add_argument("--compile-threads", type=int, default=4, help="AOT-compile the loop's functions in "
+                        "this many threads (1: one after another)")
+    parser.add_argument("--compile-cache", help="directory of a persistent XLA compilation cache (a second launch "
+                        "loads instead of compiling); default: none, every launch compiles")
     parser.add_argument("--json", help="write the result here")
     args = parser.parse_args(argv)
     size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
     if args.smoke:
         jax.config.update("jax_disable_most_optimizations", True)
+    if args.compile_cache:
+        from uavjax.compile_cache import enable_compilation_cache
+
+        enable_compilation_cache(args.compile_cache)
     config = build_config(size, args.set)
     print(f"# time to solve  size {size}  {run_label(config)}  jax {jax.__version__}  {jax.devices()[0].device_kind}",
           flush=True)
     result = run(config, args.pd_gains, args.eval_every or EVAL_EVERY[size], not args.no_stop, args.time_cap,
-                 log=lambda m: print(m, flush=True))
+                 args.compile_threads, log=lambda m: print(m, flush=True))
+    result["compile_cache"] = args.compile_cache
     result["size"] = size
     result["argv"] = sys.argv[1:] if argv is None else list(argv)
     if args.json:
