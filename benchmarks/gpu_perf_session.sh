@@ -18,7 +18,7 @@ log="$out/session.log"
 TOTAL_S=${TOTAL_S:-530}
 res=/tmp/perf_results; rm -rf "$res"; mkdir -p "$res"
 t0=$(date +%s)
-export PYTHONUNBUFFERED=1 UAVJAX_COMPILATION_CACHE=off
+export PYTHONUNBUFFERED=1  # no persistent XLA cache unless a part asks for one (time_to_solve --compile-cache)
 
 if [[ -z "$smoke" ]]; then
   PY=python3

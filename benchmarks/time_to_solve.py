@@ -73,7 +73,7 @@ SIZES = {
               "env": {"episode_seconds": 2.0}, "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2},
               "eval": {"episodes": 3}},
 }
-EVAL_EVERY = {"gpu": 10, "cpu": 4, "smoke": 1}
+EVAL_EVERY = {"gpu": 5, "cpu": 20, "smoke": 1}  # gpu: the GPU experiment's snapshot cadence
 
 
 def build_config(size: str, sets: list[str]) -> Config:
@@ -303,10 +303,11 @@ def main(argv=None) -> int:
     size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
     if args.smoke:
         jax.config.update("jax_disable_most_optimizations", True)
-    if args.compile_cache:
-        from uavjax.compile_cache import enable_compilation_cache
-
-        enable_compilation_cache(args.compile_cache)
+    if args.compile_cache:  # set directly: UAVJAX_COMPILATION_CACHE=off must not silently disable it here
+        pathlib.Path(args.compile_cache).mkdir(parents=True, exist_ok=True)
+        jax.config.update("jax_compilation_cache_dir", args.compile_cache)
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+        jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     config = build_config(size, args.set)
     print(f"# time to solve  size {size}  {run_label(config)}  jax {jax.__version__}  {jax.devices()[0].device_kind}",
           flush=True)

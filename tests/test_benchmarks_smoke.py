@@ -1,7 +1,9 @@
-"""The environment throughput benchmark runs end to end (--smoke: batch 1 and 4, two env steps).
+"""The benchmark scripts run end to end in their --smoke modes (tiny sizes, XLA optimisations off).
 
-Checks only that it exits 0 and prints the results table with its columns: no timing assertions
-(the CI machine's speed is not what this test is about).
+Each test checks that the script exits 0, prints its markdown table(s) with their columns and
+writes a JSON with the expected rows: no timing assertions (the CI machine's speed is not what
+these tests are about). crazyflow's runs only where its venv exists; the profile and the brax
+head-to-head (minutes of compiling on 2 cores) are marked slow.
 """
 
 import json

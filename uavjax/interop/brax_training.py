@@ -8,8 +8,9 @@
 brax 0.14.2's trainers call `jax.device_put_replicated`, which jax >= 0.10 no longer provides
 (accessing it raises AttributeError). `ensure_brax_compat` defines it again, only when it is
 missing, as the documented replacement: stack one copy per device along a new leading axis and
-place the stack with one shard per device (for one device: a plain device_put of the stack).
-Nothing else of jax is touched.
+place the stack with one shard per device (for one device: a plain device_put of the stack), the
+replacement that jax's pmap migration guide gives for the jit/shard_map-based pmap (the default
+since jax 0.8). Nothing else of jax is touched; brax's jax.pmap calls run as they are.
 """
 
 from __future__ import annotations
