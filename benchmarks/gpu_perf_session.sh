@@ -9,7 +9,7 @@
 # writes its JSON into $res; after every part $res is packed again into OUT/results.tar.gz, so a
 # cut-off session still returns what finished. All output goes to OUT/session.log. OUT holds three
 # files: session.log, results.tar.gz (tts_cold, tts_warm, h2h, env, crazyflow, profile, scaling
-# .json), trace.tar.gz (jax.profiler trace of three training epochs, dropped if over 15 MB).
+# .json), trace.tar.gz (jax.profiler trace of one training epoch, dropped if over 15 MB).
 set -uo pipefail
 out=${1:?output folder}; shift
 smoke=""; [[ "${1:-}" == "--smoke" ]] && smoke="--smoke"

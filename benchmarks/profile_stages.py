@@ -11,7 +11,7 @@ Stages, each compiled apart (AOT) and timed as the median of --repeats calls aft
   evaluation    time_to_solve's one evaluator call (1 agent x 5 episode sets x eval.episodes episodes)
   host sync     device_get of the epoch's metrics dict after the epoch finished (the loop's one sync)
 --variants runs the epoch rows again under other --set overrides (the candidate speed-ups).
---trace writes a jax.profiler trace of three full epochs into DIR (TensorBoard / Perfetto).
+--trace writes a jax.profiler trace of one full epoch into DIR (TensorBoard / Perfetto).
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def epoch_stages(config, repeats: int, trace: str | None = None) -> dict:
             out["host_sync"] = {"compile_s": 0.0, "s": statistics.median(syncs)}
             if trace:
                 with jax.profiler.trace(trace):
-                    for _ in range(3):
+                    for _ in range(1):
                         state, metrics = epoch(state, stage)
                     jax.block_until_ready(metrics)
             updates = trainer.updates_per_epoch
