@@ -163,6 +163,23 @@ class DisturbanceConfig:
     dropout_probability: float = 0.0
 
 
+MAX_LATENCY_STEPS = 8  # length of the env's action ring (static); randomization.latency_steps must fit
+
+
+@dataclass(frozen=True)
+class RandomizationConfig:
+    """Per-episode plant and camera randomisation (all off by default); see uavjax/env/randomization.py."""
+
+    mass_scale: tuple[float, float] = (1.0, 1.0)  # true mass / MJCF mass, uniform in (low, high)
+    inertia_scale: tuple[float, float] = (1.0, 1.0)  # per axis, true / MJCF
+    motor_time_constant_scale: tuple[float, float] = (1.0, 1.0)
+    thrust_scale: tuple[float, float] = (1.0, 1.0)  # true / nominal thrust coefficient
+    linear_drag_n_s_m: tuple[float, float] = (0.0, 0.0)  # drag force = -c v, N per m/s
+    latency_steps: tuple[int, int] = (0, 0)  # control delay in whole policy steps, uniform integer
+    camera_bias: tuple[float, float] = (0.0, 0.0)  # constant image-plane bias magnitude (normalized), random direction
+    camera_pitch_error_deg: tuple[float, float] = (0.0, 0.0)  # camera mount pitch error magnitude, random sign
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     """Validation and test episodes."""
@@ -182,6 +199,7 @@ class Config:
     train: TrainConfig = TrainConfig()
     eval: EvalConfig = EvalConfig()
     disturbance: DisturbanceConfig = DisturbanceConfig()
+    randomization: RandomizationConfig = RandomizationConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -411,3 +429,15 @@ def validate(config: Config) -> None:
     _positive("disturbance.gust_time_constant_s", dist.gust_time_constant_s)
     if not 0 <= dist.dropout_probability <= 1:
         raise ConfigError(f"config disturbance.dropout_probability must be in [0, 1], got {dist.dropout_probability}")
+    rand = config.randomization
+    for name in ("mass_scale", "inertia_scale", "motor_time_constant_scale", "thrust_scale"):
+        _range(f"randomization.{name}", getattr(rand, name))
+        if getattr(rand, name)[0] <= 0:
+            raise ConfigError(f"config randomization.{name} must be positive factors, got {getattr(rand, name)}")
+    for name in ("linear_drag_n_s_m", "camera_bias", "camera_pitch_error_deg", "latency_steps"):
+        _range(f"randomization.{name}", getattr(rand, name))
+    if rand.latency_steps[1] > MAX_LATENCY_STEPS:
+        raise ConfigError(f"config randomization.latency_steps must be at most {MAX_LATENCY_STEPS} steps, "
+                          f"got {rand.latency_steps}")
+    if rand.camera_pitch_error_deg[1] >= 45:
+        raise ConfigError(f"config randomization.camera_pitch_error_deg must be below 45, got {rand.camera_pitch_error_deg}")

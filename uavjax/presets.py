@@ -41,6 +41,17 @@ PRESETS: dict[str, dict] = {
     },
 }
 
+# Training for robustness: the cpu preset with every randomisation and disturbance on (ranges
+# around the MJCF's nominal plant; see docs/method.md "Domain randomisation").
+ROBUST_RANGES: dict[str, dict] = {
+    "randomization": {"mass_scale": [0.8, 1.2], "inertia_scale": [0.8, 1.2], "motor_time_constant_scale": [0.7, 1.5],
+                      "thrust_scale": [0.9, 1.1], "linear_drag_n_s_m": [0.0, 0.3], "latency_steps": [0, 2],
+                      "camera_bias": [0.0, 0.03], "camera_pitch_error_deg": [0.0, 2.0]},
+    "disturbance": {"wind_force_n": [0.0, 0.5], "gust_force_std_n": 0.25, "offset_noise_std": 0.01,
+                    "dropout_probability": 0.1},
+}
+PRESETS["robust"] = {**PRESETS["cpu"], **ROBUST_RANGES}
+
 
 def preset(name: str) -> Config:
     """The Config of a named preset."""

@@ -58,10 +58,13 @@ def camera_rotation(quat, stabilized: bool) -> jnp.ndarray:
     return jnp.array([[heading[0], -heading[1], 0.0], [heading[1], heading[0], 0.0], [0.0, 0.0, 1.0]])
 
 
-def image_offset(uav_position_m, quat, camera_offset_m, target_position_m, tan_half_fov, stabilized: bool):
-    """(offset (2,), in_view bool) of the target seen from the UAV's camera."""
+def image_offset(uav_position_m, quat, camera_offset_m, target_position_m, tan_half_fov, stabilized: bool,
+                 mount_rotation=None):
+    """(offset (2,), in_view bool) of the target seen from the UAV's camera (mount_rotation: a mounting error)."""
     camera_position = uav_position_m + quat_to_matrix(quat) @ camera_offset_m
     relative = camera_rotation(quat, stabilized).T @ (target_position_m - camera_position)
+    if mount_rotation is not None:  # static: a faulty camera mount, rotation relative to the nominal camera
+        relative = mount_rotation.T @ relative
     depth = jnp.maximum(relative[0], 1e-3)
     offset = relative[1:] / depth / tan_half_fov
     in_view = (relative[0] > 1e-3) & jnp.all(jnp.abs(offset) <= 1.0)

@@ -28,6 +28,7 @@ from uavjax.control.flight_stack import (FlightStackParams, make_flight_stack_pa
                                          rotor_thrusts, velocity_command)
 from uavjax.env import observation as ob
 from uavjax.env.disturbances import DisturbanceParams, gust_step, make_disturbance_params, sample_wind, sense
+from uavjax.env import randomization as rnd
 from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
 from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
                                 target_position)
@@ -43,6 +44,7 @@ class EnvParams:
     reward: RewardParams
     flight: FlightStackParams
     disturbance: DisturbanceParams
+    randomization: rnd.RandomizationParams
 
 
 METRICS = ("image_error", "position_error_m", "in_view", "held", "lost", "out_of_bounds", "flipped",
@@ -100,6 +102,7 @@ class TrackingEnv(Env):
             reward=make_reward_params(self.config.reward, reward_kind, dynamic_terms),
             flight=make_flight_stack_params(self.quad, self.config.flight),
             disturbance=make_disturbance_params(self.config.disturbance),
+            randomization=rnd.make_randomization_params(self.config.randomization),
         )
 
     # ------------------------------------------------------------------ brax Env interface
@@ -130,16 +133,18 @@ class TrackingEnv(Env):
             qpos=qpos, qvel=jnp.zeros(6), act=hover, ctrl=hover, time=jnp.zeros(()),
             mocap_pos=self._template.mocap_pos.at[self.quad.target_mocap_id].set(target_world),
         )
-        offset, in_view = self._image_offset(data, target_world)
+        dynamics = rnd.draw_dynamics(jax.random.fold_in(rng, 11), params.randomization)
+        offset, _ = self._image_offset(data, target_world)
+        seen_offset, in_view = self._image_offset(data, target_world, dynamics)
         zeros2 = jnp.zeros(2)
-        obs = ob.build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
+        obs = ob.build_observation(seen_offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
         info = {
             "time_s": jnp.zeros(()),
             "episode_step": jnp.zeros((), jnp.int32),
             "target": target,
             "target_position_m": target_world,
             "image_offset": offset,
-            "seen_offset": offset,
+            "seen_offset": seen_offset,
             "previous_action": zeros2,
             "velocity_yz_m_s": zeros2,
             "lost_s": jnp.zeros(()),
@@ -149,6 +154,8 @@ class TrackingEnv(Env):
             "rng": jax.random.key_data(key_next),
             "wind_n": sample_wind(jax.random.fold_in(rng, 7), params.disturbance),
             "gust_n": zeros2,
+            "dynamics": dynamics,
+            "action_queue": rnd.empty_action_queue(ob.ACTION_SIZE),
         }
         metrics = {name: jnp.zeros(()) for name in METRICS}
         metrics["image_error"] = jnp.linalg.norm(offset)
@@ -160,18 +167,22 @@ class TrackingEnv(Env):
         params = self.params if params is None else params
         env, info = self.config.env, state.info
         action = jnp.clip(jnp.nan_to_num(action), -1.0, 1.0)
-        command_yz = action * env.max_speed_m_s
+        dynamics = info["dynamics"]
+        action_queue, applied_action = rnd.delayed_action(info["action_queue"], action, dynamics)
+        command_yz = applied_action * env.max_speed_m_s
+        model = rnd.episode_model(self.mjx_model, self.quad.body_id, dynamics)
         step_key = jax.random.fold_in(jax.random.wrap_key_data(info["rng"]), info["episode_step"])
         key_gust, key_sense = jax.random.split(step_key)
         gust = gust_step(key_gust, info["gust_n"], params.disturbance, self.dt)
         disturbance_force = jnp.concatenate([jnp.zeros(1), info["wind_n"] + gust, jnp.zeros(3)])
         start = state.pipeline_state
-        start = start.replace(xfrc_applied=start.xfrc_applied.at[self.quad.body_id].set(disturbance_force))
 
         def physics_step(data, _):
             velocity_cmd = velocity_command(params.flight, data.qpos[:3], command_yz, jnp.zeros(()))
             ctrl = rotor_thrusts(params.flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
-            return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), None
+            force = disturbance_force.at[:3].add(rnd.drag_force(dynamics, data.qvel[:3]))
+            data = data.replace(ctrl=ctrl, xfrc_applied=data.xfrc_applied.at[self.quad.body_id].set(force))
+            return mjx.step(model, data), None
 
         data, _ = jax.lax.scan(physics_step, start, None, length=self.substeps)
         time_s = info["time_s"] + self.dt
@@ -182,7 +193,10 @@ class TrackingEnv(Env):
         offset, in_view = self._image_offset(data, target_world)
         offset = jnp.where(diverged, 0.0, offset)
         in_view = in_view & ~diverged
-        sensed_offset, detected = sense(key_sense, offset, in_view, params.disturbance)
+        camera_offset, camera_in_view = self._image_offset(data, target_world, dynamics)
+        camera_in_view = camera_in_view & ~diverged
+        sensed_offset, detected = sense(key_sense, jnp.where(diverged, 0.0, camera_offset), camera_in_view,
+                                        params.disturbance)
         seen_offset = jnp.where(detected, sensed_offset, info["seen_offset"])
         offset_rate = (seen_offset - info["seen_offset"]) / self.dt
         velocity_yz = jnp.where(diverged, 0.0, data.qvel[1:3])
@@ -235,6 +249,7 @@ class TrackingEnv(Env):
             "lost_s": lost_s,
             "held_s": held_s,
             "gust_n": gust,
+            "action_queue": action_queue,
             "terminated": terminated.astype(jnp.float32),
             "truncation": truncation.astype(jnp.float32),
         }
@@ -259,9 +274,16 @@ class TrackingEnv(Env):
         yz = self.centre + target_position(time_s, target, params.scenarios)
         return jnp.array([self.config.env.standoff_m, yz[0], yz[1]])
 
-    def _image_offset(self, data, target_world):
-        return ob.image_offset(data.qpos[:3], data.qpos[3:7], jnp.asarray(self.quad.camera_offset_m, jnp.float32),
-                               target_world, self.tan_half_fov, self.config.env.camera_stabilized)
+    def _image_offset(self, data, target_world, dynamics: rnd.EpisodeDynamics | None = None):
+        """(offset, in_view) from the true camera, or, given the episode's dynamics, from its faulty one."""
+        mount = None if dynamics is None else rnd.camera_pitch_rotation(dynamics.camera_pitch_error_rad)
+        offset, in_view = ob.image_offset(data.qpos[:3], data.qpos[3:7],
+                                          jnp.asarray(self.quad.camera_offset_m, jnp.float32), target_world,
+                                          self.tan_half_fov, self.config.env.camera_stabilized, mount)
+        if dynamics is not None:
+            offset = offset + dynamics.camera_bias
+            in_view = in_view & jnp.all(jnp.abs(offset) <= 1.0)
+        return offset, in_view
 
 
 def make_env(config: Config = Config()) -> TrackingEnv:
