@@ -2,10 +2,13 @@
 
     python experiments/robustness.py RUN_DIR [--episodes 16] [--scenario fixed] [--out DIR]
 
-For each disturbance (steady wind force, gust strength, image-offset noise, dropped detections)
-and each level, both controllers fly the same episodes; the mean image error is plotted against
-the level (robustness.png) and tabulated (robustness.md, robustness.json). The levels are
-DisturbanceParams leaves, so each controller's evaluator compiles once.
+For each disturbance (steady wind force, gust strength, image-offset noise, dropped detections),
+plant error (true mass / nominal mass, control latency in policy steps) and camera fault (image
+bias, mount pitch error) and each level, both controllers fly the same episodes; the mean image
+error is plotted against the level (robustness.png) and tabulated (robustness.md,
+robustness.json). The levels are DisturbanceParams / RandomizationParams leaves, so each
+controller's evaluator compiles once. A level is applied exactly (range (level, level)); the
+camera bias direction and the pitch error sign are drawn per episode.
 """
 
 from __future__ import annotations
@@ -23,21 +26,37 @@ sys.path.insert(0, str(ROOT))
 
 from uavjax import checkpoint as ckpt  # noqa: E402
 from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
+from uavjax.config import DisturbanceConfig, RandomizationConfig  # noqa: E402
+from uavjax.env.disturbances import make_disturbance_params  # noqa: E402
+from uavjax.env.randomization import make_randomization_params  # noqa: E402
 from uavjax.pd_baseline import pd_evaluator, scenario_keys  # noqa: E402
 from uavjax.select import actor_evaluator, load_run  # noqa: E402
 
-SWEEPS = {
-    "wind_force_n": ("steady wind (N)", [0.0, 0.25, 0.5, 1.0, 1.5]),
-    "gust_force_std_n": ("gust std (N)", [0.0, 0.25, 0.5, 1.0]),
-    "offset_noise_std": ("offset noise std (image units)", [0.0, 0.01, 0.02, 0.05, 0.1]),
-    "dropout_probability": ("dropped detections (probability)", [0.0, 0.2, 0.4, 0.6]),
+SWEEPS = {  # name: (EnvParams section, axis label, levels)
+    "wind_force_n": ("disturbance", "steady wind (N)", [0.0, 0.25, 0.5, 1.0, 1.5]),
+    "gust_force_std_n": ("disturbance", "gust std (N)", [0.0, 0.25, 0.5, 1.0]),
+    "offset_noise_std": ("disturbance", "offset noise std (image units)", [0.0, 0.01, 0.02, 0.05, 0.1]),
+    "dropout_probability": ("disturbance", "dropped detections (probability)", [0.0, 0.2, 0.4, 0.6]),
+    "mass_scale": ("randomization", "true mass / nominal mass", [0.7, 0.85, 1.0, 1.15, 1.3]),
+    "latency_steps": ("randomization", "control latency (policy steps)", [0, 1, 2, 3, 4]),
+    "camera_bias": ("randomization", "camera bias (image units)", [0.0, 0.05, 0.1, 0.2]),
+    "camera_pitch_error_deg": ("randomization", "camera mount pitch error (deg)", [0.0, 2.0, 5.0]),
 }
 
 
 def disturbed(params, name: str, level: float):
-    """EnvParams with one disturbance at a level (wind as a fixed magnitude)."""
-    value = jnp.asarray([level, level] if name == "wind_force_n" else level, jnp.float32)
-    return params.replace(disturbance=params.disturbance.replace(**{name: value}))
+    """EnvParams with one disturbance or plant/camera error at a level (a range is set to (level, level))."""
+    section_name = SWEEPS[name][0]
+    section = getattr(params, section_name)
+    old = getattr(section, name)
+    value = jnp.full(old.shape, level, old.dtype)
+    return params.replace(**{section_name: section.replace(**{name: value})})
+
+
+def nominal(params):
+    """EnvParams without any disturbance or randomisation (a run trained with them is judged from zero)."""
+    return params.replace(disturbance=make_disturbance_params(DisturbanceConfig()),
+                          randomization=make_randomization_params(RandomizationConfig()))
 
 
 def curves(run_dir: pathlib.Path, episodes: int, scenario: str) -> dict:
@@ -50,9 +69,9 @@ def curves(run_dir: pathlib.Path, episodes: int, scenario: str) -> dict:
     rl_eval = actor_evaluator(env, config)
     pd_eval = pd_evaluator(env)
     keys = scenario_keys(config.eval.seed, scenario, episodes)
-    base = env.make_params(scenario_weights={scenario: 1.0})
+    base = nominal(env.make_params(scenario_weights={scenario: 1.0}))
     result = {"run": str(run_dir), "scenario": scenario, "episodes": episodes, "sweeps": {}}
-    for name, (_, levels) in SWEEPS.items():
+    for name, (_, _, levels) in SWEEPS.items():
         rows = []
         for level in levels:
             params = disturbed(base, name, level)
@@ -73,16 +92,22 @@ def write(result: dict, out: pathlib.Path) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "robustness.json").write_text(json.dumps(result, indent=2))
-    figure, axes = plt.subplots(1, len(SWEEPS), figsize=(3.2 * len(SWEEPS), 3.0), dpi=100)
+    columns = min(4, len(result["sweeps"]))
+    rows_count = -(-len(result["sweeps"]) // columns)
+    figure, axes = plt.subplots(rows_count, columns, figsize=(3.2 * columns, 3.0 * rows_count), dpi=100,
+                                squeeze=False)
+    axes = axes.ravel()
+    for axis in axes[len(result["sweeps"]):]:
+        axis.set_visible(False)
     lines = [f"# Robustness: {result['run']}, {result['scenario']} target, {result['episodes']} episodes per level", ""]
     for axis, (name, rows) in zip(axes, result["sweeps"].items()):
         levels = [r["level"] for r in rows]
         axis.plot(levels, [r["rl"] for r in rows], "o-", label="RL (chosen)")
         axis.plot(levels, [r["pd_tuned"] for r in rows], "s--", label="PD tuned")
-        axis.set_xlabel(SWEEPS[name][0], fontsize=8)
+        axis.set_xlabel(SWEEPS[name][1], fontsize=8)
         axis.set_ylabel("mean image error", fontsize=8)
         axis.grid(alpha=0.3)
-        lines += [f"## {SWEEPS[name][0]}", "", "| level | RL | PD tuned | RL failed | PD failed |", "|---|---|---|---|---|"]
+        lines += [f"## {SWEEPS[name][1]}", "", "| level | RL | PD tuned | RL failed | PD failed |", "|---|---|---|---|---|"]
         lines += [f"| {r['level']} | {r['rl']:.4f} | {r['pd_tuned']:.4f} | {r['rl_failed']:.2f} | {r['pd_failed']:.2f} |"
                   for r in rows] + [""]
     axes[0].legend(fontsize=8)

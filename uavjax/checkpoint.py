@@ -2,7 +2,7 @@
 
 Layout of a run directory (also in the README):
 
-    config.json            the full Config, and the uavjax version that wrote it
+    config.json            the full Config, the uavjax version and run-directory format that wrote it
     metrics.jsonl          one line per epoch
     checkpoints/<epoch>/   full training state (orbax), the newest few kept
     pool/stage<k>/         stacked actor snapshots of stage k (orbax) + pool.json (their epochs)
@@ -23,6 +23,7 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 import uavjax
+from uavjax.config import Config, ConfigError, from_dict
 
 
 class CheckpointError(ValueError):
@@ -94,6 +95,10 @@ def restore_state(directory: pathlib.Path, like: Any, step: int | None = None) -
         message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise CheckpointError(f"cannot restore checkpoint {directory}/{step}: {message[:300]}") from None
     filled = [restored.get(f"leaf{index:05d}", leaf) for index, leaf in enumerate(leaves)]
+    for index, (got, want) in enumerate(zip(filled, leaves)):
+        if np.shape(got) != np.shape(want):  # orbax restores the saved shape whatever it is asked for
+            raise CheckpointError(f"cannot restore checkpoint {directory}/{step}: leaf {index} has shape "
+                                  f"{np.shape(got)}, the config needs {np.shape(want)} (a checkpoint of another config?)")
     return step, jax.tree.unflatten(treedef, filled)
 
 
@@ -137,6 +142,27 @@ def load_pool(run_dir: pathlib.Path) -> tuple[Any, list[dict]]:
     return jax.tree.map(lambda *xs: np.concatenate(xs), *pools), infos
 
 
+FORMAT_VERSION = 1  # run-directory layout; bump when a saved file changes meaning
+
+
 def run_header() -> dict:
     """What a run directory records about the code that wrote it."""
-    return {"uavjax_version": uavjax.__version__}
+    return {"uavjax_version": uavjax.__version__, "format_version": FORMAT_VERSION}
+
+
+def load_run_config(run_dir: pathlib.Path) -> Config:
+    """The Config saved in run_dir/config.json, refused (one line) if another version or format wrote it."""
+    path = pathlib.Path(run_dir) / "config.json"
+    saved = read_json(path)
+    if not isinstance(saved, dict) or not isinstance(saved.get("config"), dict):
+        raise CheckpointError(f"{path} holds no saved config (not a uavjax run directory?)")
+    if saved.get("uavjax_version") != uavjax.__version__:
+        raise CheckpointError(f"run {run_dir} was written by uavjax {saved.get('uavjax_version')}, "
+                              f"this is {uavjax.__version__}")
+    if saved.get("format_version", 1) != FORMAT_VERSION:  # runs from before the field was added are format 1
+        raise CheckpointError(f"run {run_dir} has run-directory format {saved.get('format_version')}, "
+                              f"this uavjax reads format {FORMAT_VERSION}")
+    try:
+        return from_dict(saved["config"])
+    except ConfigError as error:
+        raise CheckpointError(f"{path} is not a config this uavjax accepts: {error}") from None

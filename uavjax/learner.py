@@ -20,6 +20,7 @@ from typing import Any, NamedTuple
 import flax.struct
 import jax
 import jax.numpy as jnp
+import optax
 
 from uavjax.config import PD_MIX_SCHEDULES, Config
 from uavjax.env.tracking import EnvParams, TrackingEnv
@@ -144,6 +145,7 @@ def make_train(config: Config, env: TrackingEnv) -> Trainer:
         log["reward"] = final.reward.mean()
         log["episodes_done"] = final.done.sum()
         log["episodes_terminated"] = final.info["terminated"].sum()
+        log["episodes_diverged"] = final.metrics["diverged"].sum()
         log["explore/pd_fraction"] = use_pd.mean()
         return state, log
 
@@ -161,6 +163,9 @@ def make_train(config: Config, env: TrackingEnv) -> Trainer:
         ready = (state.env_steps >= train.warmup_env_steps) & (state.buffer.size >= td3_config.batch_size) & learn
         td3_state, metrics = jax.lax.cond(ready, run, skip, state.td3)
         updates = state.updates + jnp.where(ready, updates_per_epoch, 0)
+        # non-finite if any parameter is: the host's once-per-epoch check stops training on it
+        metrics["actor_param_norm"] = optax.global_norm(td3_state.actor_params)
+        metrics["critic_param_norm"] = optax.global_norm(td3_state.critic_params)
         return state.replace(td3=td3_state, key=jax.random.key_data(key), updates=updates), metrics
 
     def epoch(state: TrainState, stage: StageParams) -> tuple[TrainState, dict]:
@@ -169,6 +174,7 @@ def make_train(config: Config, env: TrackingEnv) -> Trainer:
         metrics = {name: value.mean() for name, value in logs.items()}
         metrics["episodes_done"] = logs["episodes_done"].sum()
         metrics["episodes_terminated"] = logs["episodes_terminated"].sum()
+        metrics["episodes_diverged"] = logs["episodes_diverged"].sum()
         state, learn_metrics = learn_phase(state)
         metrics.update({f"td3/{name}": value for name, value in learn_metrics.items()})
         metrics["explore/pd_mix"] = pd_mix_probability(stage, state.env_steps)

@@ -28,7 +28,7 @@ import numpy as np
 
 from uavjax.compile_cache import enable_compilation_cache
 from uavjax import checkpoint as ckpt
-from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
+from uavjax.config import Config, ConfigError, load_file, override, to_dict
 from uavjax.curriculum import Stage, run_label, stages
 from uavjax.env.tracking import TrackingEnv
 from uavjax.learner import TrainState, make_stage, make_train
@@ -114,10 +114,13 @@ class MetricsLog:
             self.writer.close()
 
 
-def _check_finite(metrics: dict, epoch: int) -> None:
+def check_finite(metrics: dict, epoch: int, checkpoint_dir: pathlib.Path) -> None:
+    """Raises TrainingError if a loss or parameter norm of the epoch is NaN/inf (nothing of it is saved)."""
     bad = [name for name, value in metrics.items() if name.startswith("td3/") and not np.isfinite(value)]
     if bad:
-        raise TrainingError(f"non-finite {', '.join(bad)} at epoch {epoch}; stopped, last good checkpoint kept")
+        last = ckpt.latest_step(checkpoint_dir)
+        kept = f"last good checkpoint {checkpoint_dir}/{last} kept" if last is not None else "no checkpoint written yet"
+        raise TrainingError(f"non-finite {', '.join(bad)} at epoch {epoch}; training stopped, {kept}")
 
 
 def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress: bool = True,
@@ -183,7 +186,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
                 compile_s = elapsed if compile_s is None else compile_s
                 position["epoch"] += 1
                 position["epoch_in_stage"] += 1
-                _check_finite(metrics, position["epoch"])
+                check_finite(metrics, position["epoch"], checkpoint_dir)
                 record = {"epoch": position["epoch"], "stage": stage.name, "wall_s": time.time() - start_wall,
                           "env_steps_per_s": config.train.num_envs * config.train.steps_per_epoch / elapsed,
                           **metrics}
@@ -277,11 +280,7 @@ def main(argv=None) -> int:
     try:
         if args.resume:
             run_dir = pathlib.Path(args.resume)
-            saved = ckpt.read_json(run_dir / "config.json")
-            if saved.get("uavjax_version") != ckpt.run_header()["uavjax_version"]:
-                raise ConfigError(f"run {run_dir} was written by uavjax {saved.get('uavjax_version')}, "
-                                  f"this is {ckpt.run_header()['uavjax_version']}")
-            config = from_dict(saved["config"])
+            config = ckpt.load_run_config(run_dir)
             if args.set or args.config:
                 raise ConfigError("--resume continues the saved config; drop --set / --config")
             if ckpt.latest_step(run_dir / "checkpoints") is None:
