@@ -248,3 +248,21 @@ def test_sigkill_during_a_checkpoint_write_keeps_the_previous_one_loadable(tmp_p
     ckpt.save_state(directory, 2, payload(2, 1) | {k: np.full_like(v, 2) for k, v in like.items()})
     step, restored = ckpt.restore_state(directory, like)
     assert step == 2 and all(np.all(v == 2) for v in restored.values())
+
+
+def test_existing_run_dir_without_resume_or_overwrite_loses_nothing(tiny_run, tmp_path, capsys):
+    run_dir = _copy_run(tiny_run, tmp_path / "copy")
+    before = _snapshot(run_dir)
+    assert train_module.main(["--preset", "tiny", "--run-dir", str(run_dir), "--no-progress"]) == 2
+    assert "--overwrite" in _one_line(capsys.readouterr().err.strip())
+    assert _snapshot(run_dir) == before
+
+
+def test_resume_beside_a_leftover_of_a_killed_checkpoint_write(tiny_run, tmp_path):
+    run_dir = _copy_run(tiny_run, tmp_path / "copy")
+    leftover = run_dir / "checkpoints" / "7.orbax-checkpoint-tmp" / "default.orbax-checkpoint-tmp"
+    leftover.mkdir(parents=True)
+    (leftover / "partial").write_bytes(b"\x00" * 100)
+    assert ckpt.latest_step(run_dir / "checkpoints") == 6
+    summary = train_module.train(_tiny(), run_dir, resume=True, progress=False, evaluate=False)
+    assert summary["env_steps"] == 240 and ckpt.latest_step(run_dir / "checkpoints") == 6
