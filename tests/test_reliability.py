@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from benchmarks import determinism
 from uavjax import checkpoint as ckpt
 from uavjax import train as train_module
 from uavjax.config import Config, ConfigError, override
@@ -28,7 +29,7 @@ from uavjax.sim.model import ModelError, load_quadrotor
 GAINS = [4.0, 0.2]
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MJCF = ROOT / "mjcf" / "quadrotor.xml"
-TIMING_FIELDS = ("wall_s", "env_steps_per_s")
+TIMING_FIELDS = determinism.TIMING_FIELDS
 
 
 def _one_line(error) -> str:
@@ -144,6 +145,9 @@ def test_same_config_and_seed_give_identical_metrics_on_cpu(tiny_run, tmp_path):
     strip = lambda records: [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in records]  # noqa: E731
     assert strip(first) == strip(second)
     assert first[-1]["updates"] > 0
+    comparison = determinism.compare(first, second)  # the GPU tolerance script's own comparison
+    assert comparison["identical"] and comparison["epochs"] == 6 and "td3/critic_loss" in comparison["fields"]
+    assert "wall_s" not in comparison["fields"]
 
 
 # ----------------------------------------------------------------------------- bad input
