@@ -5,6 +5,8 @@ import json
 import pathlib
 import re
 
+import numpy as np
+
 import pytest
 
 from uavjax.config import (Config, ConfigError, episode_steps, from_dict, load_file, override, physics_substeps,
@@ -120,7 +122,26 @@ def _without_rotor3(drop_actuator: bool) -> str:
 def test_mjcf_without_rotor_site(tmp_path):
     path = tmp_path / "no_rotor3.xml"
     path.write_text(_without_rotor3(drop_actuator=True))
-    _raises(ModelError, lambda: load_quadrotor(path), "rotor3", "site", str(path))
+    message = _raises(ModelError, lambda: load_quadrotor(path), str(path), "no rotor thrust actuators",
+                      "no body-wrench actuators", "need 4 actuators on sites")
+    assert "found 3 thrust (thrust1, thrust2, thrust4), 0 moment" in message
+
+
+def test_mjcf_with_a_sideways_actuator(tmp_path):
+    path = tmp_path / "sideways.xml"
+    path.write_text(MJCF.read_text().replace('name="thrust2" site="rotor2" gear="0 0 1 0 0 0.016"',
+                                             'name="thrust2" site="rotor2" gear="1 0 0 0 0 0.016"'))
+    message = _raises(ModelError, lambda: load_quadrotor(path), "no rotor thrust actuators", "1 other (thrust2)")
+    assert message.startswith(f"MJCF {path}:")
+
+
+def test_mjcf_without_ctrlrange_or_camera(tmp_path):
+    path = tmp_path / "unlimited.xml"
+    path.write_text(MJCF.read_text().replace('dynprm="0.03" ctrlrange="0 3.0"/>\n    <general name="thrust2"',
+                                             'dynprm="0.03"/>\n    <general name="thrust2"'))
+    _raises(ModelError, lambda: load_quadrotor(path), "'thrust1'", "ctrlrange")
+    path.write_text(MJCF.read_text().replace('<site name="camera"', '<site name="eye"'))
+    _raises(ModelError, lambda: load_quadrotor(path), "site named 'camera'")
 
 
 def test_mjcf_whose_actuator_names_a_missing_site(tmp_path):
@@ -135,13 +156,16 @@ def test_mjcf_with_a_parse_error(tmp_path):
     _raises(ModelError, lambda: load_quadrotor(path), str(path))
 
 
-def test_mjcf_with_an_actuator_out_of_order(tmp_path):
+def test_mjcf_with_actuators_in_another_order_gets_a_matching_mixer(tmp_path):
+    """The mixer follows the actuators, so any order flies: the same wrench gives the same rotor thrusts."""
     text = MJCF.read_text()
     one = re.search(r'<general name="thrust1"[^>]*/>', text).group(0)
     two = re.search(r'<general name="thrust2"[^>]*/>', text).group(0)
     path = tmp_path / "swapped.xml"
     path.write_text(text.replace(one, "@@").replace(two, one).replace("@@", two))
-    _raises(ModelError, lambda: load_quadrotor(path), "rotor", "order")
+    swapped, original = load_quadrotor(path), load_quadrotor(MJCF)
+    wrench = [5.0, 0.01, -0.02, 0.003]
+    np.testing.assert_allclose(swapped.mixer @ wrench, (original.mixer @ wrench)[[1, 0, 2, 3]], atol=1e-12)
 
 
 def test_env_with_a_missing_mjcf_raises_model_error(tmp_path):

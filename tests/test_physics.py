@@ -33,15 +33,15 @@ HORIZON_S = 10.0  # every rollout of the shared scan runs this long
 
 
 @functools.lru_cache(maxsize=None)
-def _plant():
-    quad = load_quadrotor(MJCF)
+def _plant(mjcf=MJCF):
+    quad = load_quadrotor(mjcf)
     return quad, mjx.put_model(quad.mj_model), make_flight_stack_params(quad, FlightStackConfig())
 
 
 @functools.lru_cache(maxsize=None)
-def _rollout_fn():
+def _rollout_fn(mjcf=MJCF):
     """jit(vmap(scan)): per rollout an initial (qpos, qvel, act), a fixed ctrl or a velocity command."""
-    quad, model, flight = _plant()
+    quad, model, flight = _plant(mjcf)
     template = mjx.make_data(model)
     steps = int(round(HORIZON_S / quad.timestep_s))
 
@@ -73,13 +73,59 @@ ROLLOUTS = {
 }
 
 
+def run_rollouts(mjcf, rollouts: dict) -> dict:
+    """name -> (qpos, qvel, act) (T, ...) of every rollout, in one call of the shared scan."""
+    names = list(rollouts)
+    args = [np.stack([rollouts[n][i] for n in names]) for i in range(6)]
+    args = [jnp.asarray(a, jnp.float32) if a.dtype != bool else jnp.asarray(a) for a in args]
+    qpos, qvel, act = jax.device_get(_rollout_fn(mjcf)(*args))
+    return {n: (qpos[i], qvel[i], act[i]) for i, n in enumerate(names)}
+
+
+def c_engine_rollout(model, qpos0, qvel0, act0, ctrl, seconds: float):
+    """(qpos, act) after each mj_step of an open-loop rollout on the C engine."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos0
+    data.qvel[:] = qvel0
+    data.act[:] = act0
+    data.ctrl[:] = ctrl
+    ref_qpos, ref_act = [], []
+    for _ in range(int(round(seconds / model.opt.timestep))):
+        mujoco.mj_step(model, data)
+        ref_qpos.append(data.qpos.copy())
+        ref_act.append(data.act.copy())
+    return np.array(ref_qpos), np.array(ref_act)
+
+
+def assert_matches_c_engine(qpos, act, ref_qpos, ref_act, atol=1e-4):
+    """MJX and C-engine trajectories agree (quaternions up to sign)."""
+    np.testing.assert_allclose(act, ref_act, atol=atol)
+    np.testing.assert_allclose(qpos[:, :3], ref_qpos[:, :3], atol=atol)
+    quat, ref_quat = qpos[:, 3:], ref_qpos[:, 3:]
+    quat = quat * np.sign(np.sum(quat * ref_quat, axis=1, keepdims=True))  # q and -q are the same rotation
+    np.testing.assert_allclose(quat, ref_quat, atol=atol)
+
+
+def assert_step_response(qpos, qvel, axis, command, timestep):
+    """Rise to 90 % in (0.1, 1] s, < 10 % overshoot, settled after 3 s, other axes and x held."""
+    velocity = qvel[:, axis]
+    t = (np.arange(len(velocity)) + 1) * timestep
+    reached = np.nonzero(velocity >= 0.9 * command)[0]
+    assert len(reached), f"axis {axis} never reached 90% of the command"
+    rise_s = t[reached[0]]
+    assert rise_s <= 1.0, f"axis {axis}: 90% after {rise_s:.3f} s"
+    assert rise_s > 0.1  # not instantaneous: attitude and motor dynamics sit in the loop
+    overshoot = velocity.max() / command - 1
+    assert overshoot < 0.10, f"axis {axis}: overshoot {100 * overshoot:.1f}%"
+    np.testing.assert_allclose(velocity[t > 3.0], command, atol=0.01)
+    other = [a for a in (1, 2) if a != axis][0]
+    assert np.abs(qvel[:, other]).max() < 0.02
+    assert np.abs(qpos[:, 0]).max() < 0.02  # the stack holds x
+
+
 @pytest.fixture(scope="module")
 def rollouts():
-    names = list(ROLLOUTS)
-    args = [np.stack([ROLLOUTS[n][i] for n in names]) for i in range(6)]
-    args = [jnp.asarray(a, jnp.float32) if a.dtype != bool else jnp.asarray(a) for a in args]
-    qpos, qvel, act = jax.device_get(_rollout_fn()(*args))
-    return {n: (qpos[i], qvel[i], act[i]) for i, n in enumerate(names)}
+    return run_rollouts(MJCF, ROLLOUTS)
 
 
 def test_plant_constants_read_from_the_mjcf():
@@ -93,32 +139,15 @@ def test_mjx_step_matches_the_c_engine(rollouts):
     """2 s open loop with unequal thrusts (the vehicle rotates) and act != ctrl at the start."""
     quad, _, _ = _plant()
     qpos0, qvel0, act0, ctrl, _, _ = ROLLOUTS["open_loop"]
-    model = quad.mj_model
-    data = mujoco.MjData(model)
-    data.qpos[:] = qpos0
-    data.qvel[:] = qvel0
-    data.act[:] = act0
-    data.ctrl[:] = ctrl
-    steps = int(round(2.0 / model.opt.timestep))
-    ref_qpos, ref_act = [], []
-    for _ in range(steps):
-        mujoco.mj_step(model, data)
-        ref_qpos.append(data.qpos.copy())
-        ref_act.append(data.act.copy())
-    ref_qpos, ref_act = np.array(ref_qpos), np.array(ref_act)
-    qpos, _, act = (x[:steps] for x in rollouts["open_loop"])
+    ref_qpos, ref_act = c_engine_rollout(quad.mj_model, qpos0, qvel0, act0, ctrl, 2.0)
+    qpos, _, act = (x[:len(ref_qpos)] for x in rollouts["open_loop"])
 
     # the test only means something if the vehicle really turned and moved
     tilt_deg = np.degrees(2 * np.arccos(np.clip(np.abs(ref_qpos[-1, 3]), 0, 1)))
     assert tilt_deg > 10.0
     assert np.linalg.norm(ref_qpos[-1, :3] - qpos0[:3]) > 0.1
     assert np.abs(ref_act[5] - act0).max() > 0.01  # the filter was still moving
-
-    np.testing.assert_allclose(act, ref_act, atol=1e-4)
-    np.testing.assert_allclose(qpos[:, :3], ref_qpos[:, :3], atol=1e-4)
-    quat, ref_quat = qpos[:, 3:], ref_qpos[:, 3:]
-    quat = quat * np.sign(np.sum(quat * ref_quat, axis=1, keepdims=True))  # q and -q are the same rotation
-    np.testing.assert_allclose(quat, ref_quat, atol=1e-4)
+    assert_matches_c_engine(qpos, act, ref_qpos, ref_act)
 
 
 def test_hover_holds_position(rollouts):
@@ -133,21 +162,7 @@ def test_hover_holds_position(rollouts):
 @pytest.mark.parametrize("name,axis", [("step_y", 1), ("step_z", 2)])
 def test_velocity_step_response(rollouts, name, axis):
     qpos, qvel, _ = rollouts[name]
-    command = 0.5
-    velocity = qvel[:, axis]
-    t = (np.arange(len(velocity)) + 1) * TIMESTEP
-    reached = np.nonzero(velocity >= 0.9 * command)[0]
-    assert len(reached), f"{name} never reached 90% of the command"
-    rise_s = t[reached[0]]
-    assert rise_s <= 1.0, f"{name}: 90% after {rise_s:.3f} s"
-    assert rise_s > 0.1  # not instantaneous: attitude and motor dynamics sit in the loop
-    overshoot = velocity.max() / command - 1
-    assert overshoot < 0.10, f"{name}: overshoot {100 * overshoot:.1f}%"
-    # settles at the command, and the other axes stay put
-    np.testing.assert_allclose(velocity[t > 3.0], command, atol=0.01)
-    other = [a for a in (1, 2) if a != axis][0]
-    assert np.abs(qvel[:, other]).max() < 0.02
-    assert np.abs(qpos[:, 0]).max() < 0.02  # the stack holds x
+    assert_step_response(qpos, qvel, axis, 0.5, TIMESTEP)
 
 
 def test_motor_lag_is_first_order_with_the_mjcf_time_constant(rollouts):

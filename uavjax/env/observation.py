@@ -16,12 +16,15 @@ Observation (OBS_SIZE = 11), in this order:
     acceleration (2)      UAV world acceleration in y, z over one policy step, / ACCEL_SCALE_M_S2
     previous_action (2)   the last action in [-1, 1]
     in_view (1)           1 when the target is inside the field of view, else 0
+
+Backend-agnostic like the flight stack (jax.numpy in the env, numpy on the C engine); no JAX import.
 """
 
 from __future__ import annotations
 
-import jax.numpy as jnp
+import numpy as np
 
+from uavjax.arrays import array_module
 from uavjax.control.flight_stack import quat_to_matrix
 
 OBS_FIELDS = (
@@ -49,38 +52,52 @@ OFFSET_RATE_CLIP = 5.0
 ACCEL_SCALE_M_S2 = 5.0
 
 
-def camera_rotation(quat, stabilized: bool) -> jnp.ndarray:
+def camera_rotation(quat, stabilized: bool):
     """Camera-to-world rotation: yaw only when stabilized (a gimbal), else the body's."""
+    xp = array_module(quat)
     rotation = quat_to_matrix(quat)
     if not stabilized:  # static configuration choice, not a traced value
         return rotation
-    heading = rotation[:2, 0] / jnp.maximum(jnp.linalg.norm(rotation[:2, 0]), 1e-9)
-    return jnp.array([[heading[0], -heading[1], 0.0], [heading[1], heading[0], 0.0], [0.0, 0.0, 1.0]])
+    heading = rotation[:2, 0] / xp.maximum(xp.linalg.norm(rotation[:2, 0]), 1e-9)
+    return xp.array([[heading[0], -heading[1], 0.0], [heading[1], heading[0], 0.0], [0.0, 0.0, 1.0]])
 
 
 def image_offset(uav_position_m, quat, camera_offset_m, target_position_m, tan_half_fov, stabilized: bool):
     """(offset (2,), in_view bool) of the target seen from the UAV's camera."""
+    xp = array_module(uav_position_m, quat, camera_offset_m, target_position_m, tan_half_fov)
     camera_position = uav_position_m + quat_to_matrix(quat) @ camera_offset_m
     relative = camera_rotation(quat, stabilized).T @ (target_position_m - camera_position)
-    depth = jnp.maximum(relative[0], 1e-3)
+    depth = xp.maximum(relative[0], 1e-3)
     offset = relative[1:] / depth / tan_half_fov
-    in_view = (relative[0] > 1e-3) & jnp.all(jnp.abs(offset) <= 1.0)
+    in_view = (relative[0] > 1e-3) & xp.all(xp.abs(offset) <= 1.0)
     return offset, in_view
 
 
 def build_observation(seen_offset, offset_rate, velocity_yz_m_s, accel_yz_m_s2, previous_action, in_view,
-                      max_speed_m_s) -> jnp.ndarray:
+                      max_speed_m_s):
     """Concatenates the observation fields in OBS_FIELDS order, scaled as documented above."""
-    return jnp.concatenate([
+    xp = array_module(seen_offset, offset_rate, velocity_yz_m_s, accel_yz_m_s2, previous_action, in_view)
+    return xp.concatenate([
         seen_offset,
-        jnp.clip(offset_rate, -OFFSET_RATE_CLIP, OFFSET_RATE_CLIP),
+        xp.clip(offset_rate, -OFFSET_RATE_CLIP, OFFSET_RATE_CLIP),
         velocity_yz_m_s / max_speed_m_s,
         accel_yz_m_s2 / ACCEL_SCALE_M_S2,
         previous_action,
-        in_view.astype(jnp.float32)[None],
+        xp.asarray(in_view, np.float32)[None],
     ])
 
 
-def obs_field(obs, name: str) -> jnp.ndarray:
+def observe(seen_offset_before, velocity_yz_before_m_s, sensed_offset, detected, velocity_yz_m_s, action, dt_s,
+            max_speed_m_s):
+    """One policy step's observation: (obs, seen_offset, accel_yz_m_s2); the offset is held while undetected."""
+    xp = array_module(seen_offset_before, velocity_yz_before_m_s, sensed_offset, detected, velocity_yz_m_s, action)
+    seen_offset = xp.where(detected, sensed_offset, seen_offset_before)
+    offset_rate = (seen_offset - seen_offset_before) / dt_s
+    accel_yz = (velocity_yz_m_s - velocity_yz_before_m_s) / dt_s
+    obs = build_observation(seen_offset, offset_rate, velocity_yz_m_s, accel_yz, action, detected, max_speed_m_s)
+    return xp.where(xp.isfinite(obs), obs, 0.0), seen_offset, accel_yz
+
+
+def obs_field(obs, name: str):
     """One named field of an observation (works on batched observations too)."""
     return obs[..., OBS_SLICES[name]]

@@ -24,9 +24,9 @@ from brax.envs.base import Env, State
 from mujoco import mjx
 
 from uavjax.config import Config, ConfigError, episode_steps, physics_dt, physics_substeps, policy_dt, validate
-from uavjax.control.flight_stack import (FlightStackParams, make_flight_stack_params, quat_to_matrix,
-                                         rotor_thrusts, velocity_command)
+from uavjax.control.flight_stack import FlightStackParams, actuator_controls, make_flight_stack_params, velocity_command
 from uavjax.env import observation as ob
+from uavjax.env.limits import failures
 from uavjax.env.disturbances import DisturbanceParams, gust_step, make_disturbance_params, sample_wind, sense
 from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
 from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
@@ -98,7 +98,7 @@ class TrackingEnv(Env):
         return EnvParams(
             scenarios=scenarios,
             reward=make_reward_params(self.config.reward, reward_kind, dynamic_terms),
-            flight=make_flight_stack_params(self.quad, self.config.flight),
+            flight=jax.tree.map(f32, make_flight_stack_params(self.quad, self.config.flight)),
             disturbance=make_disturbance_params(self.config.disturbance),
         )
 
@@ -124,10 +124,10 @@ class TrackingEnv(Env):
         target = sample_target(key_target, params.scenarios)
         start_yz = self.centre + jax.random.uniform(key_start, (2,), minval=-1.0, maxval=1.0) * env.start_jitter_m
         qpos = jnp.array([0.0, start_yz[0], start_yz[1], 1.0, 0.0, 0.0, 0.0])
-        hover = jnp.full((4,), self.quad.hover_thrust_n, jnp.float32)
         target_world = self._target_world(jnp.zeros(()), target, params)
         data = self._template.replace(
-            qpos=qpos, qvel=jnp.zeros(6), act=hover, ctrl=hover, time=jnp.zeros(()),
+            qpos=qpos, qvel=jnp.zeros(6), act=f32(self.quad.hover_act), ctrl=f32(self.quad.hover_ctrl),
+            time=jnp.zeros(()),
             mocap_pos=self._template.mocap_pos.at[self.quad.target_mocap_id].set(target_world),
         )
         offset, in_view = self._image_offset(data, target_world)
@@ -170,7 +170,7 @@ class TrackingEnv(Env):
 
         def physics_step(data, _):
             velocity_cmd = velocity_command(params.flight, data.qpos[:3], command_yz, jnp.zeros(()))
-            ctrl = rotor_thrusts(params.flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
+            ctrl = actuator_controls(params.flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
             return mjx.step(self.mjx_model, data.replace(ctrl=ctrl)), None
 
         data, _ = jax.lax.scan(physics_step, start, None, length=self.substeps)
@@ -183,23 +183,16 @@ class TrackingEnv(Env):
         offset = jnp.where(diverged, 0.0, offset)
         in_view = in_view & ~diverged
         sensed_offset, detected = sense(key_sense, offset, in_view, params.disturbance)
-        seen_offset = jnp.where(detected, sensed_offset, info["seen_offset"])
-        offset_rate = (seen_offset - info["seen_offset"]) / self.dt
         velocity_yz = jnp.where(diverged, 0.0, data.qvel[1:3])
-        accel_yz = (velocity_yz - info["velocity_yz_m_s"]) / self.dt
+        obs, seen_offset, accel_yz = ob.observe(info["seen_offset"], info["velocity_yz_m_s"], sensed_offset, detected,
+                                                velocity_yz, action, self.dt, env.max_speed_m_s)
         image_error = jnp.linalg.norm(offset)
 
         lost_s = jnp.where(detected, 0.0, info["lost_s"] + self.dt)
         held_s = jnp.where(image_error < env.tolerance, info["held_s"] + self.dt, 0.0)
         position = jnp.where(diverged, 0.0, data.qpos[:3])
-        lost = lost_s >= env.lost_seconds
-        out_of_bounds = (
-            (jnp.abs(position[1]) > env.flight_half_extent_m[0])
-            | (jnp.abs(position[2] - env.hover_height_m) > env.flight_half_extent_m[1])
-            | (position[0] < -1.0) | (position[0] > env.standoff_m - 0.3)
-        )
-        body_z_up = quat_to_matrix(jnp.where(diverged, jnp.array([1.0, 0, 0, 0]), data.qpos[3:7]))[2, 2]
-        flipped = body_z_up < math.cos(math.radians(env.max_tilt_deg))
+        lost, out_of_bounds, flipped = failures(position, jnp.where(diverged, jnp.array([1.0, 0, 0, 0]), data.qpos[3:7]),
+                                                lost_s, env)
         failed = lost | out_of_bounds | flipped | diverged
         held = held_s >= env.hold_seconds
         terminated = failed | (held & env.end_on_hold)
@@ -209,9 +202,6 @@ class TrackingEnv(Env):
         terms = reward_terms(params.reward, image_error, jnp.linalg.norm(velocity_yz), jnp.linalg.norm(accel_yz),
                              failed)
         reward = sum(terms.values())
-        obs = ob.build_observation(seen_offset, offset_rate, velocity_yz, accel_yz, action, detected,
-                                   env.max_speed_m_s)
-        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         metrics = {
             "image_error": image_error,
             "position_error_m": jnp.linalg.norm(target_world[1:] - position[1:]),

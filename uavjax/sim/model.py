@@ -1,8 +1,18 @@
-"""The quadrotor's static model: MJCF -> mujoco.MjModel -> mjx.Model, and every name lookup.
+"""The quadrotor's static model: MJCF -> mujoco.MjModel, every name lookup, the actuator layout.
 
-All names of bodies, sites, actuators and sensors that the rest of uavjax uses live here, and
-the physical quantities the flight stack needs (mass, inertia, rotor geometry, thrust limits,
-motor time constant) are read from the model, not typed twice.
+All names of bodies and sites that the rest of uavjax uses live here, and the physical quantities
+the flight stack needs (mass, inertia, actuator geometry and spin directions, control limits, motor
+time constants) are read from the model, not typed twice. Two actuator layouts are recognised from
+the actuators' gear vectors (docs/own_quadrotor.md):
+
+- "rotors": four actuators on sites, each a force along body z (gear "0 0 1 0 0 k", k the yaw
+  reaction torque per newton, its sign the spin direction), e.g. mjcf/quadrotor.xml, Skydio X2;
+- "wrench": one collective-thrust actuator (force along body z) and three body-moment actuators
+  (gear "0 0 0 1 0 0" etc.), e.g. mjcf/micro_quadrotor.xml, Bitcraze Crazyflie 2.
+
+Either way `allocation` maps actuator controls to the body wrench [collective N, roll, pitch, yaw
+N m] about the centre of mass and `mixer` is its inverse, so the flight stack needs no branch.
+Imports no JAX (the C-engine reference loop uses it too).
 """
 
 from __future__ import annotations
@@ -15,10 +25,9 @@ import numpy as np
 
 BODY = "quadrotor"
 TARGET_BODY = "target"
-ROTOR_SITES = ("rotor1", "rotor2", "rotor3", "rotor4")
 CAMERA_SITE = "camera"
-GYRO = "gyro"
-ACCELEROMETER = "accelerometer"
+LAYOUT_HELP = "need 4 actuators on sites with gear along body z, or thrust + 3 moments"
+_FILTERS = (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT))
 
 
 class ModelError(ValueError):
@@ -34,15 +43,19 @@ class QuadrotorModel:
     body_id: int
     target_mocap_id: int
     camera_site_id: int
+    layout: str  # "rotors" (per-rotor thrust) or "wrench" (collective thrust + 3 body moments)
     mass_kg: float
-    inertia_kg_m2: np.ndarray  # (3,) principal moments, body axes
-    rotor_positions_m: np.ndarray  # (4, 3) in the body frame
-    yaw_torque_per_newton_m: np.ndarray  # (4,) gear[5] of each rotor actuator
-    max_thrust_n: np.ndarray  # (4,)
-    motor_time_constant_s: np.ndarray  # (4,)
+    inertia_kg_m2: np.ndarray  # (3,) principal moments
+    inertia_axes: np.ndarray  # (3, 3) principal axes in the body frame, as columns (identity for a diagonal <inertial>)
+    rotor_positions_m: np.ndarray  # (4, 3) rotor sites relative to the centre of mass, body frame; (0, 3) for "wrench"
+    yaw_torque_per_newton_m: np.ndarray  # (4,) yaw reaction per newton (sign = spin direction); (0,) for "wrench"
+    ctrl_range: np.ndarray  # (4, 2) actuator ctrlrange (N for thrust, N m for moments)
+    motor_time_constant_s: np.ndarray  # (4,) first-order actuator lag, 0 where the actuator has no dynamics
     camera_offset_m: np.ndarray  # (3,) camera site in the body frame
-    allocation: np.ndarray  # (4, 4): [collective thrust, roll, pitch, yaw torque] = allocation @ rotor thrusts
+    allocation: np.ndarray  # (4, 4): [collective thrust, roll, pitch, yaw torque] = allocation @ ctrl
     mixer: np.ndarray  # (4, 4): inverse of allocation
+    hover_ctrl: np.ndarray  # (4,) the controls that balance gravity at level attitude
+    hover_act: np.ndarray  # (na,) actuator activations at hover (empty without actuator dynamics)
 
     @property
     def timestep_s(self) -> float:
@@ -51,8 +64,13 @@ class QuadrotorModel:
 
     @property
     def hover_thrust_n(self) -> float:
-        """Per-rotor thrust that balances gravity."""
+        """Per-rotor share of the weight (N), for either layout."""
         return self.mass_kg * 9.81 / 4.0
+
+    @property
+    def max_thrust_n(self) -> float:
+        """Largest total thrust (N) the actuators can produce at level attitude."""
+        return float(np.sum(np.maximum(self.allocation[0], 0.0) * self.ctrl_range[:, 1]))
 
 
 def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str, path: str, what: str) -> int:
@@ -71,6 +89,65 @@ def resolve_mjcf_path(path: str | pathlib.Path) -> pathlib.Path:
     if path.is_absolute() or path.is_file():
         return path
     return PROJECT_ROOT / path if (PROJECT_ROOT / path).is_file() else path
+
+
+def _quat_matrix(quat: np.ndarray) -> np.ndarray:
+    matrix = np.zeros(9)
+    mujoco.mju_quat2Mat(matrix, np.asarray(quat, np.float64))
+    return matrix.reshape(3, 3)
+
+
+def _actuator_wrench(model: mujoco.MjModel, actuator: int, body_id: int, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(force, torque about the centre of mass), body frame, per unit control of one actuator."""
+    label = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator) or f"#{actuator}"
+    if model.actuator_trntype[actuator] != mujoco.mjtTrn.mjTRN_SITE:
+        raise ModelError(f"MJCF {name}: actuator '{label}' does not act on a site ({LAYOUT_HELP})")
+    site = int(model.actuator_trnid[actuator, 0])
+    if model.site_bodyid[site] != body_id:
+        raise ModelError(f"MJCF {name}: actuator '{label}' acts on a site outside body '{BODY}'")
+    if not model.actuator_ctrllimited[actuator]:
+        raise ModelError(f"MJCF {name}: actuator '{label}' needs a ctrlrange (thrust or moment limits)")
+    if int(model.actuator_dyntype[actuator]) not in (int(mujoco.mjtDyn.mjDYN_NONE), *_FILTERS):
+        raise ModelError(f"MJCF {name}: actuator '{label}' has dynamics other than a first-order filter")
+    if model.actuator_gaintype[actuator] != mujoco.mjtGain.mjGAIN_FIXED or \
+            model.actuator_biastype[actuator] != mujoco.mjtBias.mjBIAS_NONE:
+        raise ModelError(f"MJCF {name}: actuator '{label}' must be a plain motor (fixed gain, no bias)")
+    gain = float(model.actuator_gainprm[actuator, 0])
+    gear = model.actuator_gear[actuator] * gain
+    rotation = _quat_matrix(model.site_quat[site])
+    arm = model.site_pos[site] - model.body_ipos[body_id]
+    force = rotation @ gear[:3]
+    torque = rotation @ gear[3:] + np.cross(arm, force)
+    return force, torque
+
+
+def _layout(model: mujoco.MjModel, body_id: int, name: str) -> tuple[str, np.ndarray]:
+    """The actuator layout and its (4, 4) allocation, or a ModelError saying what is missing."""
+    columns, thrust, moment, other = [], [], [], []
+    for actuator in range(model.nu):
+        force, torque = _actuator_wrench(model, actuator, body_id, name)
+        label = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, actuator) or f"#{actuator}"
+        scale = max(np.abs(force).max(), np.abs(torque).max(), 1e-12)
+        if np.abs(force[:2]).max() < 1e-9 * scale and force[2] > 0:
+            thrust.append(label)
+        elif np.abs(force).max() < 1e-9 * scale and np.abs(torque).max() > 0:
+            moment.append(label)
+        else:
+            other.append(label)
+        columns.append(np.concatenate([force[2:], torque]))
+    if model.nu == 4 and not other and len(thrust) == 4:
+        layout = "rotors"
+    elif model.nu == 4 and not other and len(thrust) == 1 and len(moment) == 3:
+        layout = "wrench"
+    else:
+        found = (f"{len(thrust)} thrust ({', '.join(thrust) or '-'}), {len(moment)} moment ({', '.join(moment) or '-'}), "
+                 f"{len(other)} other ({', '.join(other) or '-'})")
+        raise ModelError(f"MJCF {name}: no rotor thrust actuators and no body-wrench actuators ({LAYOUT_HELP}); "
+                         f"found {found}")
+    allocation = np.stack(columns, axis=1)
+    if abs(np.linalg.det(allocation)) < 1e-12 * max(np.abs(allocation).max(), 1e-12) ** 4:
+        raise ModelError(f"MJCF {name}: the {layout} actuators cannot produce independent thrust, roll, pitch and yaw")
+    return layout, allocation
 
 
 def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) -> QuadrotorModel:
@@ -96,61 +173,42 @@ def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) ->
     if target_mocap_id < 0:
         raise ModelError(f"MJCF {name}: body '{TARGET_BODY}' must be a mocap body")
     camera_site_id = _id(mj_model, mujoco.mjtObj.mjOBJ_SITE, CAMERA_SITE, name, "site")
-    _id(mj_model, mujoco.mjtObj.mjOBJ_SENSOR, GYRO, name, "sensor")
-    _id(mj_model, mujoco.mjtObj.mjOBJ_SENSOR, ACCELEROMETER, name, "sensor")
+    if mj_model.site_bodyid[camera_site_id] != body_id:
+        raise ModelError(f"MJCF {name}: site '{CAMERA_SITE}' must be on body '{BODY}'")
 
-    rotor_positions, yaw_coefficients, max_thrust, time_constants = [], [], [], []
-    for actuator_index, site_name in enumerate(ROTOR_SITES):
-        site_id = _id(mj_model, mujoco.mjtObj.mjOBJ_SITE, site_name, name, "site")
-        matches = [
-            a for a in range(mj_model.nu)
-            if mj_model.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_SITE and mj_model.actuator_trnid[a, 0] == site_id
-        ]
-        if len(matches) != 1:
-            raise ModelError(f"MJCF {name}: site '{site_name}' needs exactly one actuator, found {len(matches)}")
-        actuator = matches[0]
-        if actuator != actuator_index:
-            raise ModelError(f"MJCF {name}: actuator {actuator} drives '{site_name}'; rotor actuators must be in order 1..4")
-        gear = mj_model.actuator_gear[actuator]
-        if not np.allclose(gear[:5], [0, 0, 1, 0, 0]):
-            raise ModelError(f"MJCF {name}: actuator on '{site_name}' must have gear '0 0 1 0 0 k' (thrust along site z)")
-        if not mj_model.actuator_ctrllimited[actuator]:
-            raise ModelError(f"MJCF {name}: actuator on '{site_name}' needs a ctrlrange (thrust limits)")
-        if not np.allclose(mj_model.site_quat[site_id], [1, 0, 0, 0]):
-            raise ModelError(f"MJCF {name}: rotor site '{site_name}' must be aligned with the body (thrust along body z)")
-        rotor_positions.append(mj_model.site_pos[site_id].copy())
-        yaw_coefficients.append(float(gear[5]))
-        max_thrust.append(float(mj_model.actuator_ctrlrange[actuator, 1]))
-        if int(mj_model.actuator_dyntype[actuator]) in (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT)):
-            time_constants.append(float(mj_model.actuator_dynprm[actuator, 0]))
-        else:
-            time_constants.append(0.0)
-    if mj_model.nu != 4:
-        raise ModelError(f"MJCF {name}: expected 4 rotor actuators, got {mj_model.nu}")
-
-    rotor_positions = np.asarray(rotor_positions)
-    yaw_coefficients = np.asarray(yaw_coefficients)
-    allocation = np.stack([
-        np.ones(4),
-        rotor_positions[:, 1],  # roll torque from thrust at +y
-        -rotor_positions[:, 0],  # pitch torque from thrust at +x
-        yaw_coefficients,
-    ])
-    if abs(np.linalg.det(allocation)) < 1e-9:
-        raise ModelError(f"MJCF {name}: rotor layout cannot produce independent thrust, roll, pitch and yaw")
+    layout, allocation = _layout(mj_model, body_id, name)
+    mixer = np.linalg.inv(allocation)
+    mass = float(mj_model.body_mass[body_id])
+    ctrl_range = mj_model.actuator_ctrlrange[:4].copy()
+    hover_ctrl = mixer @ np.array([mass * 9.81, 0.0, 0.0, 0.0])
+    if np.any(hover_ctrl < ctrl_range[:, 0] - 1e-9) or np.any(hover_ctrl > ctrl_range[:, 1] + 1e-9):
+        raise ModelError(f"MJCF {name}: cannot hover within the actuators' ctrlrange (hover needs ctrl "
+                         f"{np.round(hover_ctrl, 6).tolist()}, ctrlrange {ctrl_range.tolist()})")
+    hover_act = np.zeros(mj_model.na)
+    time_constants = np.zeros(4)
+    for actuator in range(4):
+        if int(mj_model.actuator_dyntype[actuator]) in _FILTERS:
+            time_constants[actuator] = mj_model.actuator_dynprm[actuator, 0]
+            hover_act[mj_model.actuator_actadr[actuator]] = hover_ctrl[actuator]
+    sites = mj_model.actuator_trnid[:4, 0]
+    rotors = layout == "rotors"
     return QuadrotorModel(
         path=name,
         mj_model=mj_model,
         body_id=body_id,
         target_mocap_id=target_mocap_id,
         camera_site_id=camera_site_id,
-        mass_kg=float(mj_model.body_mass[body_id]),
+        layout=layout,
+        mass_kg=mass,
         inertia_kg_m2=mj_model.body_inertia[body_id].copy(),
-        rotor_positions_m=rotor_positions,
-        yaw_torque_per_newton_m=yaw_coefficients,
-        max_thrust_n=np.asarray(max_thrust),
-        motor_time_constant_s=np.asarray(time_constants),
+        inertia_axes=_quat_matrix(mj_model.body_iquat[body_id]),
+        rotor_positions_m=(mj_model.site_pos[sites] - mj_model.body_ipos[body_id]) if rotors else np.zeros((0, 3)),
+        yaw_torque_per_newton_m=allocation[3] / allocation[0] if rotors else np.zeros(0),
+        ctrl_range=ctrl_range,
+        motor_time_constant_s=time_constants,
         camera_offset_m=mj_model.site_pos[camera_site_id].copy(),
         allocation=allocation,
-        mixer=np.linalg.inv(allocation),
+        mixer=mixer,
+        hover_ctrl=hover_ctrl,
+        hover_act=hover_act,
     )
