@@ -13,7 +13,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-FAILED_ERROR = 2.0  # image error counted for every step after an episode failed (out of view is >= 1)
+from uavjax.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors  # noqa: F401  (re-exported)
 
 
 @flax.struct.dataclass
@@ -70,35 +70,3 @@ def make_evaluator(env, policy: Callable):
         return jax.vmap(one)(policy_params_batch)
 
     return jax.jit(evaluate)
-
-
-def step_errors(trace: Trace) -> jnp.ndarray:
-    """(T, N) image error per step, FAILED_ERROR once an episode has failed."""
-    error = jnp.linalg.norm(trace.image_offset, axis=-1)
-    return jnp.where(trace.alive > 0, error, FAILED_ERROR)
-
-
-def episode_metrics(trace: Trace, tolerance: float, dt_s: float) -> dict[str, jnp.ndarray]:
-    """Per-episode (N,) metrics: mean/RMS errors, arrival time (s) and hold fraction."""
-    error = step_errors(trace)
-    axis_error = jnp.where(trace.alive[..., None] > 0, jnp.abs(trace.image_offset), FAILED_ERROR)
-    num_steps = error.shape[0]
-    inside = error < tolerance
-    arrived = jnp.any(inside, axis=0)
-    arrival_step = jnp.where(arrived, jnp.argmax(inside, axis=0), num_steps)
-    after_arrival = jnp.arange(num_steps)[:, None] >= arrival_step[None, :]
-    hold_fraction = jnp.sum(inside & after_arrival, axis=0) / jnp.maximum(jnp.sum(after_arrival, axis=0), 1)
-    position_error = jnp.linalg.norm(trace.target_yz_m - trace.uav_yz_m, axis=-1)
-    return {
-        "mean_error": error.mean(axis=0),
-        "mean_error_y": axis_error[..., 0].mean(axis=0),
-        "mean_error_z": axis_error[..., 1].mean(axis=0),
-        "rms_error_y": jnp.sqrt(jnp.mean(jnp.square(axis_error[..., 0]), axis=0)),
-        "rms_error_z": jnp.sqrt(jnp.mean(jnp.square(axis_error[..., 1]), axis=0)),
-        "mean_position_error_m": jnp.sum(position_error * trace.alive, axis=0) / jnp.maximum(trace.alive.sum(axis=0), 1),
-        "final_error": error[-1],
-        "arrival_time_s": arrival_step * dt_s,
-        "arrived": arrived.astype(jnp.float32),
-        "hold_fraction": jnp.where(arrived, hold_fraction, 0.0),
-        "failed": trace.failed,
-    }
