@@ -27,7 +27,7 @@ MICRO = "mjcf/micro_quadrotor.xml"
 EPISODES = 6
 # Per-episode mean image error (normalized image units, tolerance band 0.05): C engine (float64) vs
 # MJX (float32) with the same policy and initial states.
-ERROR_TOLERANCE = 2e-3
+ERROR_TOLERANCE = 1e-4  # measured: at most 2e-6 over 16 episodes (2026-12-13, CPU)
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +103,7 @@ def test_c_engine_flight_matches_the_jax_evaluation(micro_run):
     for name in ("mean_error", "rms_error_y", "rms_error_z", "final_error", "mean_position_error_m"):
         np.testing.assert_allclose(c_metrics[name], jax_metrics[name][0], atol=ERROR_TOLERANCE, err_msg=name)
     np.testing.assert_array_equal(c_metrics["failed"], jax_metrics["failed"][0])
+    np.testing.assert_allclose(c_metrics["arrival_time_s"], jax_metrics["arrival_time_s"][0], atol=env.dt + 1e-6)
 
 
 def test_c_engine_cli_imports_no_jax(micro_run, tmp_path):

@@ -15,6 +15,10 @@ import numpy as np
 import pytest
 
 import test_physics as phys
+from uavjax.config import Config, override
+from uavjax.control.pd import pd_action
+from uavjax.env.observation import obs_field
+from uavjax.fly_c_engine import fixed_episode_starts, fly
 from uavjax.sim.model import load_quadrotor
 
 MJCF = pathlib.Path(__file__).resolve().parents[1] / "mjcf" / "micro_quadrotor.xml"
@@ -101,3 +105,17 @@ def test_micro_actuator_lag_is_the_mjcf_time_constant(rollouts):
     t = (np.arange(len(act)) + 1) * TIMESTEP
     for index, tau in enumerate(TAU):
         assert np.interp(tau, t, fraction[:, index]) == pytest.approx(1 - math.exp(-1), abs=0.01)
+
+
+def test_pd_tracker_centres_fixed_targets_on_the_micro_quad():
+    """The PD tracker + flight stack on the micro plant (C engine, numpy): every target centred within 2 cm."""
+    config = override(Config(), [f"env.mjcf_path={MJCF}", "env.episode_seconds=6", "env.lost_seconds=2"])
+    gains = np.array([6.0, 0.3])
+    policy = lambda obs: pd_action(gains, obs_field(obs, "image_offset"), obs_field(obs, "offset_rate"))  # noqa: E731
+    start, target = fixed_episode_starts(config, 6, seed=3)
+    assert np.median(np.linalg.norm(target - start, axis=1)) > 0.3  # targets start well away
+    metrics, trace = fly(policy, config, start, target)
+    error_m = np.linalg.norm(trace.target_yz_m - trace.uav_yz_m, axis=-1)  # (T, N)
+    settled = int(round(config.env.policy_rate_hz))  # the last second
+    assert error_m[-settled:].max() < 0.02, error_m[-settled:].max(axis=0)
+    assert np.all(metrics["failed"] == 0) and np.all(metrics["arrived"] == 1)
