@@ -33,6 +33,7 @@ class FlightStackParams(NamedTuple):
     mass_kg: np.ndarray
     inertia_kg_m2: np.ndarray  # (3,) principal moments
     inertia_axes: np.ndarray  # (3, 3) principal axes in the body frame (columns)
+    com_offset_m: np.ndarray  # (3,) centre of mass in the body frame (the free joint moves the body origin)
     mixer: np.ndarray  # (4, 4) body wrench [collective N, roll, pitch, yaw N m] -> actuator ctrl
     ctrl_low: np.ndarray  # (4,) actuator ctrlrange
     ctrl_high: np.ndarray  # (4,)
@@ -57,6 +58,7 @@ def make_flight_stack_params(quad, gains: FlightStackConfig) -> FlightStackParam
         mass_kg=f32(quad.mass_kg),
         inertia_kg_m2=f32(quad.inertia_kg_m2),
         inertia_axes=f32(quad.inertia_axes),
+        com_offset_m=f32(quad.com_offset_m),
         mixer=f32(quad.mixer),
         ctrl_low=f32(quad.ctrl_range[:, 0]),
         ctrl_high=f32(quad.ctrl_range[:, 1]),
@@ -116,10 +118,15 @@ def attitude_error(rotation, rotation_desired):
 
 
 def body_wrench(params: FlightStackParams, quat, velocity_m_s, angular_velocity_rad_s, velocity_command_m_s):
-    """Velocity, attitude and rate loops: the desired [collective thrust N, body torque N m (3)]."""
+    """Velocity, attitude and rate loops: the desired [collective thrust N, body torque N m (3)].
+
+    velocity_m_s is the body origin's (world frame, as MuJoCo's free joint gives it), angular
+    velocity in the body frame; the velocity loop flies the centre of mass.
+    """
     xp = array_module(params, quat, velocity_m_s, angular_velocity_rad_s, velocity_command_m_s)
     rotation = quat_to_matrix(quat)
-    force = desired_force(params, velocity_m_s, velocity_command_m_s)
+    com_velocity = velocity_m_s + rotation @ xp.cross(angular_velocity_rad_s, params.com_offset_m)
+    force = desired_force(params, com_velocity, velocity_command_m_s)
     rotation_desired = desired_attitude(force, xp.zeros(()))
     collective_n = force @ rotation[:, 2]
     error = attitude_error(rotation, rotation_desired)
@@ -133,11 +140,27 @@ def body_wrench(params: FlightStackParams, quat, velocity_m_s, angular_velocity_
     return xp.concatenate([collective_n[None], torque])
 
 
+def mix(params: FlightStackParams, wrench):
+    """Body wrench -> actuator ctrl within ctrlrange; on saturation the torque is scaled down, not clipped.
+
+    The collective share is clipped to the limits first; the torque share is then scaled by the
+    largest factor in [0, 1] that keeps every actuator in range, so a saturated demand keeps its
+    torque direction and does not turn into extra (or missing) collective thrust, which per-actuator
+    clipping does on plants with little angular authority (large quadrotors).
+    """
+    xp = array_module(params, wrench)
+    collective = xp.clip(params.mixer[:, 0] * wrench[0], params.ctrl_low, params.ctrl_high)
+    torque = params.mixer[:, 1:] @ wrench[1:]
+    room = xp.where(torque > 0, params.ctrl_high - collective, params.ctrl_low - collective)
+    moving = xp.abs(torque) > 1e-12
+    ratio = xp.where(moving, room / xp.where(moving, torque, 1.0), 1.0)
+    scale = xp.clip(xp.min(ratio), 0.0, 1.0)
+    return xp.clip(collective + scale * torque, params.ctrl_low, params.ctrl_high)
+
+
 def actuator_controls(params: FlightStackParams, quat, velocity_m_s, angular_velocity_rad_s, velocity_command_m_s):
     """The whole cascade: world velocity command (m/s) -> actuator ctrl (4,), within ctrlrange."""
-    xp = array_module(params, quat, velocity_m_s)
-    wrench = body_wrench(params, quat, velocity_m_s, angular_velocity_rad_s, velocity_command_m_s)
-    return xp.clip(params.mixer @ wrench, params.ctrl_low, params.ctrl_high)
+    return mix(params, body_wrench(params, quat, velocity_m_s, angular_velocity_rad_s, velocity_command_m_s))
 
 
 rotor_thrusts = actuator_controls  # the name for the per-rotor layout, where the controls are rotor thrusts

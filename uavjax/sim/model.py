@@ -47,6 +47,7 @@ class QuadrotorModel:
     mass_kg: float
     inertia_kg_m2: np.ndarray  # (3,) principal moments
     inertia_axes: np.ndarray  # (3, 3) principal axes in the body frame, as columns (identity for a diagonal <inertial>)
+    com_offset_m: np.ndarray  # (3,) centre of mass in the body frame (body origin = the free joint's position)
     rotor_positions_m: np.ndarray  # (4, 3) rotor sites relative to the centre of mass, body frame; (0, 3) for "wrench"
     yaw_torque_per_newton_m: np.ndarray  # (4,) yaw reaction per newton (sign = spin direction); (0,) for "wrench"
     ctrl_range: np.ndarray  # (4, 2) actuator ctrlrange (N for thrust, N m for moments)
@@ -146,7 +147,10 @@ def _layout(model: mujoco.MjModel, body_id: int, name: str) -> tuple[str, np.nda
                          f"found {found}")
     allocation = np.stack(columns, axis=1)
     if abs(np.linalg.det(allocation)) < 1e-12 * max(np.abs(allocation).max(), 1e-12) ** 4:
-        raise ModelError(f"MJCF {name}: the {layout} actuators cannot produce independent thrust, roll, pitch and yaw")
+        hint = (" (spin directions: diagonally opposite rotors need the same sign of gear[5])" if layout == "rotors"
+                else " (the moment actuators must act about three different body axes)")
+        raise ModelError(f"MJCF {name}: the {layout} actuators cannot produce independent thrust, roll, pitch and yaw"
+                         + hint)
     return layout, allocation
 
 
@@ -202,6 +206,7 @@ def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) ->
         mass_kg=mass,
         inertia_kg_m2=mj_model.body_inertia[body_id].copy(),
         inertia_axes=_quat_matrix(mj_model.body_iquat[body_id]),
+        com_offset_m=mj_model.body_ipos[body_id].copy(),
         rotor_positions_m=(mj_model.site_pos[sites] - mj_model.body_ipos[body_id]) if rotors else np.zeros((0, 3)),
         yaw_torque_per_newton_m=allocation[3] / allocation[0] if rotors else np.zeros(0),
         ctrl_range=ctrl_range,

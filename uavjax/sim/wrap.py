@@ -1,0 +1,116 @@
+"""`python -m uavjax.sim.wrap IN.xml OUT.xml`: make any quadrotor MJCF (e.g. MuJoCo Menagerie's) a uavjax plant.
+
+Edits a copy of the model with MuJoCo's model editor (mujoco.MjSpec) and writes it as MJCF; the
+original file is not touched. What it adds or changes (docs/own_quadrotor.md explains each):
+
+- the free-joint body is renamed 'quadrotor' (references to it from lights/cameras follow);
+- a site 'camera' on that body at --camera-pos (optical axis = body x), unless one exists;
+- a mocap body 'target' (a small visual sphere) in the world, unless one exists;
+- contacts off (uavjax ends an episode on leaving the flight volume instead; MJX contacts are slow);
+- with --no-fluid, the medium's density and viscosity set to 0 (Menagerie models fly in air);
+- with --motor-lag S, a first-order lag (dyntype filterexact, time constant S) on all four actuators;
+- with --ctrlrange NAME=LOW,HIGH (repeatable), new control limits for an actuator;
+- with --gear NAME=G1,...,G6 (repeatable), a new gear vector for an actuator (e.g. a spin direction).
+
+Write OUT.xml into the same folder as IN.xml: mesh and texture paths stay relative to it. The
+result is loaded and checked with uavjax.sim.model.load_quadrotor before this command returns.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import sys
+
+import mujoco
+
+from uavjax.sim.model import BODY, CAMERA_SITE, TARGET_BODY, ModelError, load_quadrotor
+
+
+def _free_body(spec: mujoco.MjSpec):
+    bodies = [b for b in spec.worldbody.bodies if any(j.type == mujoco.mjtJoint.mjJNT_FREE for j in b.joints)]
+    if len(bodies) != 1:
+        raise ModelError(f"MJCF {spec.modelfiledir}: expected one body with a free joint, found {len(bodies)}")
+    return bodies[0]
+
+
+def wrap(spec: mujoco.MjSpec, camera_pos=(0.1, 0.0, 0.0), motor_lag_s: float = 0.0, ctrlranges=None,
+         fluid: bool = True, gears=None) -> mujoco.MjSpec:
+    """Adds what uavjax needs to a quadrotor model spec (in place) and returns it."""
+    body = _free_body(spec)
+    old_name, body.name = body.name, BODY
+    for item in list(spec.lights) + list(spec.cameras):
+        if item.targetbody == old_name:
+            item.targetbody = BODY
+    if not any(site.name == CAMERA_SITE for site in body.sites):
+        body.add_site(name=CAMERA_SITE, pos=list(camera_pos), size=[0.01, 0.01, 0.01], rgba=[0.1, 0.6, 1.0, 1.0])
+    if not any(b.name == TARGET_BODY for b in spec.worldbody.bodies):
+        target = spec.worldbody.add_body(name=TARGET_BODY, mocap=True, pos=[2.0, 0.0, 1.5])
+        target.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05, 0.0, 0.0], rgba=[1.0, 0.8, 0.0, 1.0],
+                        contype=0, conaffinity=0, mass=0.0)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    if not fluid:
+        spec.option.density, spec.option.viscosity = 0.0, 0.0
+    by_name = {a.name: a for a in spec.actuators}
+    for option, changes in (("--ctrlrange", ctrlranges or {}), ("--gear", gears or {})):
+        for name in changes:
+            if name not in by_name:
+                raise ModelError(f"{option}: no actuator named '{name}' (actuators: {', '.join(by_name)})")
+    for name, (low, high) in (ctrlranges or {}).items():
+        by_name[name].ctrlrange = [low, high]
+        by_name[name].ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+    for name, gear in (gears or {}).items():
+        by_name[name].gear = list(gear)
+    if motor_lag_s > 0:
+        for actuator in spec.actuators:
+            actuator.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
+            actuator.dynprm = [motor_lag_s] + [0.0] * 9
+    return spec
+
+
+def _named_values(count: int):
+    """argparse type for NAME=V1,...,V<count>."""
+
+    def parse(text: str) -> tuple[str, tuple[float, ...]]:
+        try:
+            name, values = text.split("=")
+            numbers = tuple(float(v) for v in values.split(","))
+        except ValueError:
+            numbers = ()
+        if len(numbers) != count:
+            raise argparse.ArgumentTypeError(f"expected NAME= and {count} comma-separated numbers, got {text!r}")
+        return name, numbers
+
+    return parse
+
+
+def main(argv=None) -> int:
+    """CLI entry point."""
+    parser = argparse.ArgumentParser(prog="python -m uavjax.sim.wrap", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("source", help="quadrotor MJCF to start from")
+    parser.add_argument("out", help="MJCF to write (same folder as the source)")
+    parser.add_argument("--camera-pos", type=float, nargs=3, default=(0.1, 0.0, 0.0), metavar=("X", "Y", "Z"),
+                        help="camera site in the body frame, m (default 0.1 0 0)")
+    parser.add_argument("--motor-lag", type=float, default=0.0, metavar="S", help="first-order actuator lag, s")
+    parser.add_argument("--ctrlrange", type=_named_values(2), action="append", default=[], metavar="NAME=LOW,HIGH")
+    parser.add_argument("--gear", type=_named_values(6), action="append", default=[], metavar="NAME=G1,...,G6")
+    parser.add_argument("--no-fluid", action="store_true", help="zero the medium's density and viscosity")
+    args = parser.parse_args(argv)
+    try:
+        spec = mujoco.MjSpec.from_file(args.source)
+        wrap(spec, args.camera_pos, args.motor_lag, dict(args.ctrlrange), fluid=not args.no_fluid, gears=dict(args.gear))
+        spec.compile()
+        pathlib.Path(args.out).write_text(spec.to_xml())
+        quad = load_quadrotor(args.out)
+    except (ModelError, ValueError, OSError) as error:
+        print(f"error: {str(error).strip().splitlines()[0]}", file=sys.stderr)
+        return 2
+    print(f"wrote {args.out}: layout {quad.layout}, mass {quad.mass_kg:.4g} kg, hover ctrl "
+          f"{[round(float(c), 6) for c in quad.hover_ctrl]}, max thrust {quad.max_thrust_n:.3g} N")
+    print(f"train on it: python -m uavjax.train --set env.mjcf_path={args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
