@@ -6,6 +6,7 @@ original file is not touched. What it adds or changes (docs/own_quadrotor.md exp
 - the free-joint body is renamed 'quadrotor' (references to it from lights/cameras follow);
 - a site 'camera' on that body at --camera-pos (optical axis = body x), unless one exists;
 - a mocap body 'target' (a small visual sphere) in the world, unless one exists;
+- a world camera 'chase' following the vehicle (the evaluation's video renders it), unless one exists;
 - contacts off (uavjax ends an episode on leaving the flight volume instead; MJX contacts are slow);
 - with --no-fluid, the medium's density and viscosity set to 0 (Menagerie models fly in air);
 - with --motor-lag S, a first-order lag (dyntype filterexact, time constant S) on all four actuators;
@@ -24,7 +25,7 @@ import sys
 
 import mujoco
 
-from uavjax.sim.model import BODY, CAMERA_SITE, TARGET_BODY, ModelError, load_quadrotor
+from uavjax.sim.model import BODY, CAMERA_SITE, CHASE_CAMERA, TARGET_BODY, ModelError, load_quadrotor
 
 
 def _free_body(spec: mujoco.MjSpec):
@@ -48,6 +49,9 @@ def wrap(spec: mujoco.MjSpec, camera_pos=(0.1, 0.0, 0.0), motor_lag_s: float = 0
         target = spec.worldbody.add_body(name=TARGET_BODY, mocap=True, pos=[2.0, 0.0, 1.5])
         target.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.05, 0.0, 0.0], rgba=[1.0, 0.8, 0.0, 1.0],
                         contype=0, conaffinity=0, mass=0.0)
+    if not any(c.name == CHASE_CAMERA for c in spec.cameras):
+        spec.worldbody.add_camera(name=CHASE_CAMERA, mode=mujoco.mjtCamLight.mjCAMLIGHT_TARGETBODY, targetbody=BODY,
+                                  pos=[-1.5, -2.5, 2.2])
     spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
     if not fluid:
         spec.option.density, spec.option.viscosity = 0.0, 0.0
