@@ -139,7 +139,7 @@ def main(argv=None) -> int:
         return 2
     names = ("mean_error", "rms_error_y", "rms_error_z", "arrival_time_s", "hold_fraction", "failed")
     print(f"{len(start)} fixed-target episodes on the MuJoCo C engine ({config.env.mjcf_path}, "
-          f"{policy.metadata['source']['how']} agent {policy.metadata['source']['agent']}):")
+          f"agent {policy.metadata['source']['agent']}, {policy.metadata['source']['how']}):")
     print(" ".join(f"{n:>14s}" for n in names))
     print(" ".join(f"{float(np.mean(metrics[n])):14.4f}" for n in names) + "   (mean over episodes)")
     if args.json:
