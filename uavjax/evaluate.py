@@ -306,14 +306,22 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
         "surfaces": surfaces,
     }
     ckpt.write_json(out_dir / "evaluation.json", evaluation)
+    return write_figures_and_report(out_dir, evaluation, env.quad.mj_model if video else None, video_renderer)
+
+
+def write_figures_and_report(out_dir: pathlib.Path, evaluation: dict, model=None, video_renderer: str = "auto") -> dict:
+    """Figures, the episode video (where a MuJoCo model is given) and evaluation.md from the saved results."""
+    out_dir = pathlib.Path(out_dir)
     evaluation["figures"] = [str(p.relative_to(out_dir)) for p in plots.make_figures(out_dir)]
-    if video:
+    evaluation.pop("video", None)
+    if model is not None:
+        scenarios, first = evaluation["scenarios"], evaluation["runs"][0]
         scenario = VIDEO_SCENARIO if VIDEO_SCENARIO in scenarios else scenarios[0]
-        with np.load(out_dir / "traces" / f"{scenario}.npz") as data:
+        with np.load(out_dir / evaluation["traces"][scenario]) as data:
             episode = {k: data[k] for k in data.files}
         path, renderer = video_module.render_episode(
-            out_dir / f"episode_{scenario}.gif", episode, (labels[0], pd_names[labels[0]]),
-            config.env.standoff_m, model=env.quad.mj_model, renderer=video_renderer)
+            out_dir / f"episode_{scenario}.gif", episode, (first["label"], first["pd_tuned"]),
+            evaluation["standoff_m"], model=model, renderer=video_renderer)
         evaluation["video"] = {"file": str(path.relative_to(out_dir)), "renderer": renderer, "scenario": scenario}
     ckpt.write_json(out_dir / "evaluation.json", evaluation)
     (out_dir / "evaluation.md").write_text(markdown_report(evaluation))

@@ -173,3 +173,33 @@ def make_figures(out_dir) -> list[pathlib.Path]:
         paths.append(policy_evolution(out_dir / f"policy_evolution_{stem}.png", data["offsets_y"], data["offsets_z"],
                                       data["pool_actions"], titles, f"{label}: y command across the pool"))
     return paths
+
+
+TRAINING_PANELS = (
+    ("tracking", ("image_error", "position_error_m")),
+    ("reward per step", ("reward",)),  # and every reward/<term>
+    ("TD3 losses", ("td3/critic_loss", "td3/actor_loss")),
+    ("exploration and outcomes", ("explore/pd_fraction", "in_view", "held", "lost", "out_of_bounds")),
+)
+
+
+def training_curves(path, records: list[dict], title: str) -> pathlib.Path:
+    """Per-epoch training metrics (metrics.jsonl records) against env steps, stage starts marked."""
+    figure = Figure(figsize=(8.0, 6.0), dpi=DPI, layout="constrained")
+    steps = np.asarray([r["env_steps"] for r in records], np.float64)
+    stage_starts = [i for i in range(1, len(records)) if records[i]["stage"] != records[i - 1]["stage"]]
+    for index, (panel, names) in enumerate(TRAINING_PANELS):
+        axis = figure.add_subplot(2, 2, index + 1)
+        terms = tuple(sorted(k for k in records[0] if k.startswith("reward/"))) if names == ("reward",) else ()
+        for name in names + terms:
+            if name in records[0]:
+                axis.plot(steps, [r.get(name, np.nan) for r in records], lw=1.1, label=name)
+        for start in stage_starts:
+            axis.axvline(steps[start], color="k", ls=":", lw=0.8)
+        axis.set_title(panel, fontsize=9)
+        axis.set_xlabel("env steps", fontsize=8)
+        axis.tick_params(labelsize=7)
+        axis.grid(alpha=0.3)
+        axis.legend(fontsize=6, loc="best")
+    figure.suptitle(f"{title}\n(dotted lines: stage starts)", fontsize=9)
+    return _save(figure, path)

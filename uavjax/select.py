@@ -144,10 +144,21 @@ def select(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
         "info": info,
     }
     ckpt.write_json(run_dir / "selection.json", result)
-    saved = ckpt.read_json(run_dir / "config.json")
-    plot_selection(run_dir / "selection.png", scores, front, chosen,
-                   f"{saved.get('label', '')}: {len(info)} agents x {len(scenarios)} scenarios x {episodes} episodes")
+    plot_saved_selection(run_dir)
     return result
+
+
+def plot_saved_selection(run_dir: pathlib.Path) -> pathlib.Path:
+    """Draws RUN_DIR/selection.png from RUN_DIR/selection.json."""
+    run_dir = pathlib.Path(run_dir)
+    result = ckpt.read_json(run_dir / "selection.json")
+    label = ckpt.read_json(run_dir / "config.json").get("label", "")
+    scores = {k: np.asarray(v) for k, v in result["scores"].items()}
+    path = run_dir / "selection.png"
+    plot_selection(path, scores, np.asarray(result["pareto_front"], np.int64), result["chosen"],
+                   f"{label}: {result['agents']} agents x {len(result['scenarios'])} scenarios x "
+                   f"{result['episodes']} episodes")
+    return path
 
 
 def main(argv=None) -> int:
