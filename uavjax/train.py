@@ -254,11 +254,14 @@ def _progress_bar(total: int, initial: int, enabled: bool):
 
 
 def build_config(args) -> Config:
-    """Preset, then config file, then --set overrides (the one override mechanism)."""
-    config = preset(args.preset)
-    if args.config:
-        config = override(config, load_file(args.config))
-    return override(config, args.set)
+    """Preset, then config file, then --set overrides (the one override mechanism).
+
+    A config file may name its base preset (top-level `preset = "method"`); --preset takes precedence.
+    """
+    values = load_file(args.config) if args.config else {}
+    named = values.pop("preset", None)
+    config = preset(args.preset or named or DEFAULT_PRESET)
+    return override(override(config, values), args.set)
 
 
 def main(argv=None) -> int:
@@ -266,8 +269,9 @@ def main(argv=None) -> int:
     enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--preset", default=DEFAULT_PRESET, help=f"one of {', '.join(PRESETS)} (default {DEFAULT_PRESET})")
-    parser.add_argument("--config", help="TOML or JSON file of overrides, applied after the preset")
+    parser.add_argument("--preset", help=f"one of {', '.join(PRESETS)} (default: the config file's preset, else "
+                                          f"{DEFAULT_PRESET})")
+    parser.add_argument("--config", help="TOML or JSON file of overrides (and its `preset`), applied after the preset")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="overrides, applied last")
     parser.add_argument("--run-dir", help="run directory (default runs/<label>-<time>)")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its newest checkpoint")
