@@ -1,4 +1,4 @@
-"""Evaluation figures (small PNGs, matplotlib Agg, never shown), read from saved results only.
+"""Evaluation and training figures (small PNGs, matplotlib Agg, never shown), read from saved results only.
 
 Each plotting function takes arrays or dicts, writes one PNG and returns its path;
 `make_figures(OUT)` draws them all from what uavjax.evaluate saved in OUT (evaluation.json,
