@@ -116,3 +116,13 @@ def test_sb3_td3_trains_a_few_hundred_steps_on_the_vector_env(venv):
     assert buffer.timeouts[:buffer.size()].any()  # truncations are stored as timeouts (bootstrapped)
     action, _ = model.predict(vec.reset(), deterministic=True)
     assert action.shape == (NUM_ENVS, 2) and np.all(np.abs(action) <= 1.0)
+
+
+def test_gymnasium_episode_statistics_wrapper_reads_the_autoreset_mode(venv):
+    envs = gymnasium.wrappers.vector.RecordEpisodeStatistics(venv)
+    envs.reset(seed=0)
+    for _ in range(2 * EPISODE_STEPS):
+        _, rewards, _, truncations, infos = envs.step(np.zeros((NUM_ENVS, 2), np.float32))
+    assert truncations.all() and infos["_episode"].all()
+    np.testing.assert_array_equal(infos["episode"]["l"], EPISODE_STEPS)  # same-step: no step lost to the reset
+    assert list(envs.length_queue) == [EPISODE_STEPS] * 2 * NUM_ENVS
