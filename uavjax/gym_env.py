@@ -51,7 +51,11 @@ def _host(state) -> tuple:
 
 
 class TrackingVectorEnv(gymnasium.vector.VectorEnv):
-    """num_envs tracking episodes in one jitted, vmapped call per step; same-step autoreset."""
+    """num_envs tracking episodes in one jitted, vmapped call per step; same-step autoreset.
+
+    config (or a built env) fixes the plant and episode rules; params (EnvParams, default the env's
+    own) the scenarios, reward and disturbances, e.g. env.make_params(scenario_weights={"square": 1}).
+    """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
 
@@ -73,7 +77,7 @@ class TrackingVectorEnv(gymnasium.vector.VectorEnv):
             final, restarted = jax.vmap(self.env.step_autoreset, in_axes=(0, 0, None))(state, actions, params)
             return restarted, (restarted.obs,) + _host(final)[1:] + (final.obs, final.metrics["image_error"])
 
-        self._step = jax.jit(step_fn)
+        self._step = jax.jit(step_fn, donate_argnums=0)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         """Resets every env (or those in options["reset_mask"]); seed: one int for all, or one per env."""
