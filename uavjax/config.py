@@ -150,6 +150,7 @@ class TrainConfig:
     snapshot_every_epochs: int = 5
     checkpoint_every_epochs: int = 50
     checkpoint_buffer: bool = False
+    devices: int = 1  # data-parallel devices (uavjax/sharding.py): 1 = one device, 0 = all of jax.devices()
 
 
 @dataclass(frozen=True)
@@ -386,6 +387,8 @@ def validate(config: Config) -> None:
                  "checkpoint_every_epochs"):
         _positive(f"train.{name}", getattr(train, name))
     _non_negative("train.updates_per_step", train.updates_per_step)
+    if train.devices < 0:
+        raise ConfigError(f"config train.devices must be >= 0 (0 = all devices), got {train.devices}")
     _non_negative("train.warmup_env_steps", train.warmup_env_steps)
     if train.pd_mix_schedule not in PD_MIX_SCHEDULES:
         raise ConfigError(

@@ -26,6 +26,7 @@ from uavjax.env.tracking import EnvParams, TrackingEnv
 from uavjax.leaves import f32
 from uavjax.pd_baseline import pd_policy
 from uavjax.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
+from uavjax.sharding import constrain_batch
 from uavjax.td3 import TD3, TD3State, Transition, example_transition, make_td3
 
 LOGGED_ENV_METRICS = ("image_error", "position_error_m", "in_view", "held", "lost", "out_of_bounds", "flipped",
@@ -93,8 +94,12 @@ def pd_mix_probability(stage: StageParams, env_steps) -> jnp.ndarray:
     return options[stage.pd_mix_schedule]
 
 
-def make_train(config: Config, env: TrackingEnv) -> Trainer:
-    """Builds pure init/epoch functions for a config (jit them, or vmap over keys first)."""
+def make_train(config: Config, env: TrackingEnv, mesh=None) -> Trainer:
+    """Builds pure init/epoch functions for a config (jit them, or vmap over keys first).
+
+    With a device mesh (uavjax.sharding) the env batch, the replay slots and each minibatch are
+    constrained to be split over it; jit them with sharding.jit_trainer.
+    """
     td3_config, train = config.td3, config.train
     td3 = make_td3(td3_config, env.observation_size, env.action_size)
     num_envs = train.num_envs
@@ -102,14 +107,19 @@ def make_train(config: Config, env: TrackingEnv) -> Trainer:
     learn = train.updates_per_step > 0
     reset_batch = jax.vmap(env.reset, in_axes=(0, None))
     step_batch = jax.vmap(env.step_autoreset, in_axes=(0, 0, None))
+    split = lambda tree: constrain_batch(tree, mesh)  # noqa: E731  (leading axis over the mesh)
+
+    def fresh_episodes(key, env_params):
+        return split(reset_batch(jax.random.split(key, num_envs), env_params))
 
     def init(key: jax.Array, stage: StageParams) -> TrainState:
         """Fresh networks, empty buffer and num_envs fresh episodes of the given stage."""
         key_td3, key_env, key_loop = jax.random.split(key, 3)
         return TrainState(
             td3=td3.init(key_td3),
-            buffer=replay_init(example_transition(env.observation_size, env.action_size), td3_config.buffer_size),
-            env_state=reset_batch(jax.random.split(key_env, num_envs), stage.env),
+            buffer=_split_slots(replay_init(example_transition(env.observation_size, env.action_size),
+                                            td3_config.buffer_size), mesh),
+            env_state=fresh_episodes(key_env, stage.env),
             key=jax.random.key_data(key_loop),
             env_steps=jnp.zeros((), jnp.int32),
             updates=jnp.zeros((), jnp.int32),
@@ -131,11 +141,11 @@ def make_train(config: Config, env: TrackingEnv) -> Trainer:
         key, key_action = jax.random.split(jax.random.wrap_key_data(state.key))
         action, use_pd = behaviour_action(state, stage, key_action)
         final, restarted = step_batch(state.env_state, action, stage.env)
-        transition = Transition(obs=state.env_state.obs, action=action, reward=final.reward, next_obs=final.obs,
-                                terminated=final.info["terminated"])
+        transition = split(Transition(obs=state.env_state.obs, action=action, reward=final.reward,
+                                      next_obs=final.obs, terminated=final.info["terminated"]))
         state = state.replace(
-            buffer=replay_insert(state.buffer, transition),
-            env_state=restarted,
+            buffer=_split_slots(replay_insert(state.buffer, transition), mesh),
+            env_state=split(restarted),
             key=jax.random.key_data(key),
             env_steps=state.env_steps + num_envs,
         )
@@ -149,7 +159,7 @@ def make_train(config: Config, env: TrackingEnv) -> Trainer:
 
     def learn_phase(state: TrainState) -> tuple[TrainState, dict]:
         key, key_update = jax.random.split(jax.random.wrap_key_data(state.key))
-        sample = lambda buffer, k: replay_sample(buffer, k, td3_config.batch_size)  # noqa: E731
+        sample = lambda buffer, k: split(replay_sample(buffer, k, td3_config.batch_size))  # noqa: E731
 
         def run(td3_state):
             return td3.update_many(td3_state, sample, state.buffer, key_update, updates_per_epoch)
@@ -182,7 +192,11 @@ def make_train(config: Config, env: TrackingEnv) -> Trainer:
         buffer = state.buffer
         if clear_buffer:  # static choice from config
             buffer = buffer.replace(insert_index=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
-        return state.replace(env_state=reset_batch(jax.random.split(key_env, num_envs), stage.env), buffer=buffer,
-                             key=jax.random.key_data(key))
+        return state.replace(env_state=fresh_episodes(key_env, stage.env), buffer=buffer, key=jax.random.key_data(key))
 
     return Trainer(td3=td3, init=init, epoch=epoch, restart=restart, updates_per_epoch=updates_per_epoch)
+
+
+def _split_slots(buffer: ReplayBuffer, mesh) -> ReplayBuffer:
+    """The buffer with its slot axis constrained over the mesh (counters stay replicated)."""
+    return buffer.replace(data=constrain_batch(buffer.data, mesh))

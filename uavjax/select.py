@@ -23,6 +23,7 @@ import numpy as np
 
 from uavjax.compile_cache import enable_compilation_cache
 from uavjax import checkpoint as ckpt
+from uavjax import sharding
 from uavjax.config import Config, ConfigError, from_dict
 from uavjax.env.tracking import TrackingEnv
 from uavjax.episodes import make_evaluator
@@ -62,18 +63,27 @@ def actor_evaluator(env: TrackingEnv, config: Config):
 
 
 def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: int, seed: int,
-                 chunk: int = 256) -> dict[str, np.ndarray]:
-    """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P)."""
+                 chunk: int = 256, devices: int = 1) -> dict[str, np.ndarray]:
+    """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P).
+
+    Each chunk of agents is split over `devices` devices (0 = all; the chunk is padded to a multiple
+    of the device count by repeating its last agent, and the padding's scores are dropped).
+    """
     evaluate = actor_evaluator(env, config)
     count = jax.tree.leaves(actors)[0].shape[0]
+    split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
+    size = split.mesh.size
     per_scenario = []
     for index, scenario in enumerate(scenarios):
         keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), index), episodes)
         params = env.make_params(scenario_weights={scenario: 1.0})
         parts = []
         for start in range(0, count, chunk):
-            block = jax.tree.map(lambda x: x[start:start + chunk], actors)
-            parts.append(jax.device_get(evaluate(block, keys, params)))
+            block = jax.tree.map(lambda x: np.asarray(x[start:start + chunk]), actors)
+            taken = jax.tree.leaves(block)[0].shape[0]
+            padded = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], -taken % size, axis=0)]), block)
+            metrics = jax.device_get(evaluate(jax.device_put(padded, split), keys, params))
+            parts.append({k: v[:taken] for k, v in metrics.items()})
         per_scenario.append({k: np.concatenate([p[k] for p in parts]).mean(axis=1) for k in parts[0]})
     scores = {k: np.mean([s[k] for s in per_scenario], axis=0) for k in per_scenario[0]}
     scores.update({f"{scenario}/{k}": s[k] for scenario, s in zip(scenarios, per_scenario) for k in s})
@@ -121,7 +131,7 @@ def plot_selection(path: pathlib.Path, scores: dict, front: np.ndarray, chosen: 
     plt.close(figure)
 
 
-def select(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
+def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
     """Scores every agent of the run's pool, picks one, writes selection.json and selection.png."""
     run_dir = pathlib.Path(run_dir)
     config, env = load_run(run_dir)
@@ -129,7 +139,9 @@ def select(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
     scenarios = validation_scenarios(config)
     episodes = config.eval.episodes if episodes is None else episodes
     start = time.time()
-    scores = score_agents(env, config, actors, scenarios, episodes, config.eval.seed + VALIDATION_SEED_OFFSET)
+    devices = config.train.devices if devices is None else devices
+    scores = score_agents(env, config, actors, scenarios, episodes, config.eval.seed + VALIDATION_SEED_OFFSET,
+                          devices=devices)
     seconds = time.time() - start
     chosen, front = choose(scores)
     result = {
@@ -158,9 +170,10 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, help="validation episodes per scenario (default eval.episodes)")
+    parser.add_argument("--devices", type=int, help="devices to split the pool over (0 = all; default train.devices)")
     args = parser.parse_args(argv)
     try:
-        result = select(pathlib.Path(args.run_dir), args.episodes)
+        result = select(pathlib.Path(args.run_dir), args.episodes, args.devices)
     except (ConfigError, ckpt.CheckpointError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

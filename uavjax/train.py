@@ -28,6 +28,7 @@ import numpy as np
 
 from uavjax.compile_cache import enable_compilation_cache
 from uavjax import checkpoint as ckpt
+from uavjax import sharding
 from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
 from uavjax.curriculum import Stage, run_label, stages
 from uavjax.env.tracking import TrackingEnv
@@ -127,6 +128,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     evaluate=False skips the final comparison against the PD (summary without final_agent_vs_pd).
     """
     run_dir = pathlib.Path(run_dir)
+    mesh = sharding.mesh_for(config)  # sizes checked against the device count before anything compiles
     env = TrackingEnv(config)
     plan = stages(config)
     epochs = epochs_per_stage(config, plan)
@@ -135,12 +137,11 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
                                                   "config": to_dict(config)})
     pd_gains = tuned_pd_gains(env, config, run_dir)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
-    trainer = make_train(config, env)
-    init = jax.jit(trainer.init)
-    epoch_fn = jax.jit(trainer.epoch, donate_argnums=0)
-    restart = jax.jit(trainer.restart, static_argnums=2)
+    key = jax.random.PRNGKey(config.train.seed)
+    compiled = sharding.jit_trainer(make_train(config, env, mesh), mesh, key, stage_params[0])
+    epoch_fn, restart = compiled.epoch, compiled.restart
 
-    state = init(jax.random.PRNGKey(config.train.seed), stage_params[0])
+    state = compiled.init(key, stage_params[0])
     position = {"stage": 0, "epoch_in_stage": 0, "epoch": 0, "wall_s": 0.0}
     pool: list = []
     pool_info: list[dict] = []
@@ -148,7 +149,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     if resume:
         step, saved = ckpt.restore_state(checkpoint_dir, {"train": _checkpointable(state, config),
                                                            "position": _position_tree(position)})
-        state = _merge_restored(state, saved["train"], config)
+        state = sharding.place(_merge_restored(state, saved["train"], config), compiled.shardings)
         position = {k: (float(v) if k == "wall_s" else int(v)) for k, v in saved["position"].items()}
         pool, pool_info = _load_stage_pool(run_dir, position["stage"])
         print(f"resumed {run_dir} at epoch {position['epoch']} (stage {position['stage'] + 1}, "
@@ -216,7 +217,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     summary = {"label": run_label(config), "wall_s": wall, "first_epoch_s_incl_compile": compile_s,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     if evaluate:
-        summary["final_agent_vs_pd"] = compare_with_pd(env, config, state.td3.actor_params, pd_gains)
+        summary["final_agent_vs_pd"] = compare_with_pd(env, config, jax.device_get(state.td3.actor_params), pd_gains)
     ckpt.write_json(run_dir / "summary.json", summary)
     return summary
 
@@ -296,7 +297,8 @@ def main(argv=None) -> int:
                 shutil.rmtree(run_dir)
             run_dir.mkdir(parents=True, exist_ok=True)
         print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
-              f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps")
+              f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
+              f"{sharding.device_count(config.train.devices)} device(s)")
         summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
     except (ConfigError, ckpt.CheckpointError, TrainingError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
