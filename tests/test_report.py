@@ -10,7 +10,6 @@ from _tiny_run import tiny_run_dir
 from uavjax import report
 from uavjax.evaluate import TEST_SCENARIOS
 
-EPISODES = 3  # as test_evaluate: the same compiled tracer (persistent cache)
 
 
 def expected_files(label_stem: str = "F-exp+ach") -> set[str]:
@@ -31,7 +30,8 @@ def run_dir(tmp_path_factory):
 
 
 def test_report_computes_what_is_missing_and_writes_every_file(run_dir, capsys):
-    assert report.main([str(run_dir), "--episodes", str(EPISODES), "--no-video"]) == 0
+    # default episodes (eval.episodes): select compiles as in test_select (a persistent-cache hit in the suite)
+    assert report.main([str(run_dir), "--no-video"]) == 0
     out = capsys.readouterr().out
     assert "running uavjax.select" in out and "running uavjax.evaluate" in out
     for name in expected_files():

@@ -21,6 +21,7 @@ all n episodes in one device call per step, where DummyVecEnv makes n calls of o
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import gymnasium
@@ -114,8 +115,19 @@ class TrackingVectorEnv(gymnasium.vector.VectorEnv):
         self._state = None
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _reset_one(env: TrackingEnv, key, params):
+    return env.reset(key, params)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _step_one(env: TrackingEnv, state, action, params):
+    state = env.step(state, action, params)
+    return state, _host(state)
+
+
 class TrackingGymEnv(gymnasium.Env):
-    """One tracking episode at a time as a gymnasium.Env (jitted reset and step)."""
+    """One tracking episode at a time as a gymnasium.Env; envs on one TrackingEnv share the compiled step."""
 
     metadata = {"render_modes": []}
 
@@ -124,23 +136,20 @@ class TrackingGymEnv(gymnasium.Env):
         self.params = self.env.params if params is None else params
         self.observation_space = observation_space(self.env)
         self.action_space = action_space(self.env)
-        self._reset = jax.jit(lambda key, params: (lambda s: (s, s.obs))(self.env.reset(key, params)))
-        self._step = jax.jit(lambda state, action, params: (lambda s: (s, _host(s)))(self.env.step(state, action,
-                                                                                                  params)))
         self._state = None
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """A new episode, drawn from self.np_random (seeded when seed is given)."""
         super().reset(seed=seed)
         key = jax.random.PRNGKey(int(self.np_random.integers(SEED_RANGE)))
-        self._state, obs = self._reset(key, self.params)
-        return np.asarray(jax.device_get(obs)), {}
+        self._state = _reset_one(self.env, key, self.params)
+        return np.asarray(jax.device_get(self._state.obs)), {}
 
     def step(self, action):
         """One policy step; call reset() after terminated or truncated."""
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        self._state, host = self._step(self._state, jnp.asarray(np.asarray(action, np.float32)), self.params)
+        self._state, host = _step_one(self.env, self._state, jnp.asarray(np.asarray(action, np.float32)), self.params)
         obs, reward, terminated, truncated = jax.device_get(host)
         return obs, float(reward), bool(terminated), bool(truncated), {}
 
