@@ -11,6 +11,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 
 import jax
 import jax.numpy as jnp
@@ -234,8 +235,10 @@ def test_sigkill_during_a_checkpoint_write_keeps_the_previous_one_loadable(tmp_p
                               stdout=subprocess.PIPE, text=True, env=environment)
     try:
         for line in writer.stdout:
-            if line.startswith("saving 2"):  # checkpoint 1 is complete; 2 (128 MB) is being written
-                subprocess.run(["sleep", "0.15"])
+            if line.startswith("saving 2"):  # checkpoint 1 is complete; 2 (128 MB) is about to be written
+                deadline = time.monotonic() + 60
+                while not any("tmp" in p.name for p in directory.iterdir()) and time.monotonic() < deadline:
+                    time.sleep(0.005)  # kill as soon as orbax's temporary folder of checkpoint 2 exists
                 writer.send_signal(signal.SIGKILL)
                 break
     finally:
