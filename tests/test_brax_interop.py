@@ -30,7 +30,7 @@ def env():
 
 @pytest.fixture(autouse=True)
 def fast_compile():
-    previous = jax.config.jax_disable_most_optimizations
+    previous = jax.config.read("jax_disable_most_optimizations")
     jax.config.update("jax_disable_most_optimizations", True)
     yield
     jax.config.update("jax_disable_most_optimizations", previous)
