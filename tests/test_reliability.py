@@ -162,18 +162,18 @@ def _edited_mjcf(tmp_path, pattern: str) -> pathlib.Path:
     return path
 
 
-def test_mjcf_without_a_gyro_sensor(tmp_path):
+def test_mjcf_without_a_gyro_sensor_still_loads(tmp_path):
+    """The flight stack reads state, not sensors: a model without the gyro is a valid plant."""
     path = _edited_mjcf(tmp_path, r'\s*<gyro name="gyro"[^>]*/>')
-    with pytest.raises(ModelError) as error:
-        load_quadrotor(path)
-    assert "gyro" in _one_line(error.value) and "sensor" in str(error.value)
+    assert load_quadrotor(path).layout == "rotors"
 
 
 def test_mjcf_with_a_rotor_site_but_no_actuator(tmp_path):
     path = _edited_mjcf(tmp_path, r'\s*<general name="thrust2"[^>]*/>')
     with pytest.raises(ModelError) as error:
         load_quadrotor(path)
-    assert "rotor2" in _one_line(error.value) and "actuator" in str(error.value)
+    message = _one_line(error.value)
+    assert "found 3 thrust (thrust1, thrust3, thrust4)" in message and "actuators" in message
 
 
 def test_truncated_checkpoint_is_a_one_line_error(tmp_path):
