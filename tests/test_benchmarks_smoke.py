@@ -66,6 +66,7 @@ def test_time_to_solve_smoke(tmp_path):
     assert [p["env_steps"] for p in result["curve"]] == [40 * (i + 1) for i in range(6)]
 
 
+@pytest.mark.slow  # 35 s; the GPU session runs the real thing
 def test_scaling_smoke(tmp_path):
     out = tmp_path / "scaling.json"
     stdout = _run_script("scaling.py", "--json", str(out))
