@@ -26,8 +26,8 @@ from mujoco import mjx
 from uavjax.config import Config, ConfigError, episode_steps, physics_dt, physics_substeps, policy_dt, validate
 from uavjax.control.flight_stack import FlightStackParams, actuator_controls, make_flight_stack_params, velocity_command
 from uavjax.env import observation as ob
-from uavjax.env.limits import failures
 from uavjax.env.disturbances import DisturbanceParams, gust_step, make_disturbance_params, sample_wind, sense
+from uavjax.env.limits import failures
 from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
 from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
                                 target_position)
