@@ -95,7 +95,6 @@ def _block(tree):
 
 def bench(batch: int, physics_steps: int, freq_hz: int, policy_hz: int, repeats: int, device: str) -> dict:
     """Compile and run time of physics_steps crazyflow steps of `batch` worlds."""
-    import jax
     import jax.numpy as jnp
     from crazyflow import Control, Sim
 

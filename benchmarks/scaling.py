@@ -32,11 +32,9 @@ if str(ROOT) not in sys.path:
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
 
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.learner import make_stage, make_train  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 from uavjax.replay import replay_init, replay_insert, replay_sample  # noqa: E402
 from uavjax.select import actor_evaluator  # noqa: E402

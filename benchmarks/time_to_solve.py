@@ -44,7 +44,8 @@ import numpy as np  # noqa: E402
 from uavjax.config import Config, override  # noqa: E402
 from uavjax.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.episodes import episode_metrics, run_episodes  # noqa: E402
+from uavjax.episodes import run_episodes  # noqa: E402
+from uavjax.tracking_metrics import episode_metrics  # noqa: E402
 from uavjax.learner import make_stage, make_train  # noqa: E402
 from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402

@@ -6,7 +6,6 @@ geometry (the C engine's quaternion -> matrix, the MJCF's camera site), from the
 the recorded physics state, never copied from the env's output.
 """
 
-import math
 import xml.etree.ElementTree as ET
 
 import jax

@@ -9,7 +9,8 @@ from _tiny_run import POOL_SIZE, tiny_run_dir
 
 from uavjax import checkpoint as ckpt
 from uavjax import select
-from uavjax.episodes import episode_metrics, run_episodes
+from uavjax.episodes import run_episodes
+from uavjax.tracking_metrics import episode_metrics
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from uavjax.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors  # noqa: F401  (re-exported)
+from uavjax.tracking_metrics import episode_metrics
 
 
 @flax.struct.dataclass

@@ -8,7 +8,7 @@ then the PD with the run's tuned gains (pd.json) and with the default gains (con
 Every controller flies the same N test episodes per scenario (pd_baseline.scenario_keys): one
 compiled function, vmapped over controllers, records one Trace (C, T, N, ...) per scenario. Per
 controller and scenario: |image error| statistics per axis over all steps of all episodes (steps
-after a failure count as episodes.FAILED_ERROR, as in episode_metrics), arrival time, hold %,
+after a failure count as tracking_metrics.FAILED_ERROR, as in episode_metrics), arrival time, hold %,
 failure rate, and the error reduction 100 (pd - rl) / pd of the mean error against each PD.
 
 Writes OUT/evaluation.json, OUT/evaluation.md, OUT/traces/<scenario>.npz (the per-step data),
@@ -38,9 +38,10 @@ from uavjax.compile_cache import enable_compilation_cache
 from uavjax.config import Config, ConfigError, from_dict, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
-from uavjax.episodes import FAILED_ERROR, Trace, episode_metrics, run_episodes, step_errors
+from uavjax.episodes import Trace, run_episodes
+from uavjax.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors
 from uavjax.pd_baseline import pd_policy, scenario_keys
-from uavjax.select import actor_policy_for, select
+from uavjax.select import actor_policy_for, ensure_selection
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle")
 PD_TUNED, PD_DEFAULT = "PD tuned", "PD default"
@@ -157,10 +158,7 @@ def load_run_agent(run_dir: pathlib.Path, select_episodes: int | None = None) ->
     run_dir = pathlib.Path(run_dir)
     saved = ckpt.read_json(run_dir / "config.json")
     config = from_dict(saved["config"])
-    if not (run_dir / "selection.json").is_file():
-        print(f"{run_dir}: no selection.json, running uavjax.select first")
-        select(run_dir, select_episodes)
-    selection = ckpt.read_json(run_dir / "selection.json")
+    selection = ensure_selection(run_dir, select_episodes)
     pool, pool_info = ckpt.load_pool(run_dir)
     chosen = int(selection["chosen"])
     if not 0 <= chosen < len(pool_info):

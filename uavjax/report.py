@@ -26,7 +26,7 @@ from uavjax import plots
 from uavjax.compile_cache import enable_compilation_cache
 from uavjax.config import ConfigError, from_dict
 from uavjax.evaluate import evaluate, write_figures_and_report
-from uavjax.select import plot_saved_selection, select
+from uavjax.select import ensure_selection, plot_saved_selection
 
 EVALUATION_DIR = "evaluation"
 
@@ -91,9 +91,7 @@ def report(run_dir, episodes: int | None = None, video: bool = True, video_rende
     records = read_metrics(run_dir)
     written = [plots.training_curves(run_dir / "training_curves.png", records,
                                      f"{ckpt.read_json(run_dir / 'config.json').get('label', '')}: training")]
-    if not (run_dir / "selection.json").is_file():
-        print(f"{run_dir}: no selection.json, running uavjax.select")
-        select(run_dir, episodes)
+    ensure_selection(run_dir, episodes)
     written.append(plot_saved_selection(run_dir))
     out = run_dir / EVALUATION_DIR
     if not (out / "evaluation.json").is_file():

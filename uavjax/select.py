@@ -160,6 +160,15 @@ def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | No
     return result
 
 
+def ensure_selection(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
+    """The run's selection.json, running the selection first where it is missing."""
+    run_dir = pathlib.Path(run_dir)
+    if not (run_dir / "selection.json").is_file():
+        print(f"{run_dir}: no selection.json, running uavjax.select first")
+        select(run_dir, episodes)
+    return ckpt.read_json(run_dir / "selection.json")
+
+
 def plot_saved_selection(run_dir: pathlib.Path) -> pathlib.Path:
     """Draws RUN_DIR/selection.png from RUN_DIR/selection.json."""
     run_dir = pathlib.Path(run_dir)

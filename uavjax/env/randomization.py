@@ -66,6 +66,7 @@ def make_randomization_params(config: RandomizationConfig) -> RandomizationParam
     return RandomizationParams(**{name: jnp.asarray(pair, jnp.int32) if name == "latency_steps" else f32(pair)
                                   for name, pair in ranges.items()})
 
+
 def draw_dynamics(key: jax.Array, params: RandomizationParams) -> EpisodeDynamics:
     """The episode's plant and camera, uniform in each range (signs and directions uniform too)."""
     keys = jax.random.split(key, 10)
