@@ -2,6 +2,7 @@
 
     python benchmarks/determinism.py [--preset gpu] [--set section.field=value ...] [--json OUT]
     python benchmarks/determinism.py --smoke          # tiny preset, 3 epochs (the test suite's CPU check)
+    python benchmarks/determinism.py --processes ...  # each run in a fresh process (compiled anew)
 
 Both runs use fixed PD gains (pd.json written first, no PD search) and no final evaluation.
 Prints and writes, per logged metric, the largest absolute and relative difference between the
@@ -13,8 +14,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import pathlib
 import platform
+import subprocess
 import sys
 import tempfile
 
@@ -33,14 +36,28 @@ TIMING_FIELDS = ("wall_s", "env_steps_per_s")
 PD_GAINS = [12.0, 1.2]
 
 
-def train_twice(config) -> tuple[list[dict], list[dict]]:
-    """metrics.jsonl records of two runs of the same config in fresh directories."""
+def train_once(config, run_dir: pathlib.Path) -> list[dict]:
+    """metrics.jsonl records of one run in run_dir (fixed PD gains, no final evaluation)."""
+    ckpt.write_json(run_dir / "pd.json", {"tuned_gains": PD_GAINS})
+    train(config, run_dir, progress=False, evaluate=False)
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def train_twice(config, argv_for_child: list[str] | None = None) -> tuple[list[dict], list[dict]]:
+    """metrics.jsonl records of two runs of the same config in fresh directories.
+
+    With argv_for_child, each run is a fresh process (this script with --single DIR and those
+    arguments), so nothing compiled by the first run is reused by the second.
+    """
     runs = []
     with tempfile.TemporaryDirectory() as scratch:
         for name in ("first", "second"):
             run_dir = pathlib.Path(scratch) / name
-            ckpt.write_json(run_dir / "pd.json", {"tuned_gains": PD_GAINS})
-            train(config, run_dir, progress=False, evaluate=False)
+            if argv_for_child is None:
+                runs.append(train_once(config, run_dir))
+                continue
+            env = {**os.environ, "UAVJAX_COMPILATION_CACHE": "off"}
+            subprocess.run([sys.executable, __file__, "--single", str(run_dir), *argv_for_child], check=True, env=env)
             runs.append([json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()])
     return runs[0], runs[1]
 
@@ -68,18 +85,28 @@ def main(argv=None) -> int:
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE")
     parser.add_argument("--smoke", action="store_true", help="tiny preset, 120 env steps")
     parser.add_argument("--json", help="write the comparison here")
+    parser.add_argument("--processes", action="store_true", help="each run in a fresh process, persistent "
+                        "compilation cache off (otherwise both runs share one process)")
+    parser.add_argument("--single", metavar="RUN_DIR", help=argparse.SUPPRESS)  # one run, for --processes
     args = parser.parse_args(argv)
-    enable_compilation_cache()
     if args.smoke:
         config = override(preset("tiny"), {"curriculum": {"training_type": "F"}, "train": {"total_env_steps": 120}})
     else:
         config = override(preset(args.preset), args.set)
-    result = compare(*train_twice(config))
+    if args.single:
+        train_once(config, pathlib.Path(args.single))
+        return 0
+    enable_compilation_cache()
+    child_argv = None
+    if args.processes:
+        child_argv = ["--smoke"] if args.smoke else ["--preset", args.preset, "--set", *args.set]
+    result = compare(*train_twice(config, child_argv))
+    result["processes"] = "two fresh processes" if args.processes else "one process"
     result.update(backend=jax.default_backend(), device=str(jax.devices()[0]), jax=jax.__version__,
                   python=platform.python_version(), preset="tiny (smoke)" if args.smoke else args.preset,
                   overrides=args.set)
     worst = sorted(result["fields"].items(), key=lambda item: -item[1]["max_rel"])[:8]
-    print(f"{result['epochs']} epochs on {result['device']}: identical={result['identical']}")
+    print(f"{result['epochs']} epochs on {result['device']} ({result['processes']}): identical={result['identical']}")
     for name, values in worst:
         print(f"  {name:28s} max abs {values['max_abs']:.3g}  max rel {values['max_rel']:.3g}")
     if args.json:

@@ -64,7 +64,7 @@ if [[ -z "$smoke" ]]; then
   part crazyflow 50 env PYTHONPATH="$CF_PATH" $CF_PY benchmarks/crazyflow_throughput.py --sizes 1024,65536,262144 \
        --steps 20 --time-budget 35 --json "$res/crazyflow.json"
   # 4. where the epoch time goes (collect / learn / eval / host sync) + a jax.profiler trace
-  part profile 55 $PY benchmarks/profile_stages.py --size gpu --repeats 5 --trace /tmp/trace --json "$res/profile.json"
+  part profile 100 $PY benchmarks/profile_stages.py --size gpu --repeats 5 --trace /tmp/trace --json "$res/profile.json"
   # 5. scaling of time and memory with learner batch, buffer and pool size
   part scaling 60 $PY benchmarks/scaling.py --time-budget 15 --json "$res/scaling.json"
 else

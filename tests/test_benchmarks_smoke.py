@@ -108,3 +108,22 @@ def test_brax_head_to_head_smoke(tmp_path):
     assert "to PD both: steps / s" in _table_header(stdout, "algorithm")
     results = json.loads(out.read_text())["results"]
     assert set(results) == {"ours", "sac"} and all("error" not in r and r["curve"] for r in results.values())
+
+
+@pytest.mark.slow  # two fresh launches of time_to_solve (~90 s of compiling on 2 cores)
+def test_time_to_solve_sweep_smoke(tmp_path):
+    out = tmp_path / "sweep.json"
+    stdout = _run_script("time_to_solve_sweep.py", "--seeds", "0", "--time-cap", "300", "--json", str(out))
+    assert "s from launch" in _table_header(stdout, "variant")
+    results = json.loads(out.read_text())
+    assert [(r["variant"], r["seed"]) for r in results] == [("smoke", 0), ("smoke-long", 0)]
+    assert [r["env_steps_run"] for r in results] == [240, 480]
+
+
+@pytest.mark.slow  # two fresh processes, each compiling the tiny run
+def test_determinism_across_processes_smoke(tmp_path):
+    out = tmp_path / "det.json"
+    stdout = _run_script("determinism.py", "--processes", "--json", str(out))
+    assert "two fresh processes" in stdout
+    result = json.loads(out.read_text())
+    assert result["identical"] and result["processes"] == "two fresh processes" and result["epochs"] > 0

@@ -151,6 +151,7 @@ class TrainConfig:
     checkpoint_every_epochs: int = 50
     checkpoint_buffer: bool = False
     devices: int = 1  # data-parallel devices (uavjax/sharding.py): 1 = one device, 0 = all of jax.devices()
+    deterministic: bool = False  # GPU: XLA deterministic ops (uavjax/xla_flags.py), runs repeat across processes
 
 
 @dataclass(frozen=True)

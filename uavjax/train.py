@@ -36,6 +36,7 @@ from uavjax.learner import TrainState, make_stage, make_train
 from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd
 from uavjax.presets import PRESETS, preset
 from uavjax.select import actor_evaluator
+from uavjax.xla_flags import apply_xla_flags
 
 DEFAULT_PRESET = "cpu"
 
@@ -131,6 +132,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     evaluate=False skips the final comparison against the PD (summary without final_agent_vs_pd).
     """
     run_dir = pathlib.Path(run_dir)
+    apply_xla_flags(config)  # before anything starts JAX's backend
     mesh = sharding.mesh_for(config)  # sizes checked against the device count before anything compiles
     env = TrackingEnv(config)
     plan = stages(config)
@@ -299,6 +301,7 @@ def main(argv=None) -> int:
                     raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
                 shutil.rmtree(run_dir)
             run_dir.mkdir(parents=True, exist_ok=True)
+        apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
         print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
               f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
               f"{sharding.device_count(config.train.devices)} device(s)")

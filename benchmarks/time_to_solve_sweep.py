@@ -1,0 +1,97 @@
+"""Time-to-solve over seeds and budgets: one fresh launch of time_to_solve.py per (variant, seed).
+
+    python benchmarks/time_to_solve_sweep.py --time-cap 60 --json OUT.json          # one GPU, ~6 min
+    python benchmarks/time_to_solve_sweep.py --smoke                                # this CPU, tiny
+
+Each launch is its own process (so "from launch" includes imports and compile, as a user sees it)
+and shares one persistent XLA cache with the others, so only the first launch of each shape
+compiles. Prints one row per launch: solved or not, seconds from launch to the solve, the env
+steps it took, the selected agent's test errors at the end and the tuned PD's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import subprocess
+import sys
+import tempfile
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+# name -> --set overrides on top of time_to_solve's gpu size (1024 envs, 2M env steps, stage 1 = half)
+VARIANTS = {
+    "base-2M": [],
+    # the same 1M-step stage 1, then 5M steps of moving targets (more snapshots to choose from)
+    "long-stage2-6M": ["train.total_env_steps=6000000", "curriculum.stage1_fraction=0.1667"],
+    # 4x the envs, same updates per epoch: 4x the data per update, 8M env steps (2M in stage 1)
+    "wide-4096envs-8M": ["train.num_envs=4096", "train.total_env_steps=8000000", "curriculum.stage1_fraction=0.25",
+                         "train.updates_per_step=2.0", "train.warmup_env_steps=200000"],
+}
+SMOKE_VARIANTS = {"smoke": [], "smoke-long": ["train.total_env_steps=480"]}
+
+
+def launch(variant: str, sets: list[str], seed: int, time_cap: float, cache: str, smoke: bool, out: pathlib.Path):
+    """Run one time_to_solve.py process; its JSON result (None if it failed), with the variant named."""
+    args = [sys.executable, str(ROOT / "benchmarks" / "time_to_solve.py"), "--compile-cache", cache,
+            "--json", str(out), "--time-cap", str(time_cap), "--set", f"train.seed={seed}", *sets]
+    args += ["--smoke"] if smoke else ["--size", "gpu"]
+    print(f"== {variant} seed {seed}: {' '.join(args[1:])}", flush=True)
+    completed = subprocess.run(args, capture_output=True, text=True, timeout=time_cap + 120)
+    print(completed.stdout[-1500:], completed.stderr[-800:] if completed.returncode else "", flush=True)
+    if completed.returncode or not out.is_file():
+        return None
+    result = json.loads(out.read_text())
+    result.update(variant=variant, seed=seed)
+    return result
+
+
+def row(result: dict) -> str:
+    """One markdown row of the sweep table."""
+    solved, pd = result["solved"], result["pd_errors"]
+    last = result["curve"][-1]["selected"] if result["curve"] else {"fixed": float("nan"), "square": float("nan")}
+    to_solve = f"yes | {solved['wall_s']:.1f} | {solved['env_steps']:,}" if solved else "no | - | -"
+    return (f"| {result['variant']} | {result['seed']} | {to_solve} | {result['env_steps_run']:,} "
+            f"| {result['total_wall_s']:.1f} | {last['fixed']:.4f} / {last['square']:.4f} "
+            f"| {pd['fixed']:.4f} / {pd['square']:.4f} |")
+
+
+def main(argv=None) -> int:
+    """CLI: every variant x seed, then the table."""
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--variants", default=None, help="comma-separated names (default: all)")
+    parser.add_argument("--seeds", default="0,1", help="comma-separated train seeds")
+    parser.add_argument("--time-cap", type=float, default=60.0, help="seconds from launch per run")
+    parser.add_argument("--smoke", action="store_true")
+    parser.add_argument("--json", help="write every run's result here")
+    args = parser.parse_args(argv)
+    table = SMOKE_VARIANTS if args.smoke else VARIANTS
+    names = args.variants.split(",") if args.variants else list(table)
+    unknown = [n for n in names if n not in table]
+    if unknown:
+        parser.error(f"unknown variant(s) {unknown}; known: {sorted(table)}")
+    results = []
+    with tempfile.TemporaryDirectory() as scratch:
+        for name in names:
+            for seed in (int(s) for s in args.seeds.split(",")):
+                out = pathlib.Path(scratch) / f"{name}-{seed}.json"
+                result = launch(name, table[name], seed, args.time_cap, f"{scratch}/xla", args.smoke, out)
+                if result is None:
+                    print(f"{name} seed {seed}: failed")
+                    continue
+                results.append(result)
+                if args.json:  # after every run: a cut-off sweep keeps what finished
+                    pathlib.Path(args.json).write_text(json.dumps(results, indent=1))
+    print(f"\n# time to solve sweep  time cap {args.time_cap:.0f} s from launch  "
+          f"{results[0]['device'] if results else '-'}\n")
+    print("| variant | seed | solved | s from launch | env steps to solve | env steps run | wall s "
+          "| selected fixed / square at end | tuned PD fixed / square |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for result in results:
+        print(row(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,41 @@
+"""train.deterministic: the XLA flag is set before JAX starts, or a clear error when it is too late."""
+
+import os
+import subprocess
+import sys
+
+import jax
+import pytest
+
+from uavjax.config import ConfigError, override
+from uavjax.presets import preset
+from uavjax.xla_flags import DETERMINISTIC_OPS, apply_xla_flags
+
+
+def deterministic_config():
+    return override(preset("tiny"), {"train": {"deterministic": True}})
+
+
+def test_too_late_is_a_clear_error(monkeypatch):
+    jax.devices()  # JAX's backend is running in this process
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    with pytest.raises(ConfigError, match="train.deterministic needs XLA_FLAGS"):
+        apply_xla_flags(deterministic_config())
+
+
+def test_flag_already_in_the_environment_is_accepted(monkeypatch):
+    jax.devices()
+    monkeypatch.setenv("XLA_FLAGS", DETERMINISTIC_OPS)
+    apply_xla_flags(deterministic_config())
+    apply_xla_flags(preset("tiny"))  # off by default: nothing to do
+
+
+def test_fresh_process_gets_the_flag_and_still_computes():
+    program = ("import os, jax.numpy as jnp\n"
+               "from uavjax.config import override\nfrom uavjax.presets import preset\n"
+               "from uavjax.xla_flags import apply_xla_flags\n"
+               "apply_xla_flags(override(preset('tiny'), {'train': {'deterministic': True}}))\n"
+               "print(os.environ['XLA_FLAGS'], float(jnp.ones(3).sum()))\n")
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.split() == [DETERMINISTIC_OPS, "3.0"]
