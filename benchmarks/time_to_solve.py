@@ -202,6 +202,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     test_errors: list[dict] = []
     curve: list[dict] = []
     solved = None
+    hindsight = None  # the first snapshot that beats the PD on both test scenarios, selected or not
     count = 0
     per_epoch = config.train.num_envs * config.train.steps_per_epoch
     done = False
@@ -234,6 +235,8 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
                       "latest": test_errors[-1], "selected": selected, "selected_index": chosen,
                       "beats_pd": {s: selected[s] < pd_errors[s] for s in TEST_SCENARIOS}}
             curve.append(record)
+            if hindsight is None and all(test_errors[-1][s] < pd_errors[s] for s in TEST_SCENARIOS):
+                hindsight = record
             if solved is None and all(record["beats_pd"].values()):
                 solved = record
                 log(f"SOLVED at epoch {count} ({record['env_steps']} env steps): {wall:.1f} s from launch")
@@ -251,7 +254,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     clock.add("other_host_s", max(0.0, total - accounted))
     return {"label": run_label(config), "device": jax.devices()[0].device_kind, "backend": jax.default_backend(),
             "jax": jax.__version__, "pd_gains": pd_gains.tolist(), "pd_errors": pd_errors,
-            "solved": solved, "epochs_run": count, "env_steps_run": count * per_epoch,
+            "solved": solved, "first_snapshot_beating_pd": hindsight, "epochs_run": count, "env_steps_run": count * per_epoch,
             "total_wall_s": total, "timing": clock.totals, "curve": curve,
             "config": {"num_envs": config.train.num_envs, "total_env_steps": config.train.total_env_steps,
                        "steps_per_epoch": config.train.steps_per_epoch,
@@ -262,7 +265,9 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
 
 def summary_table(result: dict) -> str:
     """Markdown: the outcome and the wall-clock split."""
-    s, t = result["solved"], result["timing"]
+    s, t, h = result["solved"], result["timing"], result.get("first_snapshot_beating_pd")
+    hindsight = ("-" if "first_snapshot_beating_pd" not in result else "none") if h is None else (f"{h['env_steps']:,} env steps, {h['wall_s']:.1f} s from launch: "
+                                          + " / ".join(f"{h['latest'][k]:.4f}" for k in TEST_SCENARIOS))
     rows = [("agent type", result["label"]), ("device", f"{result['device']} ({result['backend']}, jax {result['jax']})"),
             ("config", ", ".join(f"{k} {v}" for k, v in result["config"].items())),
             ("tuned PD test error fixed / square", " / ".join(f"{result['pd_errors'][k]:.4f}" for k in TEST_SCENARIOS)),
@@ -270,6 +275,7 @@ def summary_table(result: dict) -> str:
             ("time to solve from launch s", "-" if s is None else f"{s['wall_s']:.1f}"),
             ("selected agent test error fixed / square at solve",
              "-" if s is None else " / ".join(f"{s['selected'][k]:.4f}" for k in TEST_SCENARIOS)),
+            ("first snapshot beating the PD on both (hindsight on the test episodes; selected or not)", hindsight),
             ("env steps run", f"{result['env_steps_run']:,}"), ("total wall s", f"{result['total_wall_s']:.1f}")]
     rows += [(f"  {name}", f"{value:.1f}") for name, value in t.items()]
     return "\n".join(["| quantity | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows])

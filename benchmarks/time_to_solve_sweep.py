@@ -52,9 +52,12 @@ def row(result: dict) -> str:
     solved, pd = result["solved"], result["pd_errors"]
     last = result["curve"][-1]["selected"] if result["curve"] else {"fixed": float("nan"), "square": float("nan")}
     to_solve = f"yes | {solved['wall_s']:.1f} | {solved['env_steps']:,}" if solved else "no | - | -"
+    hindsight = result.get("first_snapshot_beating_pd")
+    unselected = f"{hindsight['env_steps']:,} / {hindsight['wall_s']:.1f} s" if hindsight else (
+        "none" if "first_snapshot_beating_pd" in result else "-")  # "-": a result from before the field
     return (f"| {result['variant']} | {result['seed']} | {to_solve} | {result['env_steps_run']:,} "
             f"| {result['total_wall_s']:.1f} | {last['fixed']:.4f} / {last['square']:.4f} "
-            f"| {pd['fixed']:.4f} / {pd['square']:.4f} |")
+            f"| {pd['fixed']:.4f} / {pd['square']:.4f} | {unselected} |")
 
 
 def main(argv=None) -> int:
@@ -86,8 +89,9 @@ def main(argv=None) -> int:
     print(f"\n# time to solve sweep  time cap {args.time_cap:.0f} s from launch  "
           f"{results[0]['device'] if results else '-'}\n")
     print("| variant | seed | solved | s from launch | env steps to solve | env steps run | wall s "
-          "| selected fixed / square at end | tuned PD fixed / square |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| selected fixed / square at end | tuned PD fixed / square | any snapshot beating the PD on both: "
+          "env steps / s from launch |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for result in results:
         print(row(result))
     return 0

@@ -64,6 +64,8 @@ def test_time_to_solve_smoke(tmp_path):
     for point in result["curve"]:  # finite errors of the latest and the selected snapshot on both test scenarios
         assert all(0.0 <= point[w][s] < 10 for w in ("latest", "selected") for s in ("fixed", "square"))
     assert [p["env_steps"] for p in result["curve"]] == [40 * (i + 1) for i in range(6)]
+    hindsight = result["first_snapshot_beating_pd"]  # None, or a curve point beating the PD on both
+    assert hindsight is None or all(hindsight["latest"][s] < result["pd_errors"][s] for s in ("fixed", "square"))
 
 
 @pytest.mark.slow  # 35 s; the GPU session runs the real thing
