@@ -2,6 +2,8 @@
 
     python benchmarks/time_to_solve_sweep.py --time-cap 60 --json OUT.json          # one GPU, ~6 min
     python benchmarks/time_to_solve_sweep.py --smoke                                # this CPU, tiny
+    python benchmarks/time_to_solve_sweep.py --size cpu --time-cap 600 \
+        --variant "fixed-heavy=curriculum.moving_weights=fixed:0.5,square:0.3,circle:0.1,blinking:0.1"
 
 Each launch is its own process (so "from launch" includes imports and compile, as a user sees it)
 and shares one persistent XLA cache with the others, so only the first launch of each shape
@@ -32,11 +34,19 @@ VARIANTS = {
 SMOKE_VARIANTS = {"smoke": [], "smoke-long": ["train.total_env_steps=480"]}
 
 
-def launch(variant: str, sets: list[str], seed: int, time_cap: float, cache: str, smoke: bool, out: pathlib.Path):
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    """'NAME=section.field=value;section.field=value' -> (NAME, [overrides]); 'NAME=' has none."""
+    name, equals, sets = text.partition("=")
+    if not name or not equals:
+        raise ValueError(f"--variant {text!r}: expected NAME=section.field=value[;section.field=value ...]")
+    return name, [item for item in sets.split(";") if item]
+
+
+def launch(variant: str, sets: list[str], seed: int, time_cap: float, cache: str, size: str, out: pathlib.Path):
     """Run one time_to_solve.py process; its JSON result (None if it failed), with the variant named."""
     args = [sys.executable, str(ROOT / "benchmarks" / "time_to_solve.py"), "--compile-cache", cache,
             "--json", str(out), "--time-cap", str(time_cap), "--set", f"train.seed={seed}", *sets]
-    args += ["--smoke"] if smoke else ["--size", "gpu"]
+    args += ["--smoke"] if size == "smoke" else ["--size", size]
     print(f"== {variant} seed {seed}: {' '.join(args[1:])}", flush=True)
     completed = subprocess.run(args, capture_output=True, text=True, timeout=time_cap + 120)
     print(completed.stdout[-1500:], completed.stderr[-800:] if completed.returncode else "", flush=True)
@@ -63,13 +73,23 @@ def row(result: dict) -> str:
 def main(argv=None) -> int:
     """CLI: every variant x seed, then the table."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--variants", default=None, help="comma-separated names (default: all)")
+    parser.add_argument("--variants", default=None, help="comma-separated names of the built-in variants "
+                        "(default: all)")
+    parser.add_argument("--variant", action="append", default=[], metavar="NAME=SETS",
+                        help="a variant of your own, 'NAME=section.field=value;...' or 'NAME=' for the size "
+                        "as it is (repeatable; replaces the built-in ones)")
+    parser.add_argument("--size", choices=("gpu", "cpu"), default="gpu", help="time_to_solve.py size")
     parser.add_argument("--seeds", default="0,1", help="comma-separated train seeds")
     parser.add_argument("--time-cap", type=float, default=60.0, help="seconds from launch per run")
     parser.add_argument("--smoke", action="store_true")
     parser.add_argument("--json", help="write every run's result here")
     args = parser.parse_args(argv)
     table = SMOKE_VARIANTS if args.smoke else VARIANTS
+    if args.variant:
+        try:
+            table = dict(parse_variant(text) for text in args.variant)
+        except ValueError as error:
+            parser.error(str(error))
     names = args.variants.split(",") if args.variants else list(table)
     unknown = [n for n in names if n not in table]
     if unknown:
@@ -79,7 +99,8 @@ def main(argv=None) -> int:
         for name in names:
             for seed in (int(s) for s in args.seeds.split(",")):
                 out = pathlib.Path(scratch) / f"{name}-{seed}.json"
-                result = launch(name, table[name], seed, args.time_cap, f"{scratch}/xla", args.smoke, out)
+                result = launch(name, table[name], seed, args.time_cap, f"{scratch}/xla",
+                                "smoke" if args.smoke else args.size, out)
                 if result is None:
                     print(f"{name} seed {seed}: failed")
                     continue
