@@ -54,6 +54,7 @@ def _table_header(stdout: str, first: str) -> list[str]:
     return [c.strip() for c in line.strip("|").split("|")]
 
 
+@pytest.mark.slow  # ~50 s; the GPU session runs the real thing
 def test_time_to_solve_smoke(tmp_path):
     out = tmp_path / "tts.json"
     stdout = _run_script("time_to_solve.py", "--no-stop", "--json", str(out))

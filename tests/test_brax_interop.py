@@ -61,6 +61,7 @@ def _check_policy(env, make_policy, params):
     assert metrics["mean_error"].shape == (1, 2) and np.all(np.isfinite(metrics["mean_error"]))
 
 
+@pytest.mark.slow  # brax's own SAC, ~65 s of compiling; the wrappers are checked by the fast tests above
 def test_brax_sac_trains_on_tracking_env(env):
     from brax.training.agents.sac import networks, train as sac
 

@@ -2,9 +2,12 @@
 
 import json
 
+import pytest
+
 from experiments.run_experiment import agent_types, run
 
 
+@pytest.mark.slow  # ~110 s: 4 agent types x 2 seeds compiled and trained
 def test_experiment_smoke_writes_report_tables_claims_and_figures(tmp_path):
     results = run("smoke", [0, 1], tmp_path, smoke=True, log=lambda *_: None)
     labels = set(results["agents"])

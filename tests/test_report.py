@@ -29,6 +29,7 @@ def run_dir(tmp_path_factory):
     return copy
 
 
+@pytest.mark.slow  # ~60 s with its trained run
 def test_report_computes_what_is_missing_and_writes_every_file(run_dir, capsys):
     # default episodes (eval.episodes): select compiles as in test_select (a persistent-cache hit in the suite)
     assert report.main([str(run_dir), "--no-video"]) == 0
@@ -42,6 +43,7 @@ def test_report_computes_what_is_missing_and_writes_every_file(run_dir, capsys):
         assert section in text, section
 
 
+@pytest.mark.slow  # shares the trained run above
 def test_report_regenerates_figures_and_tables_from_the_saved_files(run_dir, capsys):
     removed = [p for p in run_dir.rglob("*") if p.suffix in (".png", ".md")]
     assert len(removed) == len(expected_files()) - 2  # every figure and table, not the two JSON files

@@ -17,6 +17,7 @@ def run_dir(tmp_path_factory):
     return run
 
 
+@pytest.mark.slow  # ~45 s of sweeps over disturbance levels
 def test_robustness_curves_are_written(run_dir, tmp_path, monkeypatch):
     sweeps = {name: robustness.SWEEPS[name][:2] + (levels,) for name, levels in (
         ("wind_force_n", [0.0, 1.0]), ("dropout_probability", [0.0, 0.5]), ("mass_scale", [1.0, 1.3]),

@@ -22,7 +22,13 @@ def apply_xla_flags(config: Config) -> None:
     """Adds the flags config asks for to XLA_FLAGS; ConfigError if JAX already started without them."""
     if not config.train.deterministic or DETERMINISTIC_OPS in os.environ.get("XLA_FLAGS", "").split():
         return
-    if xla_bridge.backends_are_initialized():
+    if _backend_started():
         raise ConfigError(f"train.deterministic needs XLA_FLAGS={DETERMINISTIC_OPS} before JAX starts, and JAX is "
                           "already running in this process; set it in the environment")
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {DETERMINISTIC_OPS}".strip()
+
+
+def _backend_started() -> bool:
+    """Whether JAX has created its backends (no public API for this: a private one, read defensively)."""
+    started = getattr(xla_bridge, "backends_are_initialized", None)
+    return True if started is None else bool(started())  # unknown: assume too late, ask for the env var
