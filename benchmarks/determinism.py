@@ -40,7 +40,7 @@ def train_once(config, run_dir: pathlib.Path) -> list[dict]:
     """metrics.jsonl records of one run in run_dir (fixed PD gains, no final evaluation)."""
     ckpt.write_json(run_dir / "pd.json", {"tuned_gains": PD_GAINS})
     train(config, run_dir, progress=False, evaluate=False)
-    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return ckpt.read_metrics(run_dir)
 
 
 def train_twice(config, argv_for_child: list[str] | None = None) -> tuple[list[dict], list[dict]]:
@@ -58,7 +58,7 @@ def train_twice(config, argv_for_child: list[str] | None = None) -> tuple[list[d
                 continue
             env = {**os.environ, "UAVJAX_COMPILATION_CACHE": "off"}
             subprocess.run([sys.executable, __file__, "--single", str(run_dir), *argv_for_child], check=True, env=env)
-            runs.append([json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()])
+            runs.append(ckpt.read_metrics(run_dir))
     return runs[0], runs[1]
 
 

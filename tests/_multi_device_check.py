@@ -50,7 +50,7 @@ def run_dir(root: pathlib.Path, name: str) -> pathlib.Path:
 
 def metrics(path: pathlib.Path) -> list[dict]:
     """metrics.jsonl as records."""
-    return [json.loads(line) for line in (path / "metrics.jsonl").read_text().splitlines()]
+    return ckpt.read_metrics(path)
 
 
 def largest_difference(a: list[dict], b: list[dict]) -> dict:

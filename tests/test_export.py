@@ -43,7 +43,7 @@ def test_micro_run_trained_on_the_micro_plant(micro_run):
     run_dir, config, pool, info, written = micro_run
     assert config.env.mjcf_path == MICRO
     assert len(info) == POOL_SIZE
-    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    records = ckpt.read_metrics(run_dir)
     assert records and all(np.isfinite(r["image_error"]) and np.isfinite(r["td3/critic_loss"]) for r in records)
     assert TrackingEnv(config).quad.layout == "wrench"
     assert written["agent"] == POOL_SIZE - 1 and written["how"].startswith("final agent")  # no selection.json yet

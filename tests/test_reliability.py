@@ -52,7 +52,7 @@ def _run(run_dir: pathlib.Path, config) -> pathlib.Path:
 
 
 def _metrics(run_dir):
-    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return ckpt.read_metrics(run_dir)
 
 
 @pytest.fixture(scope="module")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import json
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -102,7 +100,7 @@ def _prepare_run(run_dir, config):
 
 
 def _metrics(run_dir):
-    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return ckpt.read_metrics(run_dir)
 
 
 def test_interrupt_and_resume_matches_uninterrupted(tmp_path, monkeypatch):

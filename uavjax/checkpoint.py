@@ -53,6 +53,14 @@ def read_json(path: pathlib.Path) -> Any:
         raise CheckpointError(f"corrupt JSON in {path}: {error}") from None
 
 
+def read_metrics(run_dir: pathlib.Path) -> list[dict]:
+    """The records of RUN_DIR/metrics.jsonl, one per epoch."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        raise CheckpointError(f"{run_dir} has no metrics.jsonl (not a training run directory?)")
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
 def _manager(directory: pathlib.Path, max_to_keep: int | None) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False)
     return ocp.CheckpointManager(pathlib.Path(directory).absolute(), options=options)

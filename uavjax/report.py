@@ -15,7 +15,6 @@ Writes, from the run directory's files only (no training):
 from __future__ import annotations
 
 import argparse
-import json
 import pathlib
 import sys
 
@@ -29,14 +28,6 @@ from uavjax.evaluate import evaluate, write_figures_and_report
 from uavjax.select import ensure_selection, plot_saved_selection
 
 EVALUATION_DIR = "evaluation"
-
-
-def read_metrics(run_dir: pathlib.Path) -> list[dict]:
-    """The records of RUN_DIR/metrics.jsonl, one per epoch."""
-    path = pathlib.Path(run_dir) / "metrics.jsonl"
-    if not path.is_file():
-        raise ckpt.CheckpointError(f"{run_dir} has no metrics.jsonl (not a training run directory?)")
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def _table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -88,7 +79,7 @@ def markdown_summary(run_dir: pathlib.Path, records: list[dict], evaluation: dic
 def report(run_dir, episodes: int | None = None, video: bool = True, video_renderer: str = "auto") -> list[pathlib.Path]:
     """Regenerates the run's figures and tables (running select / evaluate first where missing); returns the files."""
     run_dir = pathlib.Path(run_dir)
-    records = read_metrics(run_dir)
+    records = ckpt.read_metrics(run_dir)
     written = [plots.training_curves(run_dir / "training_curves.png", records,
                                      f"{ckpt.read_json(run_dir / 'config.json').get('label', '')}: training")]
     ensure_selection(run_dir, episodes)

@@ -11,8 +11,6 @@ from __future__ import annotations
 
 import os
 
-from jax._src import xla_bridge
-
 from uavjax.config import Config, ConfigError
 
 DETERMINISTIC_OPS = "--xla_gpu_deterministic_ops=true"
@@ -30,5 +28,9 @@ def apply_xla_flags(config: Config) -> None:
 
 def _backend_started() -> bool:
     """Whether JAX has created its backends (no public API for this: a private one, read defensively)."""
+    try:
+        from jax._src import xla_bridge
+    except ImportError:
+        return True  # unknown: assume too late, ask for the env var
     started = getattr(xla_bridge, "backends_are_initialized", None)
-    return True if started is None else bool(started())  # unknown: assume too late, ask for the env var
+    return True if started is None else bool(started())
