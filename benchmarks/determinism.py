@@ -26,8 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 import jax  # noqa: E402
 
-from uavjax import checkpoint as ckpt  # noqa: E402
-from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
+from uavjax.training import checkpoint as ckpt  # noqa: E402
+from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 from uavjax.train import train  # noqa: E402

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from uavjax.compile_cache import enable_compilation_cache
+from uavjax.training.compile_cache import enable_compilation_cache
 
 
 def steps_per_s(vec, num_envs: int, steps: int) -> float:
@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from uavjax.env.tracking import TrackingEnv
-    from uavjax.gym_env import TrackingGymEnv, TrackingVectorEnv, sb3_vec_env
+    from uavjax.interop.gym_env import TrackingGymEnv, TrackingVectorEnv, sb3_vec_env
 
     env, n = TrackingEnv(), args.num_envs
     for label, vec in ((f"sb3_vec_env(TrackingVectorEnv({n}))", sb3_vec_env(TrackingVectorEnv(n, env=env))),

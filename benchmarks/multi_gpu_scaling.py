@@ -4,7 +4,7 @@
     python benchmarks/multi_gpu_scaling.py --json scaling.json
     XLA_FLAGS=--xla_force_host_platform_device_count=4 python benchmarks/multi_gpu_scaling.py --smoke
 
-For k devices the epoch runs on a sub-mesh over the first k devices (uavjax.sharding, the path of
+For k devices the epoch runs on a sub-mesh over the first k devices (uavjax.training.sharding, the path of
 `--set train.devices=k`). Two series: `per_device` keeps num_envs and the TD3 batch per device fixed
 (weak scaling: the global sizes grow with k), `global` keeps the global sizes fixed (strong
 scaling). Each row is compiled once (reported apart), warmed up, then timed over several epochs
@@ -21,10 +21,10 @@ import time
 import jax
 import numpy as np
 
-from uavjax import sharding
+from uavjax.training import sharding
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
-from uavjax.learner import make_stage, make_train
+from uavjax.training.learner import make_stage, make_train
 from uavjax.presets import preset
 
 COUNTS = (1, 2, 4, 8)

@@ -34,9 +34,9 @@ import jax.numpy as jnp  # noqa: E402
 import time_to_solve as tts  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.learner import make_stage, make_train  # noqa: E402
-from uavjax.replay import replay_sample  # noqa: E402
-from uavjax.select import actor_policy_for  # noqa: E402
+from uavjax.training.learner import make_stage, make_train  # noqa: E402
+from uavjax.training.replay import replay_sample  # noqa: E402
+from uavjax.evaluation.selection import actor_policy_for  # noqa: E402
 
 
 def _median_call(fn, args, repeats: int, donate: bool = False) -> tuple[float, object]:

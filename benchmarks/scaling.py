@@ -7,7 +7,7 @@
 - buffer: the learner's side of an epoch per replay capacity: 10 inserts of num_envs transitions
           (1024 on GPU) and --updates updates at batch 1024 sampled from the full buffer; time and
           the buffer's bytes (collection does not depend on the capacity).
-- pool:   the selection evaluator (uavjax.select.actor_evaluator: agents x 64 episodes of one
+- pool:   the selection evaluator (uavjax.evaluation.selection.actor_evaluator: agents x 64 episodes of one
           scenario) per pool size: seconds per call and per agent.
 
 Memory per point: XLA's compiled memory analysis (arguments + outputs + temporaries, bytes; on
@@ -36,8 +36,8 @@ import jax.numpy as jnp  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
-from uavjax.replay import replay_init, replay_insert, replay_sample  # noqa: E402
-from uavjax.select import actor_evaluator  # noqa: E402
+from uavjax.training.replay import replay_init, replay_insert, replay_sample  # noqa: E402
+from uavjax.evaluation.selection import actor_evaluator  # noqa: E402
 from uavjax.td3 import example_transition, make_td3  # noqa: E402
 
 GPU = {"batch": [256, 1024, 4096, 16384, 65536], "buffer": [100_000, 1_000_000, 4_000_000, 16_000_000],

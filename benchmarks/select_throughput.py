@@ -4,7 +4,7 @@
     python benchmarks/select_throughput.py --smoke
 
 The pool is P independently initialised actors (256x256, as in the gpu preset), stacked; the
-timing is of uavjax.select.score_agents (compile included, then a second, warm call).
+timing is of uavjax.evaluation.selection.score_agents (compile included, then a second, warm call).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import jax
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
 from uavjax.presets import preset
-from uavjax.select import score_agents
+from uavjax.evaluation.selection import score_agents
 from uavjax.td3 import make_td3
 
 SCENARIOS = ("fixed", "square", "blinking")

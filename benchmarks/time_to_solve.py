@@ -9,7 +9,7 @@ host sync per epoch) over the config's curriculum (default FM-multistage, achiev
 type that beat the tuned PD on all three scenarios in the GPU experiment). Every --eval-every
 epochs the actor is snapshotted and scored in ONE compiled call on the validation episodes
 (fixed, square, blinking; uavjax.select's seeds) and on the test episodes (fixed, square; the same
-keys as the PD's). The selected agent is uavjax.select.choose over all snapshots so far (Pareto
+keys as the PD's). The selected agent is uavjax.evaluation.selection.choose over all snapshots so far (Pareto
 front of arrival time and hold %, then lowest mean error on validation); "solved" = its mean test
 image error is below the tuned PD's on both fixed and square.
 
@@ -42,14 +42,14 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from uavjax.config import Config, override  # noqa: E402
-from uavjax.curriculum import run_label, stages  # noqa: E402
+from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.episodes import run_episodes  # noqa: E402
-from uavjax.tracking_metrics import episode_metrics  # noqa: E402
-from uavjax.learner import make_stage, make_train  # noqa: E402
-from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
+from uavjax.evaluation.rollout import run_episodes  # noqa: E402
+from uavjax.evaluation.tracking_metrics import episode_metrics  # noqa: E402
+from uavjax.training.learner import make_stage, make_train  # noqa: E402
+from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
-from uavjax.select import VALIDATION_SEED_OFFSET, actor_policy_for, choose, validation_scenarios  # noqa: E402
+from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_policy_for, choose, validation_scenarios  # noqa: E402
 from uavjax.train import epochs_per_stage  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square")

@@ -20,7 +20,7 @@ import numpy as np
 
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
-from uavjax.learner import make_stage, make_train
+from uavjax.training.learner import make_stage, make_train
 from uavjax.presets import preset
 
 GPU_SIZES = [(1024, 256), (4096, 1024), (4096, 4096), (16384, 4096), (65536, 4096)]

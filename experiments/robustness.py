@@ -24,13 +24,13 @@ import jax.numpy as jnp
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from uavjax import checkpoint as ckpt  # noqa: E402
-from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
+from uavjax.training import checkpoint as ckpt  # noqa: E402
+from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import DisturbanceConfig, RandomizationConfig  # noqa: E402
 from uavjax.env.disturbances import make_disturbance_params  # noqa: E402
 from uavjax.env.randomization import make_randomization_params  # noqa: E402
-from uavjax.pd_baseline import pd_evaluator, scenario_keys  # noqa: E402
-from uavjax.select import actor_evaluator, load_run  # noqa: E402
+from uavjax.evaluation.pd_tuning import pd_evaluator, scenario_keys  # noqa: E402
+from uavjax.evaluation.selection import actor_evaluator, load_run  # noqa: E402
 
 SWEEPS = {  # name: (EnvParams section, axis label, levels)
     "wind_force_n": ("disturbance", "steady wind (N)", [0.0, 0.25, 0.5, 1.0, 1.5]),

@@ -28,14 +28,14 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from experiments.report import write_report  # noqa: E402
-from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
+from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import REWARDS, Config, override  # noqa: E402
-from uavjax.curriculum import run_label, stages  # noqa: E402
+from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.learner import make_stage, make_train  # noqa: E402
-from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
+from uavjax.training.learner import make_stage, make_train  # noqa: E402
+from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
-from uavjax.select import VALIDATION_SEED_OFFSET, actor_evaluator, choose  # noqa: E402
+from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_evaluator, choose  # noqa: E402
 from uavjax.train import epochs_per_stage  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")

@@ -4,7 +4,7 @@ import sys
 
 import numpy as np
 
-from uavjax import checkpoint as ckpt
+from uavjax.training import checkpoint as ckpt
 
 
 def payload(step: int, megabytes: int) -> dict:

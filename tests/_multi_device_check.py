@@ -21,10 +21,11 @@ import tempfile  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
-from uavjax import checkpoint as ckpt  # noqa: E402
-from uavjax import select, sharding  # noqa: E402
+from uavjax.training import checkpoint as ckpt  # noqa: E402
+from uavjax.evaluation import selection as select  # noqa: E402
+from uavjax.training import sharding  # noqa: E402
 from uavjax import train as train_module  # noqa: E402
-from uavjax.compile_cache import enable_compilation_cache  # noqa: E402
+from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 

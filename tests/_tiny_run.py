@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import pathlib
 
-from uavjax import checkpoint as ckpt
+from uavjax.training import checkpoint as ckpt
 from uavjax.config import override
 from uavjax.presets import preset
 from uavjax.train import train

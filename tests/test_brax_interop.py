@@ -14,7 +14,7 @@ import pytest
 
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
-from uavjax.episodes import make_evaluator
+from uavjax.evaluation.rollout import make_evaluator
 from uavjax.interop.brax_training import (StageEnv, _device_put_replicated, brax_policy, ensure_brax_compat,
                                           has_device_put_replicated)
 from uavjax.presets import preset

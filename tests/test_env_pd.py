@@ -1,7 +1,7 @@
 """The PD tracker centres fixed targets in every parallel episode; tune_pd picks the best gains.
 
 The 256-episode check reuses the shared rollout of test_env_common; the 4096-episode version
-(slow) goes through the project's own evaluation path, uavjax.episodes.run_episodes.
+(slow) goes through the project's own evaluation path, uavjax.evaluation.rollout.run_episodes.
 """
 
 import jax
@@ -12,8 +12,8 @@ import pytest
 import test_env_common as h
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
-from uavjax.episodes import run_episodes
-from uavjax.pd_baseline import pd_policy, scenario_keys, tune_pd
+from uavjax.evaluation.rollout import run_episodes
+from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys, tune_pd
 
 SETTLED_S = 1.0  # the last second of the episode
 TOLERANCE_M = 0.02

@@ -9,8 +9,8 @@ import pytest
 from PIL import Image
 from _tiny_run import TUNED_GAINS, tiny_run_dir
 
-from uavjax import evaluate as ev
-from uavjax import video
+from uavjax.evaluation import evaluate as ev
+from uavjax.reporting import video
 
 EPISODES = 3
 SCENARIOS = ("fixed", "square")

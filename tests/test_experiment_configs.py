@@ -8,7 +8,7 @@ import pathlib
 import pytest
 
 from uavjax.config import ConfigError, load_file, to_dict
-from uavjax.curriculum import stages
+from uavjax.training.curriculum import stages
 from uavjax.presets import PRESETS, preset
 from uavjax.train import build_config, epochs_per_stage
 

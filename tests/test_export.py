@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 
 from _tiny_run import POOL_SIZE, tiny_run_dir
-from uavjax import checkpoint as ckpt
-from uavjax import export
+from uavjax.training import checkpoint as ckpt
+from uavjax.deploy import export
 from uavjax.config import from_dict
 from uavjax.env.tracking import TrackingEnv
-from uavjax.export_numpy import load_policy
-from uavjax.fly_c_engine import fly
-from uavjax.select import actor_evaluator, actor_policy_for
+from uavjax.deploy.numpy_policy import load_policy
+from uavjax.deploy.fly_c_engine import fly
+from uavjax.evaluation.selection import actor_evaluator, actor_policy_for
 
 MICRO = "mjcf/micro_quadrotor.xml"
 EPISODES = 6

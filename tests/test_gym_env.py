@@ -10,7 +10,7 @@ gymnasium = pytest.importorskip("gymnasium")
 from uavjax.config import override  # noqa: E402
 from uavjax.env.observation import OBS_SLICES  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.gym_env import TrackingGymEnv, TrackingVectorEnv, sb3_vec_env  # noqa: E402
+from uavjax.interop.gym_env import TrackingGymEnv, TrackingVectorEnv, sb3_vec_env  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 
 NUM_ENVS = 4

@@ -18,7 +18,7 @@ import test_physics as phys
 from uavjax.config import Config, override
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
-from uavjax.fly_c_engine import fixed_episode_starts, fly
+from uavjax.deploy.fly_c_engine import fixed_episode_starts, fly
 from uavjax.sim.model import load_quadrotor
 
 MJCF = pathlib.Path(__file__).resolve().parents[1] / "mjcf" / "micro_quadrotor.xml"

@@ -16,7 +16,7 @@ import sys
 
 import pytest
 
-from uavjax import sharding
+from uavjax.training import sharding
 from uavjax import train as train_module
 from uavjax.config import ConfigError, override
 from uavjax.presets import preset

@@ -19,11 +19,11 @@ import numpy as np
 import pytest
 
 from benchmarks import determinism
-from uavjax import checkpoint as ckpt
+from uavjax.training import checkpoint as ckpt
 from uavjax import train as train_module
 from uavjax.config import Config, ConfigError, override
 from uavjax.env.tracking import TrackingEnv
-from uavjax.learner import make_stage, make_train
+from uavjax.training.learner import make_stage, make_train
 from uavjax.presets import preset
 from uavjax.sim.model import ModelError, load_quadrotor
 

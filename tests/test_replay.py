@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavjax.replay import ReplayBuffer, replay_init, replay_insert, replay_sample, replay_sampler
+from uavjax.training.replay import ReplayBuffer, replay_init, replay_insert, replay_sample, replay_sampler
 
 
 # jitted once per shape: eager dispatch compiles every small op separately, which is slow on CPU

@@ -7,8 +7,8 @@ import shutil
 import pytest
 from _tiny_run import tiny_run_dir
 
-from uavjax import report
-from uavjax.evaluate import TEST_SCENARIOS
+from uavjax.reporting import report
+from uavjax.evaluation.evaluate import TEST_SCENARIOS
 
 
 

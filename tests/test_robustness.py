@@ -6,7 +6,7 @@ import pytest
 from _tiny_run import tiny_run_dir
 
 from experiments import robustness
-from uavjax.select import select
+from uavjax.evaluation.selection import select
 
 
 @pytest.fixture(scope="module")

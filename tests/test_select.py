@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from _tiny_run import POOL_SIZE, tiny_run_dir
 
-from uavjax import checkpoint as ckpt
-from uavjax import select
-from uavjax.episodes import run_episodes
-from uavjax.tracking_metrics import episode_metrics
+from uavjax.training import checkpoint as ckpt
+from uavjax.evaluation import selection as select
+from uavjax.evaluation.rollout import run_episodes
+from uavjax.evaluation.tracking_metrics import episode_metrics
 
 
 @pytest.fixture(scope="module")

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from uavjax.config import TD3Config
-from uavjax.replay import replay_init, replay_insert, replay_sample
+from uavjax.training.replay import replay_init, replay_insert, replay_sample
 from uavjax.td3 import NUM_CRITICS, TD3State, Transition, example_transition, make_optimizer, make_td3
 
 OBS, ACT = 3, 2  # sizes of the non-probe tests

@@ -7,12 +7,12 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavjax import checkpoint as ckpt
+from uavjax.training import checkpoint as ckpt
 from uavjax import train as train_module
 from uavjax.config import PD_MIX_SCHEDULES, override
-from uavjax.curriculum import run_label, stages
+from uavjax.training.curriculum import run_label, stages
 from uavjax.env.tracking import TrackingEnv
-from uavjax.learner import make_stage, make_train, pd_mix_probability
+from uavjax.training.learner import make_stage, make_train, pd_mix_probability
 from uavjax.presets import preset
 
 GAINS = [4.0, 0.2]

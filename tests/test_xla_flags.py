@@ -9,7 +9,7 @@ import pytest
 
 from uavjax.config import ConfigError, override
 from uavjax.presets import preset
-from uavjax.xla_flags import DETERMINISTIC_OPS, apply_xla_flags
+from uavjax.training.xla_flags import DETERMINISTIC_OPS, apply_xla_flags
 
 
 def deterministic_config():
@@ -33,7 +33,7 @@ def test_flag_already_in_the_environment_is_accepted(monkeypatch):
 def test_fresh_process_gets_the_flag_and_still_computes():
     program = ("import os, jax.numpy as jnp\n"
                "from uavjax.config import override\nfrom uavjax.presets import preset\n"
-               "from uavjax.xla_flags import apply_xla_flags\n"
+               "from uavjax.training.xla_flags import apply_xla_flags\n"
                "apply_xla_flags(override(preset('tiny'), {'train': {'deterministic': True}}))\n"
                "print(os.environ['XLA_FLAGS'], float(jnp.ones(3).sum()))\n")
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}

@@ -150,8 +150,8 @@ class TrainConfig:
     snapshot_every_epochs: int = 5
     checkpoint_every_epochs: int = 50
     checkpoint_buffer: bool = False
-    devices: int = 1  # data-parallel devices (uavjax/sharding.py): 1 = one device, 0 = all of jax.devices()
-    deterministic: bool = False  # GPU: XLA deterministic ops (uavjax/xla_flags.py), runs repeat across processes
+    devices: int = 1  # data-parallel devices (uavjax/training/sharding.py): 1 = one device, 0 = all of jax.devices()
+    deterministic: bool = False  # GPU: XLA deterministic ops (uavjax/training/xla_flags.py), runs repeat across processes
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@
 One host sync per epoch: the compiled epoch (learner.make_train) runs steps_per_epoch vector env
 steps and the epoch's gradient updates on the device; the host then logs one line of metrics,
 snapshots the actor into the agent pool every snapshot_every_epochs and writes a full checkpoint
-every checkpoint_every_epochs (and on Ctrl-C). Run-directory layout: uavjax/checkpoint.py.
+every checkpoint_every_epochs (and on Ctrl-C). Run-directory layout: uavjax/training/checkpoint.py.
 """
 
 from __future__ import annotations
@@ -26,17 +26,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavjax.compile_cache import enable_compilation_cache
-from uavjax import checkpoint as ckpt
-from uavjax import sharding
+from uavjax.training.compile_cache import enable_compilation_cache
+from uavjax.training import checkpoint as ckpt
+from uavjax.training import sharding
 from uavjax.config import Config, ConfigError, load_file, override, to_dict
-from uavjax.curriculum import Stage, run_label, stages
+from uavjax.training.curriculum import Stage, run_label, stages
 from uavjax.env.tracking import TrackingEnv
-from uavjax.learner import TrainState, make_stage, make_train
-from uavjax.pd_baseline import evaluate_gains, scenario_keys, tune_pd
+from uavjax.training.learner import TrainState, make_stage, make_train
+from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd
 from uavjax.presets import PRESETS, preset
-from uavjax.select import actor_evaluator
-from uavjax.xla_flags import apply_xla_flags
+from uavjax.evaluation.selection import actor_evaluator
+from uavjax.training.xla_flags import apply_xla_flags
 
 DEFAULT_PRESET = "cpu"
 

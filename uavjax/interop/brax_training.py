@@ -72,7 +72,7 @@ class StageEnv(Wrapper):
 
 
 def brax_policy(make_policy: Callable) -> Callable:
-    """policy(params, obs) -> action for uavjax.episodes, from a brax make_policy (deterministic)."""
+    """policy(params, obs) -> action for uavjax.evaluation.rollout, from a brax make_policy (deterministic)."""
 
     def policy(params, obs):
         action, _ = make_policy(params, deterministic=True)(obs[None], jax.random.PRNGKey(0))

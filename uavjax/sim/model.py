@@ -26,7 +26,7 @@ import numpy as np
 BODY = "quadrotor"
 TARGET_BODY = "target"
 CAMERA_SITE = "camera"
-CHASE_CAMERA = "chase"  # optional world camera the evaluation's video renders from (uavjax/video.py)
+CHASE_CAMERA = "chase"  # optional world camera the evaluation's video renders from (uavjax/reporting/video.py)
 LAYOUT_HELP = "need 4 actuators on sites with gear along body z, or thrust + 3 moments"
 _FILTERS = (int(mujoco.mjtDyn.mjDYN_FILTER), int(mujoco.mjtDyn.mjDYN_FILTEREXACT))
 

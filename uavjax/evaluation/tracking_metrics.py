@@ -1,6 +1,6 @@
 """Tracking metrics of a batch of episodes, on either backend (the JAX evaluation, the C-engine loop).
 
-`trace` is anything with the fields of uavjax.episodes.Trace as (T, N, ...) arrays: image_offset,
+`trace` is anything with the fields of uavjax.evaluation.rollout.Trace as (T, N, ...) arrays: image_offset,
 uav_yz_m, target_yz_m, alive, failed. Imports no JAX.
 """
 

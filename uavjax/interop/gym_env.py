@@ -1,6 +1,6 @@
 """Gymnasium interfaces to the tracking env (optional extra `gym`): vector env, single env, SB3 VecEnv.
 
-    from uavjax.gym_env import TrackingVectorEnv
+    from uavjax.interop.gym_env import TrackingVectorEnv
     envs = TrackingVectorEnv(num_envs=64)                 # gymnasium.vector.VectorEnv, numpy in / out
     obs, infos = envs.reset(seed=0)                       # obs (64, 11) float32
     obs, rewards, terminations, truncations, infos = envs.step(actions)   # actions (64, 2) in [-1, 1]

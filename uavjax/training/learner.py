@@ -25,9 +25,9 @@ import optax
 from uavjax.config import PD_MIX_SCHEDULES, Config
 from uavjax.env.tracking import EnvParams, TrackingEnv
 from uavjax.leaves import f32
-from uavjax.pd_baseline import pd_policy
-from uavjax.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
-from uavjax.sharding import constrain_batch
+from uavjax.evaluation.pd_tuning import pd_policy
+from uavjax.training.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
+from uavjax.training.sharding import constrain_batch
 from uavjax.td3 import TD3, TD3State, Transition, example_transition, make_td3
 
 LOGGED_ENV_METRICS = ("image_error", "position_error_m", "in_view", "held", "lost", "out_of_bounds", "flipped",
@@ -98,7 +98,7 @@ def pd_mix_probability(stage: StageParams, env_steps) -> jnp.ndarray:
 def make_train(config: Config, env: TrackingEnv, mesh=None) -> Trainer:
     """Builds pure init/epoch functions for a config (jit them, or vmap over keys first).
 
-    With a device mesh (uavjax.sharding) the env batch, the replay slots and each minibatch are
+    With a device mesh (uavjax.training.sharding) the env batch, the replay slots and each minibatch are
     constrained to be split over it; jit them with sharding.jit_trainer.
     """
     td3_config, train = config.td3, config.train

@@ -100,7 +100,7 @@ def render_mujoco(path, arrays: dict, names, standoff_m: float, dt_s: float, mod
             env = {**os.environ, "MUJOCO_GL": backend}
             if backend in GL_BACKENDS:
                 env["PYOPENGL_PLATFORM"] = backend
-            command = [sys.executable, "-c", "import sys; from uavjax.video import _render_worker; "
+            command = [sys.executable, "-c", "import sys; from uavjax.reporting.video import _render_worker; "
                                              "_render_worker(*sys.argv[1:])", model_file, frames_file, str(path)]
             try:
                 done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=120 + len(target),

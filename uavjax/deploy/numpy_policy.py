@@ -1,6 +1,6 @@
 """A dependency-free (numpy only) forward pass of an exported uavjax actor.
 
-    from uavjax.export_numpy import load_policy
+    from uavjax.deploy.numpy_policy import load_policy
     policy = load_policy("RUN_DIR/export/policy.npz")
     action = policy(obs)                 # obs (..., 11) -> action (..., 2) in [-1, 1]
     velocity = action * policy.max_speed_m_s   # the velocity command (y, z) in m/s the env flies

@@ -13,7 +13,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from uavjax.tracking_metrics import episode_metrics
+from uavjax.evaluation.tracking_metrics import episode_metrics
 
 
 @flax.struct.dataclass

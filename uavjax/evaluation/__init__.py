@@ -1,0 +1,1 @@
+"""Evaluation: rollouts and tracking metrics, PD tuning, agent selection, test scenarios."""

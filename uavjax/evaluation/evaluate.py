@@ -1,0 +1,422 @@
+"""`python -m uavjax.evaluate RUN_DIR [RUN_DIR ...]`: chosen agents vs the PD (tuned, default) on test scenarios.
+
+    python -m uavjax.evaluate runs/F-exp+ach-20261213-031500
+    python -m uavjax.evaluate runs/A runs/B --episodes 128 --out results/ --trajectory path.csv
+
+For each run: its chosen agent (selection.json; `uavjax.select` runs first where it is missing),
+then the PD with the run's tuned gains (pd.json) and with the default gains (config pd.kp, pd.kd).
+Every controller flies the same N test episodes per scenario (pd_baseline.scenario_keys): one
+compiled function, vmapped over controllers, records one Trace (C, T, N, ...) per scenario. Per
+controller and scenario: |image error| statistics per axis over all steps of all episodes (steps
+after a failure count as tracking_metrics.FAILED_ERROR, as in episode_metrics), arrival time, hold %,
+failure rate, and the error reduction 100 (pd - rl) / pd of the mean error against each PD.
+
+Writes OUT/evaluation.json, OUT/evaluation.md, OUT/traces/<scenario>.npz (the per-step data),
+OUT/surfaces/<label>.npz (policy surfaces), the figures of uavjax.reporting.plots and one episode of the
+square scenario as OUT/episode_square.gif (uavjax.reporting.video; --no-video skips it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import pathlib
+import re
+import sys
+import time
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavjax.training import checkpoint as ckpt
+from uavjax.reporting import plots
+from uavjax.reporting import video as video_module
+from uavjax.training.compile_cache import enable_compilation_cache
+from uavjax.config import Config, ConfigError, from_dict, override, to_dict
+from uavjax.env.observation import OBS_SIZE, OBS_SLICES
+from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation.rollout import Trace, run_episodes
+from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors
+from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
+from uavjax.evaluation.selection import actor_policy_for, ensure_selection
+
+TEST_SCENARIOS = ("fixed", "square", "blinking", "circle")
+PD_TUNED, PD_DEFAULT = "PD tuned", "PD default"
+STATISTICS = ("mean", "median", "rms", "max", "p90", "p95")
+SURFACE_POINTS = 41  # grid of image offsets per axis for the policy surfaces
+EVOLUTION_AGENTS = 6  # pool agents shown in the policy-evolution figure
+VIDEO_SCENARIO = "square"
+
+
+@flax.struct.dataclass
+class ControllerParams:
+    """One controller of the vmapped batch: the actor, or the PD where use_pd is 1."""
+
+    actor: Any
+    pd_gains: jnp.ndarray  # (2,) kp, kd
+    use_pd: jnp.ndarray  # () 1.0 for a PD row (its actor is a placeholder)
+
+
+@dataclasses.dataclass(frozen=True)
+class RunAgent:
+    """A run's chosen agent and what evaluation needs of the run."""
+
+    run_dir: pathlib.Path
+    label: str
+    config: Config
+    chosen: int
+    chosen_info: dict
+    actor: Any
+    pool: Any
+    pool_info: list
+    tuned_gains: np.ndarray
+
+
+# ----------------------------------------------------------------------------- pure functions
+
+
+def controller_policy(actor_policy):
+    """policy(ControllerParams, obs): the PD tracker on PD rows, else the actor."""
+
+    def policy(params: ControllerParams, obs):
+        return jnp.where(params.use_pd > 0, pd_policy(params.pd_gains, obs), actor_policy(params.actor, obs))
+
+    return policy
+
+
+def make_tracer(env: TrackingEnv, actor_policy):
+    """jit(fn(controllers (C, ...), keys (N,), env_params) -> Trace (C, T, N, ...)); one compile per shape."""
+    policy = controller_policy(actor_policy)
+    return jax.jit(jax.vmap(lambda controller, keys, params: run_episodes(env, policy, controller, keys, params),
+                            in_axes=(0, None, None)))
+
+
+def axis_errors(trace: Trace) -> jnp.ndarray:
+    """(T, N, 2) |image offset| in y and z per step, FAILED_ERROR once an episode has failed."""
+    return jnp.where(trace.alive[..., None] > 0, jnp.abs(trace.image_offset), FAILED_ERROR)
+
+
+def error_statistics(values) -> dict[str, jnp.ndarray]:
+    """Mean, median, RMS, max, 90th and 95th percentiles of all entries."""
+    values = jnp.ravel(jnp.asarray(values))
+    return {"mean": values.mean(), "median": jnp.median(values), "rms": jnp.sqrt(jnp.mean(values ** 2)),
+            "max": values.max(), "p90": jnp.percentile(values, 90), "p95": jnp.percentile(values, 95)}
+
+
+def offset_grid_observations(offsets_y, offsets_z, in_view: float = 1.0) -> jnp.ndarray:
+    """(Gz, Gy, OBS_SIZE) observations with the image offset on a grid, the other inputs zero (in_view set)."""
+    z, y = jnp.meshgrid(jnp.asarray(offsets_z), jnp.asarray(offsets_y), indexing="ij")
+    obs = jnp.zeros(z.shape + (OBS_SIZE,), jnp.float32)
+    obs = obs.at[..., OBS_SLICES["image_offset"]].set(jnp.stack([y, z], axis=-1))
+    return obs.at[..., OBS_SLICES["in_view"]].set(in_view)
+
+
+def policy_surfaces(actor_policy, actors, offsets_y, offsets_z) -> jnp.ndarray:
+    """(P, Gz, Gy, 2) actions of stacked actors (P, ...) over the image-offset grid."""
+    obs = offset_grid_observations(offsets_y, offsets_z)
+    return jax.jit(jax.vmap(lambda params: actor_policy(params, obs)))(actors)
+
+
+def percent_reduction(pd_value: float, rl_value: float) -> float:
+    """100 (pd - rl) / pd: how much lower the RL value is, in percent of the PD's."""
+    return float(100.0 * (pd_value - rl_value) / pd_value) if pd_value > 0 else float("nan")
+
+
+# ----------------------------------------------------------------------------- host side
+
+
+def controller_summary(trace: Trace, tolerance: float, dt_s: float) -> dict:
+    """Per-axis |error| statistics and episode outcomes of one controller's Trace (T, N, ...)."""
+    errors = axis_errors(trace)
+    metrics = jax.device_get(episode_metrics(trace, tolerance, dt_s))
+    summary = {
+        "error_y": error_statistics(errors[..., 0]),
+        "error_z": error_statistics(errors[..., 1]),
+        "image_error": error_statistics(step_errors(trace)),
+    }
+    summary = {name: {k: float(v) for k, v in stats.items()} for name, stats in jax.device_get(summary).items()}
+    summary.update({
+        "arrival_time_s": float(np.mean(metrics["arrival_time_s"])),
+        "arrived_fraction": float(np.mean(metrics["arrived"])),
+        "hold_percent": float(100 * np.mean(metrics["hold_fraction"])),
+        "failure_rate": float(np.mean(metrics["failed"])),
+        "mean_position_error_m": float(np.mean(metrics["mean_position_error_m"])),
+    })
+    return summary
+
+
+def error_reductions(rl: dict, pd: dict) -> dict[str, float]:
+    """Error reduction (%) of the mean |error| (Euclidean, y, z) of an RL summary against a PD summary."""
+    return {name: percent_reduction(pd[name]["mean"], rl[name]["mean"]) for name in ("image_error", "error_y", "error_z")}
+
+
+def load_run_agent(run_dir: pathlib.Path, select_episodes: int | None = None) -> RunAgent:
+    """A run's config, label, pool, chosen agent (running the selection if missing) and tuned PD gains."""
+    run_dir = pathlib.Path(run_dir)
+    saved = ckpt.read_json(run_dir / "config.json")
+    config = from_dict(saved["config"])
+    selection = ensure_selection(run_dir, select_episodes)
+    pool, pool_info = ckpt.load_pool(run_dir)
+    chosen = int(selection["chosen"])
+    if not 0 <= chosen < len(pool_info):
+        raise ckpt.CheckpointError(f"{run_dir}/selection.json chooses agent {chosen}, the pool has {len(pool_info)}")
+    tuned = np.asarray(ckpt.read_json(run_dir / "pd.json")["tuned_gains"], np.float32)
+    return RunAgent(run_dir, saved.get("label", run_dir.name), config, chosen, pool_info[chosen],
+                    jax.tree.map(lambda x: np.asarray(x[chosen]), pool), pool, pool_info, tuned)
+
+
+def unique_labels(runs: list[RunAgent]) -> list[str]:
+    """Run labels, with the run directory's name added where two runs share a label."""
+    labels = [r.label for r in runs]
+    named = [f"{r.label} ({r.run_dir.name})" if labels.count(r.label) > 1 else r.label for r in runs]
+    return [f"{n} #{i + 1}" if named.count(n) > 1 else n for i, n in enumerate(named)]
+
+
+def file_name(label: str) -> str:
+    """A label as a safe file-name stem."""
+    return re.sub(r"[^A-Za-z0-9.+=-]+", "_", label).strip("_")
+
+
+def evaluation_config(runs: list[RunAgent], trajectory_csv: str | None) -> Config:
+    """The first run's config (with the trajectory CSV); every run must share its plant and episodes."""
+    config = runs[0].config
+    for run in runs[1:]:
+        for section in ("env", "flight"):
+            if to_dict(run.config)[section] != to_dict(config)[section]:
+                raise ConfigError(f"runs {runs[0].run_dir} and {run.run_dir} differ in config section '{section}'; "
+                                  "evaluate them separately")
+    if trajectory_csv:
+        config = override(config, {"env": {"trajectory_csv": str(pathlib.Path(trajectory_csv).resolve())}})
+    return config
+
+
+def pd_controllers(runs: list[RunAgent], labels: list[str], config: Config) -> tuple[dict, dict]:
+    """({PD name: gains}, {RL label: its tuned PD's name}): one tuned PD per distinct gains, and the default PD."""
+    shared = len({tuple(r.tuned_gains.tolist()) for r in runs}) == 1
+    tuned_of = {label: PD_TUNED if shared else f"{PD_TUNED} ({label})" for label in labels}
+    gains = {tuned_of[label]: run.tuned_gains for run, label in zip(runs, labels)}
+    gains[PD_DEFAULT] = np.array([config.pd.kp, config.pd.kd], np.float32)
+    return gains, tuned_of
+
+
+def controller_batches(runs: list[RunAgent], labels: list[str], pd_gains: dict):
+    """[(run index, names, ControllerParams (C, ...))]: RL agents grouped by network shape, the PDs in the first."""
+    groups: dict[tuple, list[int]] = {}
+    for index, run in enumerate(runs):
+        groups.setdefault(tuple(run.config.td3.hidden_sizes), []).append(index)
+    batches = []
+    for group_index, members in enumerate(groups.values()):
+        names = [labels[i] for i in members]
+        actors = [runs[i].actor for i in members]
+        gains = [np.zeros(2, np.float32)] * len(members)
+        if group_index == 0:
+            names += list(pd_gains)
+            actors += [runs[members[0]].actor] * len(pd_gains)  # placeholder actor on PD rows
+            gains += list(pd_gains.values())
+        use_pd = [0.0] * len(members) + [1.0] * (len(names) - len(members))
+        stacked = jax.tree.map(lambda *xs: np.stack(xs), *actors)
+        batches.append((members[0], names, ControllerParams(stacked, np.stack(gains).astype(np.float32),
+                                                            np.asarray(use_pd, np.float32))))
+    return batches
+
+
+def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s: float) -> None:
+    """Saves one scenario's Traces, stacked over controllers (C, T, N, ...), with their names."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {field.name: np.stack([np.asarray(getattr(t, field.name)) for t in traces])
+              for field in dataclasses.fields(Trace)}
+    np.savez_compressed(path, controllers=np.asarray(names), dt_s=np.float32(dt_s), **arrays)
+
+
+def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scenarios=TEST_SCENARIOS,
+             trajectory_csv: str | None = None, video: bool = True, video_renderer: str = "auto") -> dict:
+    """Evaluates the runs' chosen agents and the PDs; writes the results, figures and video to out_dir."""
+    out_dir = pathlib.Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scenarios = tuple(scenarios)
+    if trajectory_csv and "csv" not in scenarios:
+        scenarios += ("csv",)
+    if "csv" in scenarios and not trajectory_csv:
+        raise ConfigError("scenario 'csv' needs --trajectory CSV")
+    runs = [load_run_agent(pathlib.Path(d)) for d in run_dirs]
+    labels = unique_labels(runs)
+    config = evaluation_config(runs, trajectory_csv)
+    env = TrackingEnv(config)
+    episodes = config.eval.episodes if episodes is None else int(episodes)
+    pd_gains, pd_names = pd_controllers(runs, labels, config)
+    batches = controller_batches(runs, labels, pd_gains)
+    tracers = [make_tracer(env, actor_policy_for(runs[member].config, env)) for member, _, _ in batches]
+    names = [n for _, group_names, _ in batches for n in group_names]
+
+    start = time.time()
+    results = {}
+    for scenario in scenarios:
+        keys = scenario_keys(config.eval.seed, scenario, episodes)
+        params = env.make_params(scenario_weights={scenario: 1.0})
+        traces = []
+        for tracer, (_, _, controllers) in zip(tracers, batches):
+            stacked = jax.device_get(tracer(controllers, keys, params))
+            traces += [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(controllers.use_pd))]
+        save_traces(out_dir / "traces" / f"{scenario}.npz", names, traces, env.dt)
+        rows = {name: controller_summary(trace, config.env.tolerance, env.dt) for name, trace in zip(names, traces)}
+        for label in labels:
+            rows[label]["error_reduction_percent"] = {
+                pd: error_reductions(rows[label], rows[pd]) for pd in (pd_names[label], PD_DEFAULT)}
+        results[scenario] = rows
+    seconds = time.time() - start
+
+    grid = np.linspace(-1.0, 1.0, SURFACE_POINTS, dtype=np.float32)
+    surfaces = []
+    for run, label in zip(runs, labels):
+        count = len(run.pool_info)
+        shown = np.unique(np.linspace(0, count - 1, min(EVOLUTION_AGENTS, count)).round().astype(int))
+        selected = jax.tree.map(lambda x: np.asarray(x)[np.append(shown, run.chosen)], run.pool)
+        actions = np.asarray(policy_surfaces(actor_policy_for(run.config, env), selected, grid, grid))
+        path = out_dir / "surfaces" / f"{file_name(label)}.npz"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, offsets_y=grid, offsets_z=grid, chosen_actions=actions[-1],
+                            pool_actions=actions[:-1], pool_agents=shown, chosen=np.int64(run.chosen),
+                            pool_epochs=np.asarray([run.pool_info[i]["epoch"] for i in shown]))
+        surfaces.append({"label": label, "stem": file_name(label), "file": str(path.relative_to(out_dir))})
+
+    evaluation = {
+        "runs": [{"run_dir": str(r.run_dir), "label": label, "chosen": r.chosen, "chosen_info": r.chosen_info,
+                  "tuned_gains": r.tuned_gains.tolist(), "pd_tuned": pd_names[label]} for r, label in zip(runs, labels)],
+        "controllers": names,
+        "rl_controllers": labels,
+        "pd_controllers": [n for n in names if n not in labels],
+        "default_gains": [config.pd.kp, config.pd.kd],
+        "scenarios": list(scenarios),
+        "episodes": episodes,
+        "seed": config.eval.seed,
+        "dt_s": env.dt,
+        "episode_steps": env.episode_steps,
+        "tolerance": config.env.tolerance,
+        "standoff_m": config.env.standoff_m,
+        "trajectory_csv": config.env.trajectory_csv,
+        "failed_error": FAILED_ERROR,
+        "seconds": seconds,
+        "results": results,
+        "traces": {s: f"traces/{s}.npz" for s in scenarios},
+        "surfaces": surfaces,
+    }
+    ckpt.write_json(out_dir / "evaluation.json", evaluation)
+    return write_figures_and_report(out_dir, evaluation, env.quad.mj_model if video else None, video_renderer)
+
+
+def write_figures_and_report(out_dir: pathlib.Path, evaluation: dict, model=None, video_renderer: str = "auto") -> dict:
+    """Figures, the episode video (where a MuJoCo model is given) and evaluation.md from the saved results."""
+    out_dir = pathlib.Path(out_dir)
+    evaluation["figures"] = [str(p.relative_to(out_dir)) for p in plots.make_figures(out_dir)]
+    evaluation.pop("video", None)
+    if model is not None:
+        scenarios, first = evaluation["scenarios"], evaluation["runs"][0]
+        scenario = VIDEO_SCENARIO if VIDEO_SCENARIO in scenarios else scenarios[0]
+        with np.load(out_dir / evaluation["traces"][scenario]) as data:
+            episode = {k: data[k] for k in data.files}
+        path, renderer = video_module.render_episode(
+            out_dir / f"episode_{scenario}.gif", episode, (first["label"], first["pd_tuned"]),
+            evaluation["standoff_m"], model=model, renderer=video_renderer)
+        evaluation["video"] = {"file": str(path.relative_to(out_dir)), "renderer": renderer, "scenario": scenario}
+    ckpt.write_json(out_dir / "evaluation.json", evaluation)
+    (out_dir / "evaluation.md").write_text(markdown_report(evaluation))
+    return evaluation
+
+
+# ----------------------------------------------------------------------------- report
+
+
+def _row(cells) -> str:
+    return "| " + " | ".join(cells) + " |"
+
+
+def markdown_report(evaluation: dict) -> str:
+    """evaluation.md: per scenario, a per-axis error table and an outcome table."""
+    runs = ", ".join(f"{r['label']} = agent {r['chosen']} (epoch {r['chosen_info'].get('epoch')}) of {r['run_dir']}"
+                     for r in evaluation["runs"])
+    gains = "; ".join(f"{r['pd_tuned']}: kp={r['tuned_gains'][0]:g}, kd={r['tuned_gains'][1]:g}"
+                      for r in evaluation["runs"])
+    lines = [
+        "# Evaluation: chosen agents vs PD", "",
+        f"Agents: {runs}.  ", f"{gains}; {PD_DEFAULT}: kp={evaluation['default_gains'][0]:g}, "
+                              f"kd={evaluation['default_gains'][1]:g}.  ",
+        f"{evaluation['episodes']} episodes per scenario (seed {evaluation['seed']}, the same for every controller), "
+        f"{evaluation['episode_steps']} steps of {evaluation['dt_s']:.3f} s. |error| in normalized image units "
+        f"(1 = image edge); steps after a failure count as {evaluation['failed_error']:g}. "
+        f"Reduction = 100 (PD - RL) / PD of the mean |error|.", "",
+    ]
+    pd_names = [n for n in evaluation["controllers"] if n not in evaluation["rl_controllers"]]
+    for scenario in evaluation["scenarios"]:
+        rows = evaluation["results"][scenario]
+        lines += [f"## {scenario}", "", _row(["controller", "axis"] + list(STATISTICS)),
+                  _row(["---"] * (2 + len(STATISTICS)))]
+        for name in evaluation["controllers"]:
+            for axis in ("y", "z"):
+                stats = rows[name][f"error_{axis}"]
+                lines.append(_row([name, axis] + [f"{stats[s]:.4f}" for s in STATISTICS]))
+        lines += ["", _row(["controller", "mean error", "arrival s", "arrived %", "hold %", "failure %"]
+                           + [f"reduction vs {pd} %" for pd in pd_names]),
+                  _row(["---"] * (6 + len(pd_names)))]
+        for name in evaluation["controllers"]:
+            m = rows[name]
+            reductions = m.get("error_reduction_percent", {})
+            lines.append(_row([name, f"{m['image_error']['mean']:.4f}", f"{m['arrival_time_s']:.2f}",
+                               f"{100 * m['arrived_fraction']:.0f}", f"{m['hold_percent']:.1f}",
+                               f"{100 * m['failure_rate']:.0f}"]
+                              + [f"{reductions[pd]['image_error']:+.1f}" if pd in reductions else "" for pd in pd_names]))
+        lines.append("")
+    if evaluation.get("figures"):
+        lines += ["## Figures", ""] + [f"![{f}]({f})" for f in evaluation["figures"]] + [""]
+    if evaluation.get("video"):
+        v = evaluation["video"]
+        lines += [f"Episode of the {v['scenario']} scenario ({v['renderer']}): ![episode]({v['file']})", ""]
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """CLI entry point."""
+    if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
+        enable_compilation_cache()
+    parser = argparse.ArgumentParser(prog="python -m uavjax.evaluate", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
+    parser.add_argument("--episodes", type=int, help="test episodes per scenario (default eval.episodes)")
+    parser.add_argument("--out", help="output folder (default RUN_DIR/evaluation for one run, else ./evaluation)")
+    parser.add_argument("--scenarios", default=",".join(TEST_SCENARIOS), help="comma-separated test scenarios")
+    parser.add_argument("--trajectory", metavar="CSV", help="(t, y, z) waypoints: adds the 'csv' scenario")
+    parser.add_argument("--no-video", action="store_true", help="skip the episode video")
+    args = parser.parse_args(argv)
+    out = pathlib.Path(args.out) if args.out else (
+        pathlib.Path(args.run_dirs[0]) / "evaluation" if len(args.run_dirs) == 1 else pathlib.Path("evaluation"))
+    scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
+    try:
+        if args.episodes is not None and args.episodes < 1:
+            raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+        from uavjax.config import SCENARIOS
+
+        unknown = [s for s in scenarios if s not in SCENARIOS]
+        if unknown:
+            raise ConfigError(f"unknown scenario(s) {', '.join(unknown)} (known: {', '.join(SCENARIOS)})")
+        evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video)
+    except (ConfigError, ckpt.CheckpointError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print(f"{len(evaluation['controllers'])} controllers x {len(evaluation['scenarios'])} scenarios x "
+          f"{evaluation['episodes']} episodes in {evaluation['seconds']:.1f} s")
+    print(f"{'scenario':9s} {'controller':22s} {'mean err':>9s} {'rms y':>7s} {'rms z':>7s} {'arrival s':>9s} "
+          f"{'hold %':>7s} {'failed':>6s}")
+    for scenario, rows in evaluation["results"].items():
+        for name, m in rows.items():
+            print(f"{scenario:9s} {name[:22]:22s} {m['image_error']['mean']:9.4f} {m['error_y']['rms']:7.4f} "
+                  f"{m['error_z']['rms']:7.4f} {m['arrival_time_s']:9.2f} {m['hold_percent']:7.1f} "
+                  f"{m['failure_rate']:6.2f}")
+    print(f"wrote {out}/evaluation.json, evaluation.md and {len(evaluation.get('figures', []))} figures"
+          + (f", video {evaluation['video']['file']} ({evaluation['video']['renderer']})" if "video" in evaluation else ""))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,108 @@
+"""The PD baseline: the PD tracker as a policy, and a vmapped grid search that tunes its gains.
+
+Every comparison in uavjax is made against both the default gains (config pd.kp, pd.kd) and the
+gains tuned here on the same plant and scenarios. `python -m uavjax.pd_baseline` prints both.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+import time
+import weakref
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavjax.training.compile_cache import enable_compilation_cache
+from uavjax.config import Config, ConfigError, load_file, override
+from uavjax.control.pd import pd_action
+from uavjax.env.observation import obs_field
+from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation.rollout import make_evaluator
+
+TUNING_SCENARIOS = ("fixed", "square", "blinking")
+
+
+def pd_policy(gains: jnp.ndarray, obs: jnp.ndarray) -> jnp.ndarray:
+    """The PD tracker as a policy on the observation; gains = (kp, kd)."""
+    return pd_action(gains, obs_field(obs, "image_offset"), obs_field(obs, "offset_rate"))
+
+
+def scenario_keys(seed: int, scenario: str, episodes: int) -> jax.Array:
+    """The episode keys of a scenario's evaluation set (the same for every policy compared)."""
+    return jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), sum(map(ord, scenario))), episodes)
+
+
+_EVALUATORS: "weakref.WeakKeyDictionary[TrackingEnv, object]" = weakref.WeakKeyDictionary()
+
+
+def pd_evaluator(env: TrackingEnv):
+    """The env's compiled PD evaluator (make_evaluator with pd_policy), built once and reused."""
+    if env not in _EVALUATORS:
+        _EVALUATORS[env] = make_evaluator(env, pd_policy)
+    return _EVALUATORS[env]
+
+
+def evaluate_gains(env: TrackingEnv, gains: np.ndarray, scenario: str, episodes: int, seed: int) -> dict:
+    """Per-gain, per-episode metrics (G, N) of PD gains (G, 2) on one scenario."""
+    params = env.make_params(scenario_weights={scenario: 1.0})
+    keys = scenario_keys(seed, scenario, episodes)
+    return jax.device_get(pd_evaluator(env)(jnp.asarray(gains, jnp.float32), keys, params))
+
+
+def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:
+    """Grid search over (kp, kd): the gains with the lowest mean image error averaged over scenarios."""
+    grid = np.array(list(itertools.product(config.pd.tune_kp, config.pd.tune_kd)), np.float32)
+    per_scenario = {s: evaluate_gains(env, grid, s, config.pd.tune_episodes, config.eval.seed + 1)["mean_error"].mean(1)
+                    for s in scenarios}
+    objective = np.mean([per_scenario[s] for s in scenarios], axis=0)
+    best = int(np.argmin(objective))
+    return grid[best], {"grid": grid.tolist(), "objective": objective.tolist(),
+                        "per_scenario": {s: v.tolist() for s, v in per_scenario.items()}}
+
+
+def main(argv=None) -> int:
+    """CLI: tune the PD on this plant and print default vs tuned errors per scenario."""
+    enable_compilation_cache()
+    parser = argparse.ArgumentParser(prog="python -m uavjax.pd_baseline", description=__doc__)
+    parser.add_argument("--config", help="TOML or JSON file of overrides")
+    parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
+    parser.add_argument("--json", help="write the results to this JSON file")
+    args = parser.parse_args(argv)
+    try:
+        config = Config()
+        if args.config:
+            config = override(config, load_file(args.config))
+        config = override(config, args.set)
+        env = TrackingEnv(config)
+    except (ConfigError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    start = time.time()
+    tuned, search = tune_pd(env, config)
+    print(f"tuned PD gains kp={tuned[0]:.3f} kd={tuned[1]:.3f} "
+          f"({len(search['grid'])} gain pairs x {len(TUNING_SCENARIOS)} scenarios x {config.pd.tune_episodes} "
+          f"episodes, {time.time() - start:.1f} s)")
+    default = np.array([config.pd.kp, config.pd.kd], np.float32)
+    results = {"tuned_gains": tuned.tolist(), "default_gains": default.tolist(), "scenarios": {}}
+    print(f"{'scenario':10s} {'PD':8s} {'mean err':>9s} {'rms y':>7s} {'rms z':>7s} {'arrival s':>9s} {'hold %':>7s} {'failed':>6s}")
+    for scenario in TUNING_SCENARIOS:
+        metrics = evaluate_gains(env, np.stack([default, tuned]), scenario, config.eval.episodes, config.eval.seed)
+        results["scenarios"][scenario] = {}
+        for index, label in enumerate(("default", "tuned")):
+            m = {k: float(np.mean(v[index])) for k, v in metrics.items()}
+            results["scenarios"][scenario][label] = m
+            print(f"{scenario:10s} {label:8s} {m['mean_error']:9.4f} {m['rms_error_y']:7.4f} {m['rms_error_z']:7.4f} "
+                  f"{m['arrival_time_s']:9.2f} {100 * m['hold_fraction']:7.1f} {m['failed']:6.2f}")
+    if args.json:
+        with open(args.json, "w") as handle:
+            json.dump(results, handle, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

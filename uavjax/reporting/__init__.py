@@ -1,0 +1,1 @@
+"""Reporting: figures, videos and reports, read-only consumers of saved results."""

@@ -1,0 +1,1 @@
+"""Training: the compiled epoch, replay, curriculum, device layout, run directory and checkpoints."""
