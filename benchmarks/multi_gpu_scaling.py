@@ -35,7 +35,7 @@ def measure(num_envs: int, batch: int, devices: int, steps_per_epoch: int, updat
     """Compile and median epoch time of one (num_envs, batch) on the first `devices` devices."""
     config = override(preset("cpu"), {
         "td3": {"batch_size": batch, "buffer_size": buffer_size, "hidden_sizes": list(hidden)},
-        "train": {"num_envs": num_envs, "steps_per_epoch": steps_per_epoch, "updates_per_step": updates_per_step,
+        "train": {"num_envs": num_envs, "vector_steps_per_epoch": steps_per_epoch, "updates_per_step": updates_per_step,
                   "warmup_env_steps": 0, "devices": devices},
     })
     mesh = sharding.mesh_for(config)

@@ -5,7 +5,7 @@ evaluation, and the host sync, at a time_to_solve size.
     python benchmarks/profile_stages.py --smoke
 
 Stages, each compiled apart (AOT) and timed as the median of --repeats calls after a warm-up:
-  full epoch    learner.make_train's epoch (steps_per_epoch vector env steps + the epoch's updates)
+  full epoch    learner.make_train's epoch (vector_steps_per_epoch vector env steps + the epoch's updates)
   collect only  the same epoch with updates_per_step = 0 (physics, flight stack, PD mix, replay insert)
   learn only    td3.update_many of the epoch's update count on a full buffer (sample + TD3 update)
   evaluation    time_to_solve's one evaluator call (1 agent x 5 episode sets x eval.episodes episodes)
@@ -101,7 +101,7 @@ def epoch_stages(config, repeats: int, trace: str | None = None) -> dict:
             compile_s = time.perf_counter() - tick
             seconds, _ = _median_call(evaluate, (actor, key_sets, param_sets), repeats)
             out["evaluation"] = {"compile_s": compile_s, "s": seconds, "sets": len(names)}
-    per_epoch = config.train.num_envs * config.train.steps_per_epoch
+    per_epoch = config.train.num_envs * config.train.vector_steps_per_epoch
     out["env_steps_per_epoch"] = per_epoch
     out["env_steps_per_s"] = per_epoch / out["full_epoch"]["s"]
     return out
@@ -137,7 +137,7 @@ def main(argv=None) -> int:
         jax.config.update("jax_disable_most_optimizations", True)
     base = tts.build_config(size, args.set)
     print(f"# profile stages  size {size}  jax {jax.__version__}  {jax.devices()[0].device_kind}  "
-          f"{base.train.num_envs} envs x {base.train.steps_per_epoch} steps, {base.train.updates_per_step} updates/step, "
+          f"{base.train.num_envs} envs x {base.train.vector_steps_per_epoch} steps, {base.train.updates_per_step} updates/step, "
           f"batch {base.td3.batch_size}, hidden {list(base.td3.hidden_sizes)}", flush=True)
     rows = {}
     variants = [("base", [])] + [(v.split(":", 1)[0], v.split(":", 1)[1].split(";")) for v in args.variants]

@@ -58,17 +58,17 @@ TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result on this plant (RESULTS.md); --p
 SIZES = {
     # the GPU experiment's size (experiments/run_experiment.py "gpu") with its winning agent type
     "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
-            "train": {"num_envs": 1024, "total_env_steps": 2_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
+            "train": {"num_envs": 1024, "total_env_steps": 2_000_000, "vector_steps_per_epoch": 10, "updates_per_step": 8.0,
                       "warmup_env_steps": 50_000, "pd_mix_steps": 1_000_000},
             "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
             "eval": {"episodes": 64}},
     "cpu": {"td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
-            "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
+            "train": {"num_envs": 32, "total_env_steps": 300_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                       "warmup_env_steps": 5_000, "pd_mix_steps": 150_000},
             "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
             "eval": {"episodes": 16}},
     "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
-              "train": {"num_envs": 4, "total_env_steps": 240, "steps_per_epoch": 10, "warmup_env_steps": 40,
+              "train": {"num_envs": 4, "total_env_steps": 240, "vector_steps_per_epoch": 10, "warmup_env_steps": 40,
                         "pd_mix_steps": 100},
               "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
               "env": {"episode_seconds": 2.0}, "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2},
@@ -204,7 +204,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     solved = None
     hindsight = None  # the first snapshot that beats the PD on both test scenarios, selected or not
     count = 0
-    per_epoch = config.train.num_envs * config.train.steps_per_epoch
+    per_epoch = config.train.num_envs * config.train.vector_steps_per_epoch
     done = False
     for stage_index, (stage, params, stage_epochs) in enumerate(zip(plan, stage_params, epochs)):
         if stage_index > 0:
@@ -257,7 +257,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
             "solved": solved, "first_snapshot_beating_pd": hindsight, "epochs_run": count, "env_steps_run": count * per_epoch,
             "total_wall_s": total, "timing": clock.totals, "curve": curve,
             "config": {"num_envs": config.train.num_envs, "total_env_steps": config.train.total_env_steps,
-                       "steps_per_epoch": config.train.steps_per_epoch,
+                       "vector_steps_per_epoch": config.train.vector_steps_per_epoch,
                        "updates_per_step": config.train.updates_per_step, "batch_size": config.td3.batch_size,
                        "hidden_sizes": list(config.td3.hidden_sizes), "eval_every_epochs": eval_every,
                        "eval_episodes": config.eval.episodes, "compile_threads": compile_threads}}

@@ -3,7 +3,7 @@
     python benchmarks/train_throughput.py                 # sizes for this backend
     python benchmarks/train_throughput.py --smoke         # tiny sizes, for the test suite
 
-For each (num_envs, batch_size) the epoch (collect steps_per_epoch vector steps with the PD mix,
+For each (num_envs, batch_size) the epoch (collect vector_steps_per_epoch vector steps with the PD mix,
 insert, updates_per_epoch TD3 updates) is compiled once (time reported apart), warmed up, then
 timed over several epochs; a learner-only and a collect-only variant show where the time goes.
 """
@@ -35,7 +35,7 @@ def measure(num_envs: int, batch: int, steps_per_epoch: int, updates_per_step: f
         config = override(preset("cpu"), {
             "td3": {"batch_size": batch, "buffer_size": max(1 << 20, 4 * num_envs * steps_per_epoch),
                     "hidden_sizes": list(hidden)},
-            "train": {"num_envs": num_envs, "steps_per_epoch": steps_per_epoch, "updates_per_step": ups,
+            "train": {"num_envs": num_envs, "vector_steps_per_epoch": steps_per_epoch, "updates_per_step": ups,
                       "warmup_env_steps": 0},
         })
         env = TrackingEnv(config)

@@ -34,9 +34,9 @@ def _raises(error_type, call, *needles):
 @pytest.mark.parametrize("change,needles", [
     ("env.scenario_weights=square:1,zigzag:1", ["unknown scenario 'zigzag'", "env.scenario_weights"]),
     ("curriculum.moving_weights=fixed:1,spiral:1", ["unknown scenario 'spiral'", "curriculum.moving_weights"]),
-    ("reward.kind=quadratic", ["unknown reward 'quadratic'", "exponential+achievement"]),
-    ("env.physics_rate_hz=0", ["env.physics_rate_hz", "positive"]),
-    ("env.policy_rate_hz=-1", ["env.policy_rate_hz", "positive"]),
+    ("reward.kind=quadratic", ["unknown reward.kind 'quadratic'", "exponential+achievement"]),
+    ("env.physics_rate_hz=0", ["env.physics_rate_hz", "in (0, 10000]", "got 0.0"]),
+    ("env.policy_rate_hz=-1", ["env.policy_rate_hz", "in (0, 1000]", "got -1.0"]),
     ("env.policy_rate_hz=30", ["env.physics_rate_hz / env.policy_rate_hz", "whole number", "6.667"]),
     ("env.policy_rate_hz=400", ["env.policy_rate_hz", "must not exceed"]),
     ("td3.lrr=0.1", ["unknown config key 'td3.lrr'", "actor_lr"]),

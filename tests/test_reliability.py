@@ -84,7 +84,7 @@ def test_one_diverged_env_resets_alone_and_spares_the_others_and_the_networks():
     bad, bad_1, bad_2 = two_epochs(poisoned)
     assert clean_1["episodes_diverged"] == 0 and bad_1["episodes_diverged"] == 1
     assert bad_1["episodes_terminated"] == clean_1["episodes_terminated"] + 1
-    assert bad.env_state.info["episode_step"][0] == 2 * config.train.steps_per_epoch - 1  # restarted after step 1
+    assert bad.env_state.info["episode_step"][0] == 2 * config.train.vector_steps_per_epoch - 1  # restarted after step 1
     for tree in (bad.env_state.pipeline_state.qpos, bad.env_state.obs, bad.td3, bad.buffer.data):
         assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(tree)
                    if np.issubdtype(np.asarray(leaf).dtype, np.floating))

@@ -43,7 +43,7 @@ def test_epoch_compiles_once_across_stages_and_reward_staging(tiny):
         state, metrics = epoch(state, stage)
     jax.block_until_ready(state)
     assert len(traces) == 1
-    assert int(state.env_steps) == 3 * config.train.num_envs * config.train.steps_per_epoch
+    assert int(state.env_steps) == 3 * config.train.num_envs * config.train.vector_steps_per_epoch
     assert np.isfinite(float(metrics["image_error"]))
 
 

@@ -58,7 +58,7 @@ class EnvConfig:
     end_on_hold: bool = False  # terminate (success) once held
     lost_seconds: float = 1.0  # out of view this long -> target lost (termination)
     flight_half_extent_m: tuple[float, float] = (2.5, 1.4)  # |y|, |z - hover_height| limits
-    max_tilt_deg: float = 80.0  # beyond this the vehicle counts as flipped
+    flip_tilt_deg: float = 80.0  # beyond this tilt the vehicle counts as flipped (episode ends)
 
 
 @dataclass(frozen=True)
@@ -68,7 +68,7 @@ class FlightStackConfig:
     velocity_gain: float = 5.0  # 1/s, acceleration command per m/s of velocity error
     forward_position_gain: float = 1.5  # 1/s, holds the standoff along x
     max_accel_m_s2: float = 5.0
-    max_tilt_deg: float = 30.0
+    max_command_tilt_deg: float = 30.0  # the largest tilt the velocity loop may command
     attitude_gain: float = 10.0  # 1/s, body-rate command per rad of attitude error
     yaw_gain: float = 4.0  # 1/s
     max_rate_rad_s: float = 6.0
@@ -140,7 +140,7 @@ class TrainConfig:
     seed: int = 0
     num_envs: int = 64
     total_env_steps: int = 200_000
-    steps_per_epoch: int = 10  # env steps per env between host syncs (x num_envs transitions)
+    vector_steps_per_epoch: int = 10  # vectorised env steps between host syncs (each num_envs transitions)
     updates_per_step: float = 1.0  # gradient updates per vectorised env step
     warmup_env_steps: int = 5_000  # uniform-random actions (mixed with PD) before learning
     pd_mix_schedule: str = "linear_decay"
@@ -229,42 +229,98 @@ def episode_steps(env: EnvConfig) -> int:
 
 # ----------------------------------------------------------------------------- overrides
 
+# Keys that were renamed (issue 13): an old key is refused in one line naming its replacement.
+RENAMED_KEYS = {
+    "env.max_tilt_deg": "env.flip_tilt_deg (the tilt beyond which the vehicle counts as flipped)",
+    "flight.max_tilt_deg": "flight.max_command_tilt_deg (the largest tilt the velocity loop may command)",
+    "train.steps_per_epoch": "train.vector_steps_per_epoch (vectorised env steps per epoch, each num_envs transitions)",
+}
+
+
+def _number(value) -> str:
+    """A bound or value as text: integers in full up to 1e12, else 3 significant digits."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and abs(value) < 1e300 and \
+            float(value).is_integer() and abs(value) < 1e12:
+        return str(int(value))
+    return f"{value:.3g}" if isinstance(value, int) and not isinstance(value, bool) else repr(value)
+
+
+def _short(value) -> str:
+    """repr of a value, cut to one short line."""
+    if isinstance(value, int) and not isinstance(value, bool):
+        return _number(value)
+    if isinstance(value, tuple):
+        return "(" + ", ".join(_short(v) for v in value) + ("," if len(value) == 1 else "") + ")"
+    text = repr(value).replace("\n", " ")
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _type_name(annotation) -> str:
+    if annotation in (int, float, str, bool):
+        return {int: "an integer", float: "a number", str: "a string", bool: "true or false"}[annotation]
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is tuple:
+        what = "integers" if args[0] is int else "numbers"
+        return f"a list of {what}" if Ellipsis in args else f"a list of {len(args)} {what}"
+    return "a table of scenario: weight"
+
+
+def _scalar(value, annotation):
+    """One value as int, float, str or bool, strictly (no bool for numbers, no list for strings)."""
+    if annotation is bool:
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, int) and value in (0, 1):
+            return bool(value)
+        if isinstance(value, str) and value.lower() in ("1", "true", "yes", "on", "0", "false", "no", "off"):
+            return value.lower() in ("1", "true", "yes", "on")
+        raise ValueError(value)
+    if annotation is str:
+        if not isinstance(value, str):
+            raise TypeError(value)
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise TypeError(value)
+    if annotation is float:
+        return float(value)
+    if isinstance(value, int):
+        return value
+    if isinstance(value, str):
+        try:
+            return int(value)
+        except ValueError:
+            value = float(value)
+    if not value.is_integer():  # also NaN and inf
+        raise ValueError(value)
+    return int(value)
+
 
 def _coerce(value, annotation, name: str):
     """Turns a parsed value into the field's declared type, or raises ConfigError."""
     origin = typing.get_origin(annotation)
     try:
-        if annotation is bool:
-            if isinstance(value, str):
-                if value.lower() in ("1", "true", "yes", "on"):
-                    return True
-                if value.lower() in ("0", "false", "no", "off"):
-                    return False
-                raise ValueError(value)
-            return bool(value)
-        if annotation in (int, float, str):
-            if annotation is int and isinstance(value, float) and not value.is_integer():
-                raise ValueError(value)
-            if annotation is int and isinstance(value, str):
-                return int(float(value)) if float(value).is_integer() else int(value)
-            return annotation(value)
+        if annotation in (int, float, str, bool):
+            return _scalar(value, annotation)
         if origin is tuple:
             if isinstance(value, str):
                 value = json.loads(value) if value.strip().startswith("[") else value.split(",")
+            if not isinstance(value, (list, tuple)):
+                raise TypeError(value)
             args = typing.get_args(annotation)
-            item_type = args[0]
-            if len(args) == 2 and args[1] is not Ellipsis:
-                if len(value) != 2:
-                    raise ValueError(f"expected 2 values, got {len(value)}")
-            return tuple(_coerce(v, item_type, name) for v in value)
+            if Ellipsis not in args and len(value) != len(args):
+                raise ValueError(f"expected {len(args)} values, got {len(value)}")
+            return tuple(_scalar(v, args[0]) for v in value)
         if origin is dict:
             if isinstance(value, str):
                 value = json.loads(value) if value.strip().startswith("{") else dict(
-                    (kv.split(":")[0], float(kv.split(":")[1])) for kv in value.split(",") if kv
+                    (kv.split(":")[0].strip(), kv.split(":")[1]) for kv in value.split(",") if kv
                 )
-            return {str(k): float(v) for k, v in value.items()}
-    except (ValueError, TypeError, IndexError, json.JSONDecodeError) as error:
-        raise ConfigError(f"config {name}: cannot read {value!r} as {annotation} ({error})") from None
+            if not isinstance(value, dict):
+                raise TypeError(value)
+            return {str(k): _scalar(v, float) for k, v in value.items()}
+    except (ValueError, TypeError, IndexError, OverflowError, json.JSONDecodeError) as error:
+        detail = f" ({error})" if isinstance(error, ValueError) and "expected" in str(error) else ""
+        raise ConfigError(f"config {name}: cannot read {_short(value)} as {_type_name(annotation)}{detail}") from None
     raise ConfigError(f"config {name}: unsupported type {annotation}")
 
 
@@ -279,17 +335,22 @@ def override(config: Config, changes) -> Config:
         flat = []
         for section_name, values in changes.items():
             if not isinstance(values, dict):
-                raise ConfigError(f"config file: '{section_name}' must be a section (a table)")
+                raise ConfigError(f"config file: '{section_name}' must be a section (a table), got {_short(values)}")
             flat.extend((f"{section_name}.{k}", v) for k, v in values.items())
-    else:
+    elif isinstance(changes, (list, tuple)):
         flat = []
         for item in changes:
-            if "=" not in item:
-                raise ConfigError(f"override '{item}' is not of the form section.field=value")
+            if not isinstance(item, str) or "=" not in item:
+                raise ConfigError(f"override {_short(item)} is not of the form section.field=value")
             key, raw = item.split("=", 1)
             flat.append((key.strip(), raw.strip()))
+    else:
+        raise ConfigError(f"config overrides must be a table of sections or a list of section.field=value, "
+                          f"got {_short(changes)}")
     sections = {f.name: getattr(config, f.name) for f in dataclasses.fields(config)}
     for key, value in flat:
+        if key in RENAMED_KEYS:
+            raise ConfigError(f"config key '{key}' was renamed: use {RENAMED_KEYS[key]}")
         if key.count(".") != 1:
             raise ConfigError(f"unknown config key '{key}' (use section.field, sections: {', '.join(sections)})")
         section_name, field_name = key.split(".")
@@ -309,16 +370,20 @@ def override(config: Config, changes) -> Config:
 
 
 def load_file(path: str | pathlib.Path) -> dict:
-    """Reads a TOML or JSON config file into a nested dict of overrides."""
+    """Reads a TOML or JSON config file into a nested dict of overrides (a table at the top level)."""
     path = pathlib.Path(path)
     if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
+        raise ConfigError(f"config file not found: {path}" + (" (a directory)" if path.is_dir() else ""))
     try:
-        if path.suffix == ".json":
-            return json.loads(path.read_text())
-        return tomllib.loads(path.read_text())
-    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as error:
-        raise ConfigError(f"config file {path}: cannot parse ({error})") from None
+        text = path.read_text()
+        values = json.loads(text) if path.suffix == ".json" else tomllib.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        first_line = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise ConfigError(f"config file {path}: cannot parse ({first_line})") from None
+    if not isinstance(values, dict):
+        raise ConfigError(f"config file {path}: the top level must be a table of sections "
+                          f"(e.g. {{\"train\": {{\"seed\": 1}}}}), got {type(values).__name__} {_short(values)}")
+    return values
 
 
 def to_dict(config: Config) -> dict:
@@ -333,29 +398,238 @@ def from_dict(values: dict) -> Config:
 
 # ----------------------------------------------------------------------------- validation
 
+# Memory limits (see docs/method.md "What is validated"). Measured: one env's state is ~3.4 kB
+# (MJX data of the 4-actuator quadrotor); a replay transition ~110 B (2 observations of 11 float32,
+# action, reward, flags); an evaluation Trace step 36 B per episode and controller.
+MAX_BATCH_ENVS = 2 ** 20  # envs stepped at once by one vmapped call: the largest batch measured on one H100 (STACK.md)
+MAX_BUFFER_TRANSITIONS = 100_000_000  # ~11 GB of device memory at ~110 B a transition
+MAX_TRACE_STEPS = 2 ** 25  # eval.episodes x episode steps: 1.2 GB of Trace per controller and scenario
+MAX_SEED = 2 ** 31 - 1  # PRNG seeds are 32-bit on every backend
+HOUR_S = 3600.0
 
-def _positive(name: str, value: float) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ConfigError(f"config {name} must be positive, got {value}")
+
+@dataclass(frozen=True)
+class Rule:
+    """Allowed values of one field (for tuples: of each element): a closed or half-open interval or choices."""
+
+    low: float | None = None
+    high: float | None = None
+    why: str = ""
+    low_open: bool = False  # low itself not allowed
+    high_open: bool = False
+    ordered: bool = False  # a (low, high) range: first element <= second
+    max_items: int = 64  # length limit of variable-length tuples
+    choices: tuple[str, ...] = ()
 
 
-def _non_negative(name: str, value: float) -> None:
-    if not (math.isfinite(value) and value >= 0):
-        raise ConfigError(f"config {name} must be >= 0, got {value}")
+def _positive(high, why="", **kw) -> Rule:
+    return Rule(0, high, why, low_open=True, **kw)
 
 
-def _range(name: str, pair: tuple[float, float]) -> None:
-    low, high = pair
-    if not (0 <= low <= high):
-        raise ConfigError(f"config {name} must be a range (low, high) with 0 <= low <= high, got {pair}")
+def _at_least_zero(high, why="", **kw) -> Rule:
+    return Rule(0, high, why, **kw)
+
+
+_LENGTH = _positive(100.0, "m; larger is outside any flight volume this trainer simulates")
+_GAIN = _positive(1e4, "1/s; a loop gain above 1e4 is unstable even at the highest physics rate allowed, 10 kHz")
+_FACTOR = _positive(100.0, "true / nominal factors", ordered=True)
+_WEIGHTS = _at_least_zero(1e6, "relative scenario weights")
+
+RULES: dict[str, Rule] = {
+    "env.mjcf_path": Rule(why="path of the plant's MJCF file", low=1),  # low: at least one character
+    "env.physics_rate_hz": _positive(10_000.0, "Hz; above 10 kHz the substep scan grows with no accuracy gain"),
+    "env.policy_rate_hz": _positive(1_000.0, "Hz; at most the physics rate"),
+    "env.episode_seconds": _positive(HOUR_S, "s; evaluation traces grow with the episode length"),
+    "env.standoff_m": _LENGTH,
+    "env.hover_height_m": _positive(1000.0, "m"),
+    "env.max_speed_m_s": _positive(100.0, "m/s, the velocity command of a full action"),
+    "env.camera_hfov_deg": _positive(170.0, "deg; the pinhole image plane needs fov < 180", high_open=True),
+    "env.camera_vfov_deg": _positive(170.0, "deg; the pinhole image plane needs fov < 180", high_open=True),
+    "env.camera_stabilized": Rule(),
+    "env.start_jitter_m": _at_least_zero(100.0, "m"),
+    "env.fixed_half_range_m": _LENGTH,
+    "env.square_side_m": _positive(100.0, "m, a (low, high) range", ordered=True),
+    "env.circle_radius_m": _positive(100.0, "m, a (low, high) range", ordered=True),
+    "env.target_speed_m_s": _at_least_zero(100.0, "m/s, a (low, high) range", ordered=True),
+    "env.blink_period_s": _positive(HOUR_S, "s, a (low, high) range", ordered=True),
+    "env.blink_half_range_m": _LENGTH,
+    "env.trajectory_csv": Rule(why="path of a t,y,z CSV or empty"),
+    "env.scenario_weights": _WEIGHTS,
+    "env.tolerance": _positive(1.0, "normalized image offset, 1 = image edge"),
+    "env.hold_seconds": _positive(HOUR_S, "s"),
+    "env.end_on_hold": Rule(),
+    "env.lost_seconds": _positive(HOUR_S, "s"),
+    "env.flight_half_extent_m": _positive(1000.0, "m"),
+    "env.flip_tilt_deg": _positive(180.0, "deg from upright"),
+    "flight.velocity_gain": _GAIN,
+    "flight.forward_position_gain": _GAIN,
+    "flight.max_accel_m_s2": _positive(1000.0, "m/s^2"),
+    "flight.max_command_tilt_deg": _positive(90.0, "deg; a tilt command of 90 deg or more has no vertical thrust",
+                                             high_open=True),
+    "flight.attitude_gain": _GAIN,
+    "flight.yaw_gain": _GAIN,
+    "flight.max_rate_rad_s": _positive(1000.0, "rad/s"),
+    "flight.rate_gain": _GAIN,
+    "reward.kind": Rule(choices=REWARDS),
+    "reward.error_scale": _positive(1e3),
+    "reward.velocity_weight": _at_least_zero(1e3),
+    "reward.velocity_scale_m_s": _positive(100.0, "m/s"),
+    "reward.accel_weight": _at_least_zero(1e3),
+    "reward.accel_scale_m_s2": _positive(1000.0, "m/s^2"),
+    "reward.achievement_bands": _positive(10.0, "normalized image error bands, decreasing", max_items=32),
+    "reward.achievement_levels": _at_least_zero(1e3, "reward added on entering each band", max_items=32),
+    "reward.termination_penalty": _at_least_zero(1e6),
+    "pd.kp": _at_least_zero(1e3, "m/s per normalized offset"),
+    "pd.kd": _at_least_zero(1e3, "m per normalized offset"),
+    "pd.tune_kp": _at_least_zero(1e3, "grid of PD gains", max_items=1024),
+    "pd.tune_kd": _at_least_zero(1e3, "grid of PD gains", max_items=1024),
+    "pd.tune_episodes": Rule(1, MAX_BATCH_ENVS, "episodes per gain pair; the grid x episodes run at once"),
+    "td3.hidden_sizes": Rule(1, 4096, "layer widths; parameters grow with width squared", max_items=8),
+    "td3.actor_lr": _positive(1.0),
+    "td3.critic_lr": _positive(1.0),
+    "td3.batch_size": Rule(1, MAX_BATCH_ENVS, "transitions per gradient step"),
+    "td3.buffer_size": Rule(1, MAX_BUFFER_TRANSITIONS, "transitions; ~110 B each on the device, ~11 GB at the limit"),
+    "td3.gamma": Rule(0, 1, high_open=True),
+    "td3.tau": _positive(1.0),
+    "td3.policy_noise": _at_least_zero(10.0, "in action units, actions lie in [-1, 1]"),
+    "td3.noise_clip": _at_least_zero(10.0, "in action units"),
+    "td3.policy_delay": Rule(1, 1000, "critic updates per actor update"),
+    "td3.exploration_noise": _at_least_zero(10.0, "in action units, actions lie in [-1, 1]"),
+    "td3.max_grad_norm": _at_least_zero(1e6, "0 = no clipping"),
+    "curriculum.training_type": Rule(choices=("F", "FM")),
+    "curriculum.schedule": Rule(choices=SCHEDULES),
+    "curriculum.staged_reward": Rule(),
+    "curriculum.stage1_fraction": _positive(1.0, "share of the env steps"),
+    "curriculum.moving_weights": _WEIGHTS,
+    "curriculum.keep_buffer": Rule(),
+    "train.seed": Rule(0, MAX_SEED, "a 32-bit PRNG seed"),
+    "train.num_envs": Rule(1, MAX_BATCH_ENVS, "parallel envs, ~3.4 kB of state each; the largest batch measured"),
+    "train.total_env_steps": Rule(1, 1e12, "transitions; 1e12 is years on one GPU"),
+    "train.vector_steps_per_epoch": Rule(1, 100_000, "the compiled epoch's scan length"),
+    "train.updates_per_step": _at_least_zero(1000.0, "gradient updates per vectorised env step"),
+    "train.warmup_env_steps": Rule(0, 1e12, "transitions"),
+    "train.pd_mix_schedule": Rule(choices=PD_MIX_SCHEDULES),
+    "train.pd_mix_start": Rule(0, 1, "a probability"),
+    "train.pd_mix_end": Rule(0, 1, "a probability"),
+    "train.pd_mix_steps": Rule(0, 1e12, "transitions"),
+    "train.snapshot_every_epochs": Rule(1, 1e9, "epochs"),
+    "train.checkpoint_every_epochs": Rule(1, 1e9, "epochs"),
+    "train.checkpoint_buffer": Rule(),
+    "train.devices": Rule(0, 4096, "0 = all devices"),
+    "train.deterministic": Rule(),
+    "eval.episodes": Rule(1, MAX_BATCH_ENVS, "episodes per scenario, run at once, ~3.4 kB of env state each"),
+    "eval.seed": Rule(0, MAX_SEED, "a 32-bit PRNG seed"),
+    "disturbance.wind_force_n": _at_least_zero(1000.0, "N, a (low, high) range", ordered=True),
+    "disturbance.gust_force_std_n": _at_least_zero(1000.0, "N"),
+    "disturbance.gust_time_constant_s": _positive(HOUR_S, "s"),
+    "disturbance.offset_noise_std": _at_least_zero(10.0, "normalized image units"),
+    "disturbance.dropout_probability": Rule(0, 1, "a probability"),
+    "randomization.mass_scale": _FACTOR,
+    "randomization.inertia_scale": _FACTOR,
+    "randomization.motor_time_constant_scale": _FACTOR,
+    "randomization.thrust_scale": _FACTOR,
+    "randomization.linear_drag_n_s_m": _at_least_zero(1000.0, "N per m/s, a (low, high) range", ordered=True),
+    "randomization.latency_steps": _at_least_zero(MAX_LATENCY_STEPS, "whole policy steps, the env's action ring",
+                                                  ordered=True),
+    "randomization.camera_bias": _at_least_zero(1.0, "normalized image units, a (low, high) range", ordered=True),
+    "randomization.camera_pitch_error_deg": _at_least_zero(45.0, "deg, a (low, high) range", ordered=True,
+                                                           high_open=True),
+}
+
+
+def _interval(rule: Rule) -> str:
+    low = "(" if rule.low_open else "["
+    high = ")" if rule.high_open else "]"
+    return f"{low}{_number(rule.low)}, {_number(rule.high)}{high}"
+
+
+def _number_ok(value, integer: bool, rule: Rule) -> bool:
+    """value is an int (or, unless integer, a float), finite and inside the rule's interval."""
+    if isinstance(value, bool) or not isinstance(value, int if integer else (int, float)):
+        return False
+    if not (abs(value) < 1e300 and math.isfinite(value)):  # also ints too large for a float
+        return False
+    if rule.low is not None and (value < rule.low or (rule.low_open and value == rule.low)):
+        return False
+    return rule.high is None or not (value > rule.high or (rule.high_open and value == rule.high))
+
+
+def _check_value(name: str, value, annotation, rule: Rule) -> None:
+    """One field against its declared type and rule; raises a one-line ConfigError."""
+    def refuse(what: str):
+        why = f" ({rule.why})" if rule.why else ""
+        raise ConfigError(f"config {name} must be {what}{why}, got {_short(value)}")
+
+    origin = typing.get_origin(annotation)
+    if annotation is bool:
+        if not isinstance(value, bool):
+            refuse("true or false")
+    elif annotation is str:
+        if not isinstance(value, str):
+            refuse("a string")
+        if rule.choices and value not in rule.choices:
+            raise ConfigError(f"unknown {name} '{value}' (known: {', '.join(rule.choices)})")
+        if len(value) > 4096 or len(value) < (rule.low or 0):
+            refuse(f"a string of {int(rule.low or 0)} to 4096 characters")
+    elif annotation in (int, float):
+        kind = "an integer" if annotation is int else "a finite number"
+        if not _number_ok(value, annotation is int, rule):
+            refuse(f"{kind} in {_interval(rule)}")
+    elif origin is tuple:
+        args = typing.get_args(annotation)
+        kind = "integers" if args[0] is int else "finite numbers"
+        if not isinstance(value, tuple):
+            refuse(f"a list of {kind}")
+        if Ellipsis in args and not 1 <= len(value) <= rule.max_items:
+            refuse(f"a list of 1 to {rule.max_items} {kind}")
+        if Ellipsis not in args and len(value) != len(args):
+            refuse(f"a list of {len(args)} {kind}")
+        if not all(_number_ok(item, args[0] is int, rule) for item in value):
+            refuse(f"{kind} in {_interval(rule)}")
+        if rule.ordered and value[0] > value[1]:
+            refuse(f"a range (low, high) with low <= high, each in {_interval(rule)}")
+    elif origin is dict:
+        if not isinstance(value, dict):
+            refuse("a table of scenario: weight")
+        for scenario, weight in value.items():
+            if scenario not in SCENARIOS:
+                raise ConfigError(f"unknown scenario '{scenario}' in {name} (known: {', '.join(SCENARIOS)})")
+            if not _number_ok(weight, False, rule):
+                raise ConfigError(f"config {name}[{scenario}] must be a finite number in {_interval(rule)} "
+                                  f"({rule.why}), got {_short(weight)}")
+        if sum(value.values()) <= 0:
+            raise ConfigError(f"config {name} must give some scenario a positive weight")
+    else:
+        raise ConfigError(f"config {name}: unsupported type {annotation}")
+
+
+def validate_fields(config: Config) -> None:
+    """Every field of every section against its type and its entry in RULES (one line per refusal)."""
+    for section in dataclasses.fields(config):
+        values = getattr(config, section.name)
+        for name, annotation in _field_types(values).items():
+            key = f"{section.name}.{name}"
+            _check_value(key, getattr(values, name), annotation, RULES[key])
+
+
+def check_episode_batch(name: str, episodes: int, env: EnvConfig, batch: int = 1) -> None:
+    """Refuses an episode count whose simultaneous envs or evaluation traces would not fit in memory."""
+    steps = episode_steps(env)
+    if not 1 <= episodes * batch <= MAX_BATCH_ENVS:
+        per = f" x {batch} (the gain grid)" if batch > 1 else ""
+        raise ConfigError(f"{name} = {episodes}{per} must give 1 to {MAX_BATCH_ENVS} episodes run at once "
+                          f"(~3.4 kB of env state each, the largest batch measured on one GPU)")
+    if batch == 1 and episodes * steps > MAX_TRACE_STEPS:
+        raise ConfigError(f"{name} = {episodes} episodes x {steps} steps exceeds {MAX_TRACE_STEPS} traced steps "
+                          f"(36 B each per controller: 1.2 GB); at most {MAX_TRACE_STEPS // steps} episodes "
+                          f"of this length")
 
 
 def validate(config: Config) -> None:
-    """Raises ConfigError (one line, naming the field) for any value the code cannot use."""
-    env, reward, td3, train, cur = config.env, config.reward, config.td3, config.train, config.curriculum
-    for name in ("physics_rate_hz", "policy_rate_hz", "episode_seconds", "standoff_m",
-                 "hover_height_m", "max_speed_m_s", "tolerance", "hold_seconds", "lost_seconds"):
-        _positive(f"env.{name}", getattr(env, name))
+    """Raises ConfigError (one line, naming the field and what is allowed) for any value the code cannot use."""
+    validate_fields(config)
+    env, reward, td3, train, cur, pd = (config.env, config.reward, config.td3, config.train, config.curriculum,
+                                        config.pd)
     if env.policy_rate_hz > env.physics_rate_hz:
         raise ConfigError(
             f"config env.policy_rate_hz ({env.policy_rate_hz}) must not exceed env.physics_rate_hz ({env.physics_rate_hz})"
@@ -365,83 +639,29 @@ def validate(config: Config) -> None:
         raise ConfigError(
             f"config env.physics_rate_hz / env.policy_rate_hz must be a whole number of substeps, got {ratio:.3f}"
         )
-    for name in ("camera_hfov_deg", "camera_vfov_deg"):
-        value = getattr(env, name)
-        if not 0 < value < 170:
-            raise ConfigError(f"config env.{name} must be in (0, 170) degrees, got {value}")
-    for name in ("fixed_half_range_m", "blink_half_range_m", "flight_half_extent_m"):
-        for v in getattr(env, name):
-            _positive(f"env.{name}", v)
-    for name in ("square_side_m", "circle_radius_m", "target_speed_m_s", "blink_period_s"):
-        _range(f"env.{name}", getattr(env, name))
-    if env.blink_period_s[0] <= 0:
-        raise ConfigError(f"config env.blink_period_s must be positive, got {env.blink_period_s}")
+    if episode_steps(env) < 1:
+        raise ConfigError(f"config env.episode_seconds ({env.episode_seconds}) must last at least one policy step "
+                          f"({policy_dt(env):.4g} s)")
+    if config.flight.max_command_tilt_deg >= env.flip_tilt_deg:
+        raise ConfigError(f"config flight.max_command_tilt_deg ({config.flight.max_command_tilt_deg}) must be below "
+                          f"env.flip_tilt_deg ({env.flip_tilt_deg}): the command limit would count as a flip")
     for weights_name, weights in (("env.scenario_weights", env.scenario_weights),
                                   ("curriculum.moving_weights", cur.moving_weights)):
-        for name, w in weights.items():
-            if name not in SCENARIOS:
-                raise ConfigError(f"unknown scenario '{name}' in {weights_name} (known: {', '.join(SCENARIOS)})")
-            _non_negative(f"{weights_name}[{name}]", w)
-        if sum(weights.values()) <= 0:
-            raise ConfigError(f"config {weights_name} must give some scenario a positive weight")
         if weights.get("csv", 0) > 0 and not env.trajectory_csv:
             raise ConfigError(f"config {weights_name} uses scenario 'csv' but env.trajectory_csv is empty")
-    if reward.kind not in REWARDS:
-        raise ConfigError(f"unknown reward '{reward.kind}' (known: {', '.join(REWARDS)})")
-    for name in ("error_scale", "velocity_scale_m_s", "accel_scale_m_s2"):
-        _positive(f"reward.{name}", getattr(reward, name))
-    if len(reward.achievement_bands) != len(reward.achievement_levels) or not reward.achievement_bands:
-        raise ConfigError("config reward.achievement_bands and reward.achievement_levels must have the same, non-zero length")
-    if any(b <= 0 for b in reward.achievement_bands) or list(reward.achievement_bands) != sorted(
-        reward.achievement_bands, reverse=True
-    ):
+    if len(reward.achievement_bands) != len(reward.achievement_levels):
+        raise ConfigError("config reward.achievement_bands and reward.achievement_levels must have the same, "
+                          "non-zero length")
+    if list(reward.achievement_bands) != sorted(set(reward.achievement_bands), reverse=True):
         raise ConfigError(f"config reward.achievement_bands must be positive and decreasing, got {reward.achievement_bands}")
-    for name in ("actor_lr", "critic_lr", "tau", "batch_size", "buffer_size", "policy_delay"):
-        _positive(f"td3.{name}", getattr(td3, name))
-    if not 0 <= td3.gamma < 1:
-        raise ConfigError(f"config td3.gamma must be in [0, 1), got {td3.gamma}")
-    if any(h <= 0 for h in td3.hidden_sizes) or not td3.hidden_sizes:
-        raise ConfigError(f"config td3.hidden_sizes must be positive widths, got {td3.hidden_sizes}")
-    for name in ("num_envs", "total_env_steps", "steps_per_epoch", "snapshot_every_epochs",
-                 "checkpoint_every_epochs"):
-        _positive(f"train.{name}", getattr(train, name))
-    _non_negative("train.updates_per_step", train.updates_per_step)
-    if train.devices < 0:
-        raise ConfigError(f"config train.devices must be >= 0 (0 = all devices), got {train.devices}")
-    _non_negative("train.warmup_env_steps", train.warmup_env_steps)
-    if train.pd_mix_schedule not in PD_MIX_SCHEDULES:
-        raise ConfigError(
-            f"unknown train.pd_mix_schedule '{train.pd_mix_schedule}' (known: {', '.join(PD_MIX_SCHEDULES)})"
-        )
-    for name in ("pd_mix_start", "pd_mix_end"):
-        value = getattr(train, name)
-        if not 0 <= value <= 1:
-            raise ConfigError(f"config train.{name} must be in [0, 1], got {value}")
     if td3.buffer_size < td3.batch_size:
         raise ConfigError(f"config td3.buffer_size ({td3.buffer_size}) must be >= td3.batch_size ({td3.batch_size})")
-    if cur.training_type not in ("F", "FM"):
-        raise ConfigError(f"unknown curriculum.training_type '{cur.training_type}' (known: F, FM)")
-    if cur.schedule not in SCHEDULES:
-        raise ConfigError(f"unknown curriculum.schedule '{cur.schedule}' (known: {', '.join(SCHEDULES)})")
-    if not 0 < cur.stage1_fraction <= 1:
-        raise ConfigError(f"config curriculum.stage1_fraction must be in (0, 1], got {cur.stage1_fraction}")
-    _positive("eval.episodes", config.eval.episodes)
-    dist = config.disturbance
-    _range("disturbance.wind_force_n", dist.wind_force_n)
-    _non_negative("disturbance.gust_force_std_n", dist.gust_force_std_n)
-    _non_negative("disturbance.offset_noise_std", dist.offset_noise_std)
-    _positive("disturbance.gust_time_constant_s", dist.gust_time_constant_s)
-    if not 0 <= dist.dropout_probability <= 1:
-        raise ConfigError(f"config disturbance.dropout_probability must be in [0, 1], got {dist.dropout_probability}")
-    rand = config.randomization
-    for name in ("mass_scale", "inertia_scale", "motor_time_constant_scale", "thrust_scale"):
-        _range(f"randomization.{name}", getattr(rand, name))
-        if getattr(rand, name)[0] <= 0:
-            raise ConfigError(f"config randomization.{name} must be positive factors, got {getattr(rand, name)}")
-    for name in ("linear_drag_n_s_m", "camera_bias", "camera_pitch_error_deg", "latency_steps"):
-        _range(f"randomization.{name}", getattr(rand, name))
-    if rand.latency_steps[1] > MAX_LATENCY_STEPS:
-        raise ConfigError(f"config randomization.latency_steps must be at most {MAX_LATENCY_STEPS} steps, "
-                          f"got {rand.latency_steps}")
-    if rand.camera_pitch_error_deg[1] >= 45:
-        raise ConfigError(f"config randomization.camera_pitch_error_deg must be below 45, got {rand.camera_pitch_error_deg}")
+    if td3.buffer_size < train.num_envs:
+        raise ConfigError(f"config td3.buffer_size ({td3.buffer_size}) must be >= train.num_envs ({train.num_envs}): "
+                          "each vectorised step inserts num_envs transitions")
+    updates = train.vector_steps_per_epoch * train.updates_per_step
+    if updates > 1e6:
+        raise ConfigError(f"config train.vector_steps_per_epoch x train.updates_per_step = {updates:g} gradient "
+                          "updates per epoch must be at most 1e6 (one compiled scan between host syncs)")
+    check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env, len(pd.tune_kp) * len(pd.tune_kd))
+    check_episode_batch("config eval.episodes", config.eval.episodes, env)

@@ -2,20 +2,22 @@
 
 from __future__ import annotations
 
-from uavjax.config import Config, ConfigError, override
+from uavjax.config import Config, ConfigError, load_file, override
+
+DEFAULT_PRESET = "cpu"
 
 PRESETS: dict[str, dict] = {
     # The embedded default: trains on a 2-core laptop CPU in minutes.
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
-        "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
+        "train": {"num_envs": 32, "total_env_steps": 300_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 5_000, "pd_mix_steps": 150_000, "checkpoint_buffer": True},
         "curriculum": {"training_type": "F"},
     },
     # A few thousand steps: for smoke tests and trying the CLI.
     "tiny": {
         "td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4_096},
-        "train": {"num_envs": 4, "total_env_steps": 800, "steps_per_epoch": 10, "warmup_env_steps": 80,
+        "train": {"num_envs": 4, "total_env_steps": 800, "vector_steps_per_epoch": 10, "warmup_env_steps": 80,
                   "pd_mix_steps": 400, "snapshot_every_epochs": 2, "checkpoint_every_epochs": 5,
                   "checkpoint_buffer": True},
         "pd": {"tune_kp": [2.0, 6.0], "tune_kd": [0.1], "tune_episodes": 2},
@@ -26,14 +28,14 @@ PRESETS: dict[str, dict] = {
     # PD-boosted exploration, the paper's network size and buffer.
     "method": {
         "td3": {"hidden_sizes": [256, 256], "batch_size": 256, "buffer_size": 1_000_000},
-        "train": {"num_envs": 64, "total_env_steps": 2_000_000, "steps_per_epoch": 25, "updates_per_step": 1.0},
+        "train": {"num_envs": 64, "total_env_steps": 2_000_000, "vector_steps_per_epoch": 25, "updates_per_step": 1.0},
         "curriculum": {"training_type": "FM", "schedule": "multistage"},
         "reward": {"kind": "exponential+achievement"},
     },
     # One GPU: thousands of parallel episodes, large learner batches.
     "gpu": {
         "td3": {"hidden_sizes": [256, 256], "batch_size": 4096, "buffer_size": 2_000_000},
-        "train": {"num_envs": 4096, "total_env_steps": 20_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
+        "train": {"num_envs": 4096, "total_env_steps": 20_000_000, "vector_steps_per_epoch": 10, "updates_per_step": 8.0,
                   "warmup_env_steps": 100_000, "pd_mix_steps": 5_000_000, "checkpoint_buffer": False,
                   "snapshot_every_epochs": 5, "checkpoint_every_epochs": 50},
         "curriculum": {"training_type": "FM", "schedule": "multistage"},
@@ -55,6 +57,20 @@ PRESETS["robust"] = {**PRESETS["cpu"], **ROBUST_RANGES}
 
 def preset(name: str) -> Config:
     """The Config of a named preset."""
-    if name not in PRESETS:
-        raise ConfigError(f"unknown preset '{name}' (known: {', '.join(PRESETS)})")
+    if not isinstance(name, str) or name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r} (known: {', '.join(PRESETS)})")
     return override(Config(), PRESETS[name])
+
+
+def build_config(preset_name: str | None = None, config_file: str | None = None, sets=(),
+                 default: str = DEFAULT_PRESET) -> Config:
+    """Preset, then config file, then --set overrides (the one override mechanism).
+
+    A config file may name its base preset (top-level `preset = "method"`); preset_name takes precedence.
+    """
+    values = load_file(config_file) if config_file else {}
+    named = values.pop("preset", None)
+    if named is not None and not (isinstance(named, str) and named in PRESETS):
+        raise ConfigError(f"config file {config_file}: 'preset' must be one preset name (known: {', '.join(PRESETS)}), "
+                          f"got {named!r}"[:300])
+    return override(override(preset(preset_name or named or default), values), list(sets))

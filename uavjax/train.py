@@ -5,7 +5,7 @@
     python -m uavjax.train --config experiments/configs/fm_multistage_expach.toml
     python -m uavjax.train --resume runs/F-exp+ach-20261213-031500
 
-One host sync per epoch: the compiled epoch (learner.make_train) runs steps_per_epoch vector env
+One host sync per epoch: the compiled epoch (learner.make_train) runs vector_steps_per_epoch vector env
 steps and the epoch's gradient updates on the device; the host then logs one line of metrics,
 snapshots the actor into the agent pool every snapshot_every_epochs and writes a full checkpoint
 every checkpoint_every_epochs (and on Ctrl-C). Run-directory layout: uavjax/training/checkpoint.py.
@@ -29,16 +29,15 @@ import numpy as np
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
-from uavjax.config import Config, ConfigError, load_file, override, to_dict
+from uavjax.config import Config, ConfigError, to_dict
 from uavjax.training.curriculum import Stage, run_label, stages
 from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import TrainState, make_stage, make_train
 from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd
-from uavjax.presets import PRESETS, preset
+from uavjax.presets import DEFAULT_PRESET, PRESETS
+from uavjax.presets import build_config as build_config_from
 from uavjax.evaluation.selection import actor_evaluator
 from uavjax.training.xla_flags import apply_xla_flags
-
-DEFAULT_PRESET = "cpu"
 
 
 class TrainingError(RuntimeError):
@@ -47,7 +46,7 @@ class TrainingError(RuntimeError):
 
 def epochs_per_stage(config: Config, plan: list[Stage]) -> list[int]:
     """Epoch count of each stage from the env-step budget."""
-    per_epoch = config.train.num_envs * config.train.steps_per_epoch
+    per_epoch = config.train.num_envs * config.train.vector_steps_per_epoch
     return [max(1, math.ceil(stage.fraction * config.train.total_env_steps / per_epoch)) for stage in plan]
 
 
@@ -191,7 +190,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
                 position["epoch_in_stage"] += 1
                 check_finite(metrics, position["epoch"], checkpoint_dir)
                 record = {"epoch": position["epoch"], "stage": stage.name, "wall_s": time.time() - start_wall,
-                          "env_steps_per_s": config.train.num_envs * config.train.steps_per_epoch / elapsed,
+                          "env_steps_per_s": config.train.num_envs * config.train.vector_steps_per_epoch / elapsed,
                           **metrics}
                 log.write(record)
                 bar.set_postfix_str(f"{stage.name} {record['env_steps_per_s']:.3g} steps/s "
@@ -264,10 +263,7 @@ def build_config(args) -> Config:
 
     A config file may name its base preset (top-level `preset = "method"`); --preset takes precedence.
     """
-    values = load_file(args.config) if args.config else {}
-    named = values.pop("preset", None)
-    config = preset(args.preset or named or DEFAULT_PRESET)
-    return override(override(config, values), args.set)
+    return build_config_from(args.preset, args.config, args.set)
 
 
 def main(argv=None) -> int:

@@ -65,7 +65,7 @@ def make_flight_stack_params(quad, gains: FlightStackConfig) -> FlightStackParam
         velocity_gain=f32(gains.velocity_gain),
         forward_position_gain=f32(gains.forward_position_gain),
         max_accel_m_s2=f32(gains.max_accel_m_s2),
-        tan_max_tilt=f32(math.tan(math.radians(gains.max_tilt_deg))),
+        tan_max_tilt=f32(math.tan(math.radians(gains.max_command_tilt_deg))),
         attitude_gain=f32(gains.attitude_gain),
         yaw_gain=f32(gains.yaw_gain),
         max_rate_rad_s=f32(gains.max_rate_rad_s),

@@ -21,5 +21,5 @@ def failures(position_m, quat, lost_s, env: EnvConfig):
         | (xp.abs(position_m[2] - env.hover_height_m) > env.flight_half_extent_m[1])
         | (position_m[0] < -1.0) | (position_m[0] > env.standoff_m - 0.3)
     )
-    flipped = quat_to_matrix(quat)[2, 2] < math.cos(math.radians(env.max_tilt_deg))
+    flipped = quat_to_matrix(quat)[2, 2] < math.cos(math.radians(env.flip_tilt_deg))
     return lost, out_of_bounds, flipped

@@ -15,7 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavjax.config import SCENARIOS, ConfigError
+from uavjax.config import SCENARIOS, ConfigError, EnvConfig
+
+MAX_WAYPOINTS = 100_000  # rows of a trajectory CSV
 
 SCENARIO_IDS = {name: index for index, name in enumerate(SCENARIOS)}
 
@@ -57,33 +59,72 @@ def scenario_weights_array(weights: dict[str, float]) -> np.ndarray:
     return np.array([float(weights.get(name, 0.0)) for name in SCENARIOS], np.float32)
 
 
-def load_trajectory_csv(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
-    """Reads (t, y, z) waypoints from a CSV with a header row; returns t (N,), yz (N, 2)."""
+def visible_half_extent_m(env: EnvConfig) -> np.ndarray:
+    """(2,) |y|, |z| offsets from the centre where a target can still be seen: flight volume + half view at standoff."""
+    half_view = env.standoff_m * np.tan(np.radians([env.camera_hfov_deg, env.camera_vfov_deg]) / 2)
+    return np.asarray(env.flight_half_extent_m) + half_view
+
+
+def load_trajectory_csv(path: str | pathlib.Path, env: EnvConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Reads (t, y, z) waypoints from a CSV with a header row; returns t (N,), yz (N, 2).
+
+    Values must be finite in float32, time strictly increasing; given the env config, every waypoint must be
+    visible from inside the flight volume (visible_half_extent_m) and the path must overlap the episode.
+    """
     path = pathlib.Path(path)
     if not path.is_file():
-        raise ConfigError(f"trajectory CSV not found: {path}")
-    with path.open(newline="") as handle:
-        reader = csv.DictReader(handle)
-        columns = [c.strip() for c in (reader.fieldnames or [])]
-        missing = [c for c in ("t", "y", "z") if c not in columns]
-        if missing:
-            raise ConfigError(f"trajectory CSV {path}: missing column(s) {', '.join(missing)} (need a header t,y,z)")
-        rows = []
-        for line_number, row in enumerate(reader, start=2):
-            row = {k.strip(): v for k, v in row.items() if k is not None}
-            try:
-                rows.append([float(row["t"]), float(row["y"]), float(row["z"])])
-            except (TypeError, ValueError):
-                raise ConfigError(f"trajectory CSV {path}: line {line_number} is not numeric: {row}") from None
+        raise ConfigError(f"trajectory CSV not found: {path}" + (" (a directory)" if path.is_dir() else ""))
+    try:
+        with path.open(newline="") as handle:
+            reader = csv.DictReader(handle)
+            columns = [c.strip() for c in (reader.fieldnames or []) if c is not None]
+            missing = [c for c in ("t", "y", "z") if c not in columns]
+            if missing:
+                raise ConfigError(f"trajectory CSV {path}: missing column(s) {', '.join(missing)} (need a header t,y,z)")
+            rows = []
+            for line_number, row in enumerate(reader, start=2):
+                row = {k.strip(): v for k, v in row.items() if k is not None}
+                try:
+                    rows.append([float(row["t"]), float(row["y"]), float(row["z"])])
+                except (TypeError, ValueError):
+                    raise ConfigError(f"trajectory CSV {path}: line {line_number} is not numeric: {row}"[:300]) from None
+                if len(rows) > MAX_WAYPOINTS:
+                    raise ConfigError(f"trajectory CSV {path}: more than {MAX_WAYPOINTS} waypoints (each is "
+                                      "interpolated on the device at every step)")
+    except (UnicodeDecodeError, csv.Error) as error:
+        raise ConfigError(f"trajectory CSV {path}: cannot read ({str(error).splitlines()[0]})") from None
     data = np.asarray(rows, np.float64).reshape(-1, 3)
     if len(data) < 2:
         raise ConfigError(f"trajectory CSV {path}: needs at least 2 waypoints, got {len(data)}")
-    if not np.all(np.isfinite(data)):
-        raise ConfigError(f"trajectory CSV {path}: contains non-finite values")
+    with np.errstate(over="ignore"):
+        finite = np.isfinite(data.astype(np.float32))  # 1e39 is finite in float64, inf in float32
+    if not np.all(finite):
+        line = int(np.argmax(~finite.all(axis=1))) + 2
+        raise ConfigError(f"trajectory CSV {path}: line {line} is not finite in float32 (|value| < 3.4e38): "
+                          f"{data[line - 2].tolist()}")
     if np.any(np.diff(data[:, 0]) <= 0):
         line = int(np.argmax(np.diff(data[:, 0]) <= 0)) + 3
         raise ConfigError(f"trajectory CSV {path}: time must be strictly increasing (line {line})")
+    if np.any(np.diff(data[:, 0].astype(np.float32)) <= 0):
+        raise ConfigError(f"trajectory CSV {path}: waypoint times closer than float32 resolves")
+    if env is not None:
+        _check_trajectory_fits(path, data, env)
     return data[:, 0].astype(np.float32), data[:, 1:].astype(np.float32)
+
+
+def _check_trajectory_fits(path: pathlib.Path, data: np.ndarray, env: EnvConfig) -> None:
+    """Refuses waypoints no camera inside the flight volume can see, and a path outside the episode's time."""
+    limit = visible_half_extent_m(env)
+    outside = np.abs(data[:, 1:]) > limit
+    if outside.any():
+        line = int(np.argmax(outside.any(axis=1))) + 2
+        raise ConfigError(f"trajectory CSV {path}: line {line} (y, z) = {data[line - 2, 1:].tolist()} m is outside "
+                          f"what the camera sees from inside the flight volume at the standoff: |y| <= {limit[0]:.3g}, "
+                          f"|z| <= {limit[1]:.3g} m (env.flight_half_extent_m + standoff x tan(fov / 2))")
+    start, end = float(data[0, 0]), float(data[-1, 0])
+    if start >= env.episode_seconds or end <= 0:
+        raise ConfigError(f"trajectory CSV {path}: the path runs from t = {start:g} to {end:g} s, outside the "
+                          f"episode (0 to {env.episode_seconds:g} s): the target would stand still the whole episode")
 
 
 def sample_target(key: jax.Array, ranges: ScenarioRanges) -> TargetParams:

@@ -69,7 +69,7 @@ class TrackingEnv(Env):
         self.centre = jnp.array([0.0, env.hover_height_m], jnp.float32)
         self._template = mjx.make_data(self.mjx_model)
         if env.trajectory_csv:
-            self._trajectory = load_trajectory_csv(env.trajectory_csv)
+            self._trajectory = load_trajectory_csv(env.trajectory_csv, env)
         else:
             self._trajectory = (np.array([0.0, 1.0], np.float32), np.zeros((2, 2), np.float32))
         self.params = self.make_params()

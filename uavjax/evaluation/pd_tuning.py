@@ -18,11 +18,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config, ConfigError, load_file, override
+from uavjax.config import Config, ConfigError
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import make_evaluator
+from uavjax.presets import DEFAULT_PRESET, PRESETS, build_config
 
 TUNING_SCENARIOS = ("fixed", "square", "blinking")
 
@@ -69,15 +70,14 @@ def main(argv=None) -> int:
     """CLI: tune the PD on this plant and print default vs tuned errors per scenario."""
     enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.pd_baseline", description=__doc__)
-    parser.add_argument("--config", help="TOML or JSON file of overrides")
+    parser.add_argument("--preset", help=f"one of {', '.join(PRESETS)} (default: the config file's preset, else "
+                                          f"{DEFAULT_PRESET})")
+    parser.add_argument("--config", help="TOML or JSON file of overrides (and its `preset`), applied after the preset")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
     parser.add_argument("--json", help="write the results to this JSON file")
     args = parser.parse_args(argv)
     try:
-        config = Config()
-        if args.config:
-            config = override(config, load_file(args.config))
-        config = override(config, args.set)
+        config = build_config(args.preset, args.config, args.set)
         env = TrackingEnv(config)
     except (ConfigError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)

@@ -123,6 +123,23 @@ def _actuator_wrench(model: mujoco.MjModel, actuator: int, body_id: int, name: s
     return force, torque
 
 
+def allocation_is_singular(allocation: np.ndarray, tolerance: float = 1e-9) -> bool:
+    """True if the (4, 4) allocation cannot make independent thrust, roll, pitch and yaw, at any scale.
+
+    Rows (thrust in N, torques in N m) and columns (one actuator each, any gear) are scaled to unit
+    largest entry first, so a Crazyflie 2's 1e-5 N m moment gears count as well as unit gears: only the
+    geometry (directions, spin signs) decides, through the reciprocal condition number.
+    """
+    scaled = np.asarray(allocation, np.float64)
+    for axis in (1, 0):
+        peak = np.abs(scaled).max(axis=axis, keepdims=True)
+        if np.any(peak == 0):
+            return True  # a wrench component no actuator makes, or an actuator that makes nothing
+        scaled = scaled / peak
+    singular_values = np.linalg.svd(scaled, compute_uv=False)
+    return bool(singular_values[-1] < tolerance * singular_values[0])
+
+
 def _layout(model: mujoco.MjModel, body_id: int, name: str) -> tuple[str, np.ndarray]:
     """The actuator layout and its (4, 4) allocation, or a ModelError saying what is missing."""
     columns, thrust, moment, other = [], [], [], []
@@ -147,7 +164,7 @@ def _layout(model: mujoco.MjModel, body_id: int, name: str) -> tuple[str, np.nda
         raise ModelError(f"MJCF {name}: no rotor thrust actuators and no body-wrench actuators ({LAYOUT_HELP}); "
                          f"found {found}")
     allocation = np.stack(columns, axis=1)
-    if abs(np.linalg.det(allocation)) < 1e-12 * max(np.abs(allocation).max(), 1e-12) ** 4:
+    if allocation_is_singular(allocation):
         hint = (" (spin directions: diagonally opposite rotors need the same sign of gear[5])" if layout == "rotors"
                 else " (the moment actuators must act about three different body axes)")
         raise ModelError(f"MJCF {name}: the {layout} actuators cannot produce independent thrust, roll, pitch and yaw"

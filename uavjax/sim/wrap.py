@@ -13,13 +13,16 @@ original file is not touched. What it adds or changes (docs/own_quadrotor.md exp
 - with --ctrlrange NAME=LOW,HIGH (repeatable), new control limits for an actuator;
 - with --gear NAME=G1,...,G6 (repeatable), a new gear vector for an actuator (e.g. a spin direction).
 
-Write OUT.xml into the same folder as IN.xml: mesh and texture paths stay relative to it. The
-result is loaded and checked with uavjax.sim.model.load_quadrotor before this command returns.
+Write OUT.xml into the same folder as IN.xml: mesh and texture paths stay relative to it. OUT must
+differ from IN. The result is written to a temporary file beside OUT, loaded and checked with
+uavjax.sim.model.load_quadrotor, and only then renamed to OUT: a refused model writes nothing.
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import pathlib
 import sys
 
@@ -73,7 +76,7 @@ def wrap(spec: mujoco.MjSpec, camera_pos=(0.1, 0.0, 0.0), motor_lag_s: float = 0
 
 
 def _named_values(count: int):
-    """argparse type for NAME=V1,...,V<count>."""
+    """argparse type for NAME=V1,...,V<count> (finite numbers)."""
 
     def parse(text: str) -> tuple[str, tuple[float, ...]]:
         try:
@@ -81,11 +84,52 @@ def _named_values(count: int):
             numbers = tuple(float(v) for v in values.split(","))
         except ValueError:
             numbers = ()
-        if len(numbers) != count:
-            raise argparse.ArgumentTypeError(f"expected NAME= and {count} comma-separated numbers, got {text!r}")
+        if len(numbers) != count or not all(math.isfinite(v) for v in numbers):
+            raise argparse.ArgumentTypeError(f"expected NAME= and {count} comma-separated finite numbers, got {text!r}")
         return name, numbers
 
     return parse
+
+
+def _finite(low: float, high: float, what: str):
+    """argparse type: a finite number in [low, high]."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and low <= value <= high):
+            raise argparse.ArgumentTypeError(f"expected {what} in [{low:g}, {high:g}], got {text!r}")
+        return value
+
+    return parse
+
+
+def check_paths(source: pathlib.Path, out: pathlib.Path) -> None:
+    """Refuses an OUT that is the source file itself (or a directory) before anything is written."""
+    if not source.is_file():
+        raise ModelError(f"MJCF file not found: {source}")
+    if out.resolve() == source.resolve() or (out.exists() and os.path.samefile(out, source)):
+        raise ModelError(f"OUT {out} is the source file {source}: write the wrapped model to a new file "
+                         "(the source is never modified)")
+    if out.is_dir():
+        raise ModelError(f"OUT {out} is a directory; give a file name such as {out / 'wrapped.xml'}")
+
+
+def write_checked(spec: mujoco.MjSpec, out: pathlib.Path):
+    """Writes the spec's MJCF next to OUT, loads and checks it, then renames it to OUT (all or nothing)."""
+    temporary = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix or '.xml'}")
+    try:
+        temporary.write_text(spec.to_xml())
+        try:
+            quad = load_quadrotor(temporary)
+        except ModelError as error:  # name OUT, not the temporary file, in the message
+            raise ModelError(str(error).replace(str(temporary), f"{out} (not written)")) from None
+        os.replace(temporary, out)
+    finally:
+        temporary.unlink(missing_ok=True)
+    return quad
 
 
 def main(argv=None) -> int:
@@ -94,19 +138,25 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("source", help="quadrotor MJCF to start from")
     parser.add_argument("out", help="MJCF to write (same folder as the source)")
-    parser.add_argument("--camera-pos", type=float, nargs=3, default=(0.1, 0.0, 0.0), metavar=("X", "Y", "Z"),
+    parser.add_argument("--camera-pos", type=_finite(-10.0, 10.0, "a camera offset in m"), nargs=3,
+                        default=(0.1, 0.0, 0.0), metavar=("X", "Y", "Z"),
                         help="camera site in the body frame, m (default 0.1 0 0)")
-    parser.add_argument("--motor-lag", type=float, default=0.0, metavar="S", help="first-order actuator lag, s")
+    parser.add_argument("--motor-lag", type=_finite(0.0, 10.0, "a time constant in s"), default=0.0, metavar="S",
+                        help="first-order actuator lag, s (0 = none)")
     parser.add_argument("--ctrlrange", type=_named_values(2), action="append", default=[], metavar="NAME=LOW,HIGH")
     parser.add_argument("--gear", type=_named_values(6), action="append", default=[], metavar="NAME=G1,...,G6")
     parser.add_argument("--no-fluid", action="store_true", help="zero the medium's density and viscosity")
     args = parser.parse_args(argv)
     try:
-        spec = mujoco.MjSpec.from_file(args.source)
+        source, out = pathlib.Path(args.source), pathlib.Path(args.out)
+        check_paths(source, out)
+        for name, (low, high) in args.ctrlrange:
+            if not low < high:
+                raise ModelError(f"--ctrlrange {name}={low:g},{high:g}: LOW must be below HIGH")
+        spec = mujoco.MjSpec.from_file(str(source))
         wrap(spec, args.camera_pos, args.motor_lag, dict(args.ctrlrange), fluid=not args.no_fluid, gears=dict(args.gear))
         spec.compile()
-        pathlib.Path(args.out).write_text(spec.to_xml())
-        quad = load_quadrotor(args.out)
+        quad = write_checked(spec, out)
     except (ModelError, ValueError, OSError) as error:
         print(f"error: {str(error).strip().splitlines()[0]}", file=sys.stderr)
         return 2

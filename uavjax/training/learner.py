@@ -1,7 +1,7 @@
 """The compiled collect -> store -> learn loop: make_train(config, env) -> pure init / epoch.
 
     state = init(key)                               # TrainState: TD3, replay, envs, key, counters
-    state, metrics = epoch(state, stage)            # steps_per_epoch vector env steps + updates
+    state, metrics = epoch(state, stage)            # vector_steps_per_epoch vector env steps + updates
 
 `stage` (StageParams) holds the env params of the curriculum stage and the PD-mix schedule as
 leaves, so switching stage, reward staging or mix schedule never recompiles. Both functions are
@@ -104,7 +104,7 @@ def make_train(config: Config, env: TrackingEnv, mesh=None) -> Trainer:
     td3_config, train = config.td3, config.train
     td3 = make_td3(td3_config, env.observation_size, env.action_size)
     num_envs = train.num_envs
-    updates_per_epoch = max(int(round(train.steps_per_epoch * train.updates_per_step)), 1)
+    updates_per_epoch = max(int(round(train.vector_steps_per_epoch * train.updates_per_step)), 1)
     learn = train.updates_per_step > 0
     reset_batch = jax.vmap(env.reset, in_axes=(0, None))
     step_batch = jax.vmap(env.step_autoreset, in_axes=(0, 0, None))
@@ -179,8 +179,8 @@ def make_train(config: Config, env: TrackingEnv, mesh=None) -> Trainer:
         return state.replace(td3=td3_state, key=jax.random.key_data(key), updates=updates), metrics
 
     def epoch(state: TrainState, stage: StageParams) -> tuple[TrainState, dict]:
-        """steps_per_epoch vector env steps, then the epoch's gradient updates; metrics reduced on device."""
-        state, logs = jax.lax.scan(lambda s, _: collect_step(s, stage), state, None, length=train.steps_per_epoch)
+        """vector_steps_per_epoch vector env steps, then the epoch's gradient updates; metrics reduced on device."""
+        state, logs = jax.lax.scan(lambda s, _: collect_step(s, stage), state, None, length=train.vector_steps_per_epoch)
         metrics = {name: value.mean() for name, value in logs.items()}
         metrics["episodes_done"] = logs["episodes_done"].sum()
         metrics["episodes_terminated"] = logs["episodes_terminated"].sum()
