@@ -612,11 +612,11 @@ def validate_fields(config: Config) -> None:
             _check_value(key, getattr(values, name), annotation, RULES[key])
 
 
-def check_episode_batch(name: str, episodes: int, env: EnvConfig, batch: int = 1) -> None:
-    """Refuses an episode count whose simultaneous envs or evaluation traces would not fit in memory."""
+def check_episode_batch(name: str, episodes: int, env: EnvConfig, batch: int = 1, batch_of: str = "") -> None:
+    """Refuses an episode count whose simultaneous envs (x batch controllers) or traces would not fit in memory."""
     steps = episode_steps(env)
-    if not 1 <= episodes * batch <= MAX_BATCH_ENVS:
-        per = f" x {batch} (the gain grid)" if batch > 1 else ""
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or not 1 <= episodes * batch <= MAX_BATCH_ENVS:
+        per = f" x {batch} {batch_of}" if batch > 1 else ""
         raise ConfigError(f"{name} = {episodes}{per} must give 1 to {MAX_BATCH_ENVS} episodes run at once "
                           f"(~3.4 kB of env state each, the largest batch measured on one GPU)")
     if batch == 1 and episodes * steps > MAX_TRACE_STEPS:
@@ -663,5 +663,6 @@ def validate(config: Config) -> None:
     if updates > 1e6:
         raise ConfigError(f"config train.vector_steps_per_epoch x train.updates_per_step = {updates:g} gradient "
                           "updates per epoch must be at most 1e6 (one compiled scan between host syncs)")
-    check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env, len(pd.tune_kp) * len(pd.tune_kd))
+    check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env, len(pd.tune_kp) * len(pd.tune_kd),
+                        "gain pairs (pd.tune_kp x pd.tune_kd)")
     check_episode_batch("config eval.episodes", config.eval.episodes, env)

@@ -35,7 +35,7 @@ from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import plots
 from uavjax.reporting import video as video_module
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config, ConfigError, from_dict, override, to_dict
+from uavjax.config import Config, ConfigError, check_episode_batch, from_dict, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import Trace, run_episodes
@@ -246,6 +246,7 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
     config = evaluation_config(runs, trajectory_csv)
     env = TrackingEnv(config)
     episodes = config.eval.episodes if episodes is None else int(episodes)
+    check_episode_batch("--episodes", episodes, config.env)
     pd_gains, pd_names = pd_controllers(runs, labels, config)
     batches = controller_batches(runs, labels, pd_gains)
     tracers = [make_tracer(env, actor_policy_for(runs[member].config, env)) for member, _, _ in batches]

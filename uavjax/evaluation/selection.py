@@ -24,11 +24,12 @@ import numpy as np
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
-from uavjax.config import Config, ConfigError, from_dict
+from uavjax.config import Config, ConfigError, check_episode_batch, from_dict
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
 
+AGENT_CHUNK = 256  # pool agents scored at once (each with all episodes of a scenario)
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
 
 
@@ -63,7 +64,7 @@ def actor_evaluator(env: TrackingEnv, config: Config):
 
 
 def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: int, seed: int,
-                 chunk: int = 256, devices: int = 1) -> dict[str, np.ndarray]:
+                 chunk: int = AGENT_CHUNK, devices: int = 1) -> dict[str, np.ndarray]:
     """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P).
 
     Each chunk of agents is split over `devices` devices (0 = all; the chunk is padded to a multiple
@@ -138,6 +139,7 @@ def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | No
     actors, info = ckpt.load_pool(run_dir)
     scenarios = validation_scenarios(config)
     episodes = config.eval.episodes if episodes is None else episodes
+    check_episode_batch("--episodes", episodes, config.env, min(len(info), AGENT_CHUNK), "pool agents (one chunk)")
     start = time.time()
     devices = config.train.devices if devices is None else devices
     scores = score_agents(env, config, actors, scenarios, episodes, config.eval.seed + VALIDATION_SEED_OFFSET,

@@ -84,26 +84,25 @@ def _named_values(count: int):
             numbers = tuple(float(v) for v in values.split(","))
         except ValueError:
             numbers = ()
-        if len(numbers) != count or not all(math.isfinite(v) for v in numbers):
-            raise argparse.ArgumentTypeError(f"expected NAME= and {count} comma-separated finite numbers, got {text!r}")
+        if len(numbers) != count:
+            raise argparse.ArgumentTypeError(f"expected NAME= and {count} comma-separated numbers, got {text!r}")
         return name, numbers
 
     return parse
 
 
-def _finite(low: float, high: float, what: str):
-    """argparse type: a finite number in [low, high]."""
-
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            value = math.nan
-        if not (math.isfinite(value) and low <= value <= high):
-            raise argparse.ArgumentTypeError(f"expected {what} in [{low:g}, {high:g}], got {text!r}")
-        return value
-
-    return parse
+def check_flags(camera_pos, motor_lag_s: float, ctrlranges, gears) -> None:
+    """Refuses non-finite or out-of-range numeric flags in one line (argparse only checks that they parse)."""
+    if not all(math.isfinite(v) and abs(v) <= 10.0 for v in camera_pos):
+        raise ModelError(f"--camera-pos must be 3 finite offsets within 10 m of the body origin, got {list(camera_pos)}")
+    if not (math.isfinite(motor_lag_s) and 0.0 <= motor_lag_s <= 10.0):
+        raise ModelError(f"--motor-lag must be a time constant in [0, 10] s (0 = no lag), got {motor_lag_s}")
+    for name, (low, high) in ctrlranges:
+        if not (math.isfinite(low) and math.isfinite(high) and low < high):
+            raise ModelError(f"--ctrlrange {name}={low:g},{high:g}: need finite LOW < HIGH")
+    for name, gear in gears:
+        if not all(math.isfinite(g) for g in gear) or not any(gear):
+            raise ModelError(f"--gear {name}={','.join(f'{g:g}' for g in gear)}: need 6 finite numbers, not all 0")
 
 
 def check_paths(source: pathlib.Path, out: pathlib.Path) -> None:
@@ -138,10 +137,9 @@ def main(argv=None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("source", help="quadrotor MJCF to start from")
     parser.add_argument("out", help="MJCF to write (same folder as the source)")
-    parser.add_argument("--camera-pos", type=_finite(-10.0, 10.0, "a camera offset in m"), nargs=3,
-                        default=(0.1, 0.0, 0.0), metavar=("X", "Y", "Z"),
+    parser.add_argument("--camera-pos", type=float, nargs=3, default=(0.1, 0.0, 0.0), metavar=("X", "Y", "Z"),
                         help="camera site in the body frame, m (default 0.1 0 0)")
-    parser.add_argument("--motor-lag", type=_finite(0.0, 10.0, "a time constant in s"), default=0.0, metavar="S",
+    parser.add_argument("--motor-lag", type=float, default=0.0, metavar="S",
                         help="first-order actuator lag, s (0 = none)")
     parser.add_argument("--ctrlrange", type=_named_values(2), action="append", default=[], metavar="NAME=LOW,HIGH")
     parser.add_argument("--gear", type=_named_values(6), action="append", default=[], metavar="NAME=G1,...,G6")
@@ -150,9 +148,7 @@ def main(argv=None) -> int:
     try:
         source, out = pathlib.Path(args.source), pathlib.Path(args.out)
         check_paths(source, out)
-        for name, (low, high) in args.ctrlrange:
-            if not low < high:
-                raise ModelError(f"--ctrlrange {name}={low:g},{high:g}: LOW must be below HIGH")
+        check_flags(args.camera_pos, args.motor_lag, args.ctrlrange, args.gear)
         spec = mujoco.MjSpec.from_file(str(source))
         wrap(spec, args.camera_pos, args.motor_lag, dict(args.ctrlrange), fluid=not args.no_fluid, gears=dict(args.gear))
         spec.compile()
