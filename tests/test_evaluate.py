@@ -115,3 +115,49 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     assert "needs --trajectory" in capsys.readouterr().err
     assert ev.main([str(tmp_path / "missing")]) == 2
     assert "missing file" in capsys.readouterr().err
+    assert ev.main([str(tmp_path), "--set", "disturbance.gust_force_std_n=0.1"]) == 2
+    assert "--conditions nominal" in capsys.readouterr().err
+    assert ev.main([str(tmp_path), "--conditions", "nominal", "--set", "env.standoff_m=3"]) == 2
+    assert "sections disturbance, randomization only" in capsys.readouterr().err
+    (tmp_path / "c.toml").write_text("[env]\nstandoff_m = 3.0\n")
+    assert ev.main([str(tmp_path), "--conditions", str(tmp_path / "c.toml")]) == 2
+    assert "only sections disturbance, randomization" in capsys.readouterr().err
+    assert not (tmp_path / "evaluation").exists()
+
+
+@pytest.mark.slow
+def test_each_run_is_tested_under_its_own_conditions_or_given_ones(tmp_path_factory, tmp_path):
+    """evaluate A B and evaluate B A test each run alike: under its training conditions, or the given ones."""
+    import shutil
+
+    from uavjax.evaluation import conditions
+    from uavjax.evaluation.selection import ensure_selection
+
+    run_a = tiny_run_dir(tmp_path_factory)
+    ensure_selection(run_a)
+    run_b = tmp_path / "windy"
+    shutil.copytree(run_a, run_b)  # the same agent, trained (by its config) under wind and sensor noise
+    saved = json.loads((run_b / "config.json").read_text())
+    saved["config"]["disturbance"].update(wind_force_n=[0.3, 0.4], offset_noise_std=0.05)
+    (run_b / "config.json").write_text(json.dumps(saved))
+    options = {"episodes": 2, "scenarios": ("fixed",), "video": False}
+    ab = ev.evaluate([run_a, run_b], tmp_path / "ab", **options)
+    ba = ev.evaluate([run_b, run_a], tmp_path / "ba", **options)
+    label_a, label_b = (next(r["label"] for r in ab["runs"] if r["run_dir"] == str(d)) for d in (run_a, run_b))
+    mean = lambda evaluation, name: evaluation["results"]["fixed"][name]["image_error"]["mean"]  # noqa: E731
+    for label in (label_a, label_b):
+        assert mean(ab, label) == pytest.approx(mean(ba, label), rel=1e-6)
+    assert mean(ab, label_a) != pytest.approx(mean(ab, label_b), rel=1e-3)  # same agent, other conditions
+    groups = {g["name"]: g for g in ab["conditions"]["groups"]}
+    assert set(groups) == {"C1", "C2"} and groups["C1"]["runs"] == [label_a]
+    assert groups["C1"]["summary"].startswith("nominal") and "wind_force_n=[0.3, 0.4]" in groups["C2"]["summary"]
+    own_b = next(r for r in ab["runs"] if r["label"] == label_b)
+    assert own_b["conditions"] == "C2" and own_b["pd_default"] == "PD default [C2]"
+    assert set(ab["results"]["fixed"][label_b]["error_reduction_percent"]) == {own_b["pd_tuned"], "PD default [C2]"}
+    assert "each run under its own training conditions: C1" in (tmp_path / "ab" / "evaluation.md").read_text()
+
+    nominal = ev.evaluate([run_b, run_a], tmp_path / "nominal", given_conditions=conditions.explicit("nominal"),
+                          conditions_source="nominal", **options)
+    assert nominal["conditions"]["description"] == "given explicitly (nominal) for every run"
+    assert mean(nominal, label_b) == pytest.approx(mean(nominal, label_a), rel=1e-6)
+    assert mean(nominal, label_b) == pytest.approx(mean(ab, label_a), rel=1e-5)

@@ -2,6 +2,12 @@
 
     python -m uavjax.evaluate runs/F-exp+ach-20261213-031500
     python -m uavjax.evaluate runs/A runs/B --episodes 128 --out results/ --trajectory path.csv
+    python -m uavjax.evaluate runs/A runs/B --conditions nominal --set disturbance.wind_force_n=0.2,0.4
+
+Test conditions (disturbance, randomisation; uavjax/evaluation/conditions.py): by default each run
+flies under its own training conditions, with its PDs under the same (runs that differ form groups
+C1, C2, ... and their PDs are named "PD tuned [C1]" etc.); --conditions nominal|FILE (and --set)
+tests every run under the same explicit conditions. The report and evaluation.json say which.
 
 For each run: its chosen agent (selection.json; `uavjax.select` runs first where it is missing),
 then the PD with the run's tuned gains (pd.json) and with the default gains (config pd.kp, pd.kd).
@@ -41,6 +47,7 @@ from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import Trace, run_episodes
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
+from uavjax.evaluation import conditions as cond
 from uavjax.evaluation.selection import actor_policy_for, ensure_selection
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle")
@@ -193,12 +200,15 @@ def evaluation_config(runs: list[RunAgent], trajectory_csv: str | None) -> Confi
     return config
 
 
-def pd_controllers(runs: list[RunAgent], labels: list[str], config: Config) -> tuple[dict, dict]:
-    """({PD name: gains}, {RL label: its tuned PD's name}): one tuned PD per distinct gains, and the default PD."""
+def pd_controllers(runs: list[RunAgent], labels: list[str], config: Config, tag: str = "") -> tuple[dict, dict]:
+    """({PD name: gains}, {RL label: its tuned PD's name}): one tuned PD per distinct gains, and the default PD.
+
+    tag (e.g. " [C2]") names the PDs of one condition group where runs are tested under different conditions.
+    """
     shared = len({tuple(r.tuned_gains.tolist()) for r in runs}) == 1
-    tuned_of = {label: PD_TUNED if shared else f"{PD_TUNED} ({label})" for label in labels}
+    tuned_of = {label: PD_TUNED + tag if shared else f"{PD_TUNED} ({label}){tag}" for label in labels}
     gains = {tuned_of[label]: run.tuned_gains for run, label in zip(runs, labels)}
-    gains[PD_DEFAULT] = np.array([config.pd.kp, config.pd.kd], np.float32)
+    gains[PD_DEFAULT + tag] = np.array([config.pd.kp, config.pd.kd], np.float32)
     return gains, tuned_of
 
 
@@ -232,10 +242,14 @@ def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s:
 
 
 def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scenarios=TEST_SCENARIOS,
-             trajectory_csv: str | None = None, video: bool = True, video_renderer: str = "auto") -> dict:
-    """Evaluates the runs' chosen agents and the PDs; writes the results, figures and video to out_dir."""
+             trajectory_csv: str | None = None, video: bool = True, video_renderer: str = "auto",
+             given_conditions: dict | None = None, conditions_source: str = cond.OWN) -> dict:
+    """Evaluates the runs' chosen agents and the PDs; writes the results, figures and video to out_dir.
+
+    Each run is tested under its own training conditions (disturbance, randomisation), with its PDs
+    under the same, unless given_conditions (conditions.explicit) applies one set to every run.
+    """
     out_dir = pathlib.Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     scenarios = tuple(scenarios)
     if trajectory_csv and "csv" not in scenarios:
         scenarios += ("csv",)
@@ -247,27 +261,52 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
     env = TrackingEnv(config)
     episodes = config.eval.episodes if episodes is None else int(episodes)
     check_episode_batch("--episodes", episodes, config.env)
-    pd_gains, pd_names = pd_controllers(runs, labels, config)
-    batches = controller_batches(runs, labels, pd_gains)
-    tracers = [make_tracer(env, actor_policy_for(runs[member].config, env)) for member, _, _ in batches]
-    names = [n for _, group_names, _ in batches for n in group_names]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    condition_groups = cond.groups([r.config for r in runs], given_conditions)
+    tracers: dict[tuple, Any] = {}  # one jitted tracer per network shape, shared by the condition groups
+    plan = []  # per group: (group, {label: its tuned PD's name}, [(names, controllers, tracer)])
+    for group in condition_groups:
+        members = list(group.members)
+        tag = f" [{group.name}]" if group.name else ""
+        pd_gains, tuned_of = pd_controllers([runs[i] for i in members], [labels[i] for i in members], config, tag)
+        batches = []
+        for member, names, controllers in controller_batches([runs[i] for i in members],
+                                                              [labels[i] for i in members], pd_gains):
+            shape = tuple(runs[members[member]].config.td3.hidden_sizes)
+            if shape not in tracers:
+                tracers[shape] = make_tracer(env, actor_policy_for(runs[members[member]].config, env))
+            batches.append((names, controllers, tracers[shape]))
+        plan.append((group, tuned_of, batches))
+    pd_names = {label: tuned for _, tuned_of, _ in plan for label, tuned in tuned_of.items()}
+    default_of = {labels[i]: PD_DEFAULT + (f" [{g.name}]" if g.name else "") for g in condition_groups for i in g.members}
+    names = [n for _, _, batches in plan for group_names, _, _ in batches for n in group_names]
 
     start = time.time()
     results = {}
     for scenario in scenarios:
         keys = scenario_keys(config.eval.seed, scenario, episodes)
-        params = env.make_params(scenario_weights={scenario: 1.0})
+        base = env.make_params(scenario_weights={scenario: 1.0})
         traces = []
-        for tracer, (_, _, controllers) in zip(tracers, batches):
-            stacked = jax.device_get(tracer(controllers, keys, params))
-            traces += [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(controllers.use_pd))]
+        for group, _, batches in plan:
+            params = cond.apply(base, group.conditions)
+            for _, controllers, tracer in batches:
+                stacked = jax.device_get(tracer(controllers, keys, params))
+                traces += [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(controllers.use_pd))]
         save_traces(out_dir / "traces" / f"{scenario}.npz", names, traces, env.dt)
         rows = {name: controller_summary(trace, config.env.tolerance, env.dt) for name, trace in zip(names, traces)}
         for label in labels:
             rows[label]["error_reduction_percent"] = {
-                pd: error_reductions(rows[label], rows[pd]) for pd in (pd_names[label], PD_DEFAULT)}
+                pd: error_reductions(rows[label], rows[pd]) for pd in (pd_names[label], default_of[label])}
         results[scenario] = rows
     seconds = time.time() - start
+    group_of = {labels[i]: g.name for g in condition_groups for i in g.members}
+    conditions_record = {
+        "source": conditions_source,
+        "description": ("each run under its own training conditions" if given_conditions is None else
+                        f"given explicitly ({conditions_source}) for every run"),
+        "groups": [{"name": g.name, "runs": [labels[i] for i in g.members], "summary": cond.summary(g.conditions),
+                    "conditions": g.conditions} for g in condition_groups],
+    }
 
     grid = np.linspace(-1.0, 1.0, SURFACE_POINTS, dtype=np.float32)
     surfaces = []
@@ -285,7 +324,9 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
 
     evaluation = {
         "runs": [{"run_dir": str(r.run_dir), "label": label, "chosen": r.chosen, "chosen_info": r.chosen_info,
-                  "tuned_gains": r.tuned_gains.tolist(), "pd_tuned": pd_names[label]} for r, label in zip(runs, labels)],
+                  "tuned_gains": r.tuned_gains.tolist(), "pd_tuned": pd_names[label], "pd_default": default_of[label],
+                  "conditions": group_of[label]} for r, label in zip(runs, labels)],
+        "conditions": conditions_record,
         "controllers": names,
         "rl_controllers": labels,
         "pd_controllers": [n for n in names if n not in labels],
@@ -334,6 +375,16 @@ def _row(cells) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
+def conditions_line(evaluation: dict) -> str:
+    """How the runs were tested, one line: own training conditions (per group) or explicit ones."""
+    record = evaluation.get("conditions")
+    if record is None:  # evaluations written before conditions were recorded
+        return "not recorded"
+    groups = "; ".join((f"{g['name']} ({', '.join(g['runs'])}): " if g["name"] else "") + g["summary"]
+                       for g in record["groups"])
+    return f"{record['description']}: {groups}"
+
+
 def markdown_report(evaluation: dict) -> str:
     """evaluation.md: per scenario, a per-axis error table and an outcome table."""
     runs = ", ".join(f"{r['label']} = agent {r['chosen']} (epoch {r['chosen_info'].get('epoch')}) of {r['run_dir']}"
@@ -347,7 +398,8 @@ def markdown_report(evaluation: dict) -> str:
         f"{evaluation['episodes']} episodes per scenario (seed {evaluation['seed']}, the same for every controller), "
         f"{evaluation['episode_steps']} steps of {evaluation['dt_s']:.3f} s. |error| in normalized image units "
         f"(1 = image edge); steps after a failure count as {evaluation['failed_error']:g}. "
-        f"Reduction = 100 (PD - RL) / PD of the mean |error|.", "",
+        f"Reduction = 100 (PD - RL) / PD of the mean |error|.  ",
+        f"Conditions: {conditions_line(evaluation)}.", "",
     ]
     pd_names = [n for n in evaluation["controllers"] if n not in evaluation["rl_controllers"]]
     for scenario in evaluation["scenarios"]:
@@ -389,6 +441,11 @@ def main(argv=None) -> int:
     parser.add_argument("--scenarios", default=",".join(TEST_SCENARIOS), help="comma-separated test scenarios")
     parser.add_argument("--trajectory", metavar="CSV", help="(t, y, z) waypoints: adds the 'csv' scenario")
     parser.add_argument("--no-video", action="store_true", help="skip the episode video")
+    parser.add_argument("--conditions", default=cond.OWN, metavar="own|nominal|FILE",
+                        help="test conditions: each run's own training disturbance and randomisation (default), "
+                             "none (nominal), or a TOML/JSON file of those sections for every run")
+    parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
+                        help="disturbance./randomization. overrides of explicit conditions (base: nominal or FILE)")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out) if args.out else (
         pathlib.Path(args.run_dirs[0]) / "evaluation" if len(args.run_dirs) == 1 else pathlib.Path("evaluation"))
@@ -401,10 +458,15 @@ def main(argv=None) -> int:
         unknown = [s for s in scenarios if s not in SCENARIOS]
         if unknown:
             raise ConfigError(f"unknown scenario(s) {', '.join(unknown)} (known: {', '.join(SCENARIOS)})")
-        evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video)
+        if args.conditions == cond.OWN and args.set:
+            raise ConfigError("--set gives explicit conditions: add --conditions nominal (or a FILE) as their base")
+        given = None if args.conditions == cond.OWN else cond.explicit(args.conditions, args.set)
+        evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video,
+                              given_conditions=given, conditions_source=args.conditions)
     except (ConfigError, ckpt.CheckpointError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
+    print(f"conditions: {conditions_line(evaluation)}")
     print(f"{len(evaluation['controllers'])} controllers x {len(evaluation['scenarios'])} scenarios x "
           f"{evaluation['episodes']} episodes in {evaluation['seconds']:.1f} s")
     print(f"{'scenario':9s} {'controller':22s} {'mean err':>9s} {'rms y':>7s} {'rms z':>7s} {'arrival s':>9s} "
