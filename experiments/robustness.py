@@ -26,9 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 from uavjax.training import checkpoint as ckpt  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
-from uavjax.config import DisturbanceConfig, RandomizationConfig  # noqa: E402
-from uavjax.env.disturbances import make_disturbance_params  # noqa: E402
-from uavjax.env.randomization import make_randomization_params  # noqa: E402
+from uavjax.config import SCENARIOS, ConfigError, check_episode_batch  # noqa: E402
+from uavjax.evaluation import conditions  # noqa: E402
 from uavjax.evaluation.pd_tuning import pd_evaluator, scenario_keys  # noqa: E402
 from uavjax.evaluation.selection import actor_evaluator, load_run  # noqa: E402
 
@@ -55,13 +54,15 @@ def disturbed(params, name: str, level: float):
 
 def nominal(params):
     """EnvParams without any disturbance or randomisation (a run trained with them is judged from zero)."""
-    return params.replace(disturbance=make_disturbance_params(DisturbanceConfig()),
-                          randomization=make_randomization_params(RandomizationConfig()))
+    return conditions.apply(params, conditions.explicit(conditions.NOMINAL))
 
 
 def curves(run_dir: pathlib.Path, episodes: int, scenario: str) -> dict:
     """Mean image error of the chosen agent and the tuned PD at every level of every disturbance."""
     config, env = load_run(run_dir)
+    check_episode_batch("--episodes", episodes, config.env)
+    if scenario not in SCENARIOS or scenario == "csv":
+        raise ConfigError(f"--scenario must be one of {', '.join(s for s in SCENARIOS if s != 'csv')}, got {scenario!r}")
     selection = ckpt.read_json(run_dir / "selection.json")
     actors, _ = ckpt.load_pool(run_dir)
     chosen = jax.tree.map(lambda x: x[selection["chosen"]][None], actors)
@@ -127,7 +128,11 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     enable_compilation_cache()
     run_dir = pathlib.Path(args.run_dir)
-    result = curves(run_dir, args.episodes, args.scenario)
+    try:
+        result = curves(run_dir, args.episodes, args.scenario)
+    except (ConfigError, ckpt.CheckpointError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     write(result, pathlib.Path(args.out) if args.out else run_dir / "robustness")
     print((pathlib.Path(args.out) if args.out else run_dir / "robustness") / "robustness.md")
     return 0

@@ -18,8 +18,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from uavjax.config import (MAX_BATCH_ENVS, RENAMED_KEYS, RULES, Config, ConfigError, EnvConfig, episode_steps,
-                           from_dict, load_file, override, physics_substeps, to_dict, validate)
-from uavjax.env.targets import load_trajectory_csv, visible_half_extent_m
+                           from_dict, load_file, override, physics_substeps, to_dict, validate,
+                           visible_half_extent_m)
+from uavjax.env.targets import load_trajectory_csv
 from uavjax.presets import PRESETS, build_config
 from uavjax.sim.model import ModelError, allocation_is_singular, load_quadrotor
 from uavjax.sim.wrap import main as wrap_main
@@ -173,7 +174,7 @@ def test_fuzz_trajectory_csv_loads_a_usable_path_or_one_line_error(tmp_path, hea
         assert "\n" not in str(error) and len(str(error)) < 600, repr(str(error))
         return
     assert np.all(np.isfinite(times)) and np.all(np.isfinite(yz)) and np.all(np.diff(times) > 0)
-    assert np.all(np.abs(yz) <= visible_half_extent_m(env) + 1e-6)
+    assert np.all(np.abs(yz) <= np.asarray(visible_half_extent_m(env)) + 1e-6)
     assert times[0] < env.episode_seconds and times[-1] > 0
 
 
@@ -185,7 +186,7 @@ def test_fuzz_trajectory_csv_loads_a_usable_path_or_one_line_error(tmp_path, hea
     ("string.json", '"cpu"', ["top level must be a table", "str"]),
     ("number.json", "3", ["top level must be a table"]),
     ("preset_list.toml", 'preset = ["cpu"]\n', ["'preset' must be one preset name", "['cpu']"]),
-    ("preset_unknown.toml", 'preset = "huge"\n', ["'preset' must be one preset name", "'huge'"]),
+    ("preset_unknown.toml", 'preset = "huge"\n', ["unknown preset 'huge'", "known: cpu"]),
     ("section_value.toml", "env = 3\n", ["'env' must be a section"]),
     ("section_list.json", '{"train": [1, 2]}', ["'train' must be a section"]),
     ("weights_list.json", '{"env": {"scenario_weights": [1]}}', ["env.scenario_weights", "cannot read"]),

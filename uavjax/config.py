@@ -227,6 +227,15 @@ def episode_steps(env: EnvConfig) -> int:
     return int(round(env.episode_seconds / policy_dt(env)))
 
 
+def visible_half_extent_m(env: EnvConfig) -> tuple[float, float]:
+    """|y|, |z| offsets from the centre where a target can be seen from inside the flight volume, m.
+
+    The flight half extent plus the camera's half view at the standoff, standoff x tan(fov / 2).
+    """
+    return tuple(extent + env.standoff_m * math.tan(math.radians(fov) / 2)
+                 for extent, fov in zip(env.flight_half_extent_m, (env.camera_hfov_deg, env.camera_vfov_deg)))
+
+
 # ----------------------------------------------------------------------------- overrides
 
 # Keys that were renamed (issue 13): an old key is refused in one line naming its replacement.

@@ -70,7 +70,9 @@ def build_config(preset_name: str | None = None, config_file: str | None = None,
     """
     values = load_file(config_file) if config_file else {}
     named = values.pop("preset", None)
-    if named is not None and not (isinstance(named, str) and named in PRESETS):
+    if named is not None and not isinstance(named, str):
         raise ConfigError(f"config file {config_file}: 'preset' must be one preset name (known: {', '.join(PRESETS)}), "
                           f"got {named!r}"[:300])
+    if named is not None and named not in PRESETS:
+        raise ConfigError(f"config file {config_file}: unknown preset {named!r} (known: {', '.join(PRESETS)})"[:300])
     return override(override(preset(preset_name or named or default), values), list(sets))

@@ -23,14 +23,17 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 
-from uavjax.config import (Config, ConfigError, episode_steps, from_dict, override, physics_dt, physics_substeps,
-                           policy_dt)
+from uavjax.config import (MAX_SEED, Config, ConfigError, episode_steps, from_dict, override, physics_dt,
+                           physics_substeps, policy_dt, visible_half_extent_m)
 from uavjax.control.flight_stack import actuator_controls, make_flight_stack_params, velocity_command
 from uavjax.env.limits import failures
 from uavjax.env.observation import build_observation, image_offset, observe
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.sim.model import ModelError, load_quadrotor
 from uavjax.evaluation.tracking_metrics import episode_metrics
+
+
+MAX_EPISODES = 10_000  # C-engine episodes fly one after another in a host loop
 
 
 def fixed_episode_starts(config: Config, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -124,12 +127,22 @@ def main(argv=None) -> int:
     parser.add_argument("--json", help="write the per-episode metrics to this file")
     args = parser.parse_args(argv)
     try:
+        if not 1 <= args.episodes <= MAX_EPISODES:
+            raise ConfigError(f"--episodes must be in [1, {MAX_EPISODES}] (episodes fly one after another on the host), "
+                              f"got {args.episodes}")
+        if not 0 <= args.seed <= MAX_SEED:
+            raise ConfigError(f"--seed must be in [0, {MAX_SEED}], got {args.seed}")
         policy = load_policy(args.policy)
         config = from_dict(policy.metadata["config"])
         if args.mjcf:
             config = override(config, [f"env.mjcf_path={args.mjcf}"])
         if args.targets:
-            target = np.array([0.0, config.env.hover_height_m]) + _parse_targets(args.targets)
+            offsets = _parse_targets(args.targets)
+            limit = visible_half_extent_m(config.env)
+            if not (np.all(np.isfinite(offsets)) and np.all(np.abs(offsets) <= limit)) or len(offsets) > MAX_EPISODES:
+                raise ConfigError(f"--targets must be at most {MAX_EPISODES} finite offsets with |y| <= {limit[0]:.3g}, "
+                                  f"|z| <= {limit[1]:.3g} m (visible from inside the flight volume), got {args.targets!r}"[:300])
+            target = np.array([0.0, config.env.hover_height_m]) + offsets
             start = np.broadcast_to(np.array([0.0, config.env.hover_height_m]), target.shape)
         else:
             start, target = fixed_episode_starts(config, args.episodes, args.seed)

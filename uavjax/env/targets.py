@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavjax.config import SCENARIOS, ConfigError, EnvConfig
+from uavjax.config import SCENARIOS, ConfigError, EnvConfig, visible_half_extent_m
 
 MAX_WAYPOINTS = 100_000  # rows of a trajectory CSV
 
@@ -57,12 +57,6 @@ def scenario_weights_array(weights: dict[str, float]) -> np.ndarray:
         if name not in SCENARIO_IDS:
             raise ConfigError(f"unknown scenario '{name}' (known: {', '.join(SCENARIOS)})")
     return np.array([float(weights.get(name, 0.0)) for name in SCENARIOS], np.float32)
-
-
-def visible_half_extent_m(env: EnvConfig) -> np.ndarray:
-    """(2,) |y|, |z| offsets from the centre where a target can still be seen: flight volume + half view at standoff."""
-    half_view = env.standoff_m * np.tan(np.radians([env.camera_hfov_deg, env.camera_vfov_deg]) / 2)
-    return np.asarray(env.flight_half_extent_m) + half_view
 
 
 def load_trajectory_csv(path: str | pathlib.Path, env: EnvConfig | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -114,7 +108,7 @@ def load_trajectory_csv(path: str | pathlib.Path, env: EnvConfig | None = None) 
 
 def _check_trajectory_fits(path: pathlib.Path, data: np.ndarray, env: EnvConfig) -> None:
     """Refuses waypoints no camera inside the flight volume can see, and a path outside the episode's time."""
-    limit = visible_half_extent_m(env)
+    limit = np.asarray(visible_half_extent_m(env))
     outside = np.abs(data[:, 1:]) > limit
     if outside.any():
         line = int(np.argmax(outside.any(axis=1))) + 2
