@@ -65,13 +65,22 @@ CF2_LIKE = """<mujoco model="cf2 stand-in">
   </actuator>
 </mujoco>"""
 
+# The other cf2.xml of Menagerie: moment gears -1e-5 and ctrlrange +-1 (the allocation test is scale-free).
+CF2_SMALL_GEARS = (CF2_LIKE.replace('ctrlrange="-0.00001 0.00001"', 'ctrlrange="-1 1"')
+                   .replace('gear="0 0 0 -1 0 0"', 'gear="0 0 0 -0.00001 0 0"')
+                   .replace('gear="0 0 0 0 -1 0"', 'gear="0 0 0 0 -0.00001 0"')
+                   .replace('gear="0 0 0 0 0 -1"', 'gear="0 0 0 0 0 -0.00001"'))
+
 # The wrap commands of docs/own_quadrotor.md (besides the file names).
 X2_ARGS = ["--camera-pos", "0.2", "0", "0.05", "--motor-lag", "0.03", "--no-fluid",
            "--gear", "thrust3=0,0,1,0,0,-0.0201", "--gear", "thrust4=0,0,1,0,0,0.0201"]
 CF2_ARGS = ["--camera-pos", "0.02", "0", "0", "--motor-lag", "0.02", "--no-fluid", "--ctrlrange", "body_thrust=0,0.6",
             "--ctrlrange", "x_moment=-0.0095,0.0095", "--ctrlrange", "y_moment=-0.0095,0.0095",
             "--ctrlrange", "z_moment=-0.0017,0.0017"]
-MENAGERIE_HOVER_CTRL = {"x2": [3.2495625] * 4, "cf2": [0.26487, 0.0, 0.0, 0.0]}  # their keyframes "hover"
+CF2_SMALL_GEARS_ARGS = CF2_ARGS[:9] + ["--ctrlrange", "x_moment=-950,950", "--ctrlrange", "y_moment=-950,950",
+                                      "--ctrlrange", "z_moment=-170,170"]  # the same N m limits in 1e-5 N m units
+MENAGERIE_HOVER_CTRL = {"x2": [3.2495625] * 4, "cf2": [0.26487, 0.0, 0.0, 0.0],  # their keyframes "hover"
+                        "cf2_small_gears": [0.26487, 0.0, 0.0, 0.0]}
 
 
 def _wrapped(tmp_path, name, text, args):
@@ -116,7 +125,8 @@ def test_menagerie_x2_yaw_signs_are_refused_with_the_reason(tmp_path):
 
 
 @pytest.mark.parametrize("name,text,args,layout", [("x2", X2_LIKE, X2_ARGS, "rotors"),
-                                                   ("cf2", CF2_LIKE, CF2_ARGS, "wrench")])
+                                                   ("cf2", CF2_LIKE, CF2_ARGS, "wrench"),
+                                                   ("cf2_small_gears", CF2_SMALL_GEARS, CF2_SMALL_GEARS_ARGS, "wrench")])
 def test_wrapped_menagerie_models_hover_and_fly_a_velocity_step(tmp_path, name, text, args, layout):
     quad = _wrapped(tmp_path, name, text, args)
     assert quad.layout == layout
