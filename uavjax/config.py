@@ -9,6 +9,7 @@ stored. `validate` turns every bad value into a one-line `ConfigError` naming th
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import pathlib
@@ -334,8 +335,13 @@ def _coerce(value, annotation, name: str):
 
 
 def _field_types(section) -> dict[str, typing.Any]:
-    hints = typing.get_type_hints(type(section))
-    return {f.name: hints[f.name] for f in dataclasses.fields(section)}
+    return _class_field_types(type(section))
+
+
+@functools.cache
+def _class_field_types(section_class) -> dict[str, typing.Any]:
+    hints = typing.get_type_hints(section_class)
+    return {f.name: hints[f.name] for f in dataclasses.fields(section_class)}
 
 
 def override(config: Config, changes) -> Config:
@@ -577,7 +583,7 @@ def _check_value(name: str, value, annotation, rule: Rule) -> None:
         if not isinstance(value, str):
             refuse("a string")
         if rule.choices and value not in rule.choices:
-            raise ConfigError(f"unknown {name} '{value}' (known: {', '.join(rule.choices)})")
+            raise ConfigError(f"unknown {name} {_short(value)} (known: {', '.join(rule.choices)})")
         if len(value) > 4096 or len(value) < (rule.low or 0):
             refuse(f"a string of {int(rule.low or 0)} to 4096 characters")
     elif annotation in (int, float):
@@ -602,7 +608,7 @@ def _check_value(name: str, value, annotation, rule: Rule) -> None:
             refuse("a table of scenario: weight")
         for scenario, weight in value.items():
             if scenario not in SCENARIOS:
-                raise ConfigError(f"unknown scenario '{scenario}' in {name} (known: {', '.join(SCENARIOS)})")
+                raise ConfigError(f"unknown scenario {_short(scenario)} in {name} (known: {', '.join(SCENARIOS)})")
             if not _number_ok(weight, False, rule):
                 raise ConfigError(f"config {name}[{scenario}] must be a finite number in {_interval(rule)} "
                                   f"({rule.why}), got {_short(weight)}")

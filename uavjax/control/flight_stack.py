@@ -40,7 +40,7 @@ class FlightStackParams(NamedTuple):
     velocity_gain: np.ndarray
     forward_position_gain: np.ndarray
     max_accel_m_s2: np.ndarray
-    tan_max_tilt: np.ndarray
+    tan_max_command_tilt: np.ndarray
     attitude_gain: np.ndarray
     yaw_gain: np.ndarray
     max_rate_rad_s: np.ndarray
@@ -65,7 +65,7 @@ def make_flight_stack_params(quad, gains: FlightStackConfig) -> FlightStackParam
         velocity_gain=f32(gains.velocity_gain),
         forward_position_gain=f32(gains.forward_position_gain),
         max_accel_m_s2=f32(gains.max_accel_m_s2),
-        tan_max_tilt=f32(math.tan(math.radians(gains.max_command_tilt_deg))),
+        tan_max_command_tilt=f32(math.tan(math.radians(gains.max_command_tilt_deg))),
         attitude_gain=f32(gains.attitude_gain),
         yaw_gain=f32(gains.yaw_gain),
         max_rate_rad_s=f32(gains.max_rate_rad_s),
@@ -95,7 +95,7 @@ def desired_force(params: FlightStackParams, velocity_m_s, velocity_command_m_s)
     accel = _clip_norm(xp, params.velocity_gain * (velocity_command_m_s - velocity_m_s), params.max_accel_m_s2)
     force = params.mass_kg * (accel + xp.array([0.0, 0.0, GRAVITY_M_S2]))
     force_z = xp.maximum(force[2], 0.2 * params.mass_kg * GRAVITY_M_S2)
-    horizontal = _clip_norm(xp, force[:2], force_z * params.tan_max_tilt)
+    horizontal = _clip_norm(xp, force[:2], force_z * params.tan_max_command_tilt)
     return xp.concatenate([horizontal, force_z[None]])
 
 
