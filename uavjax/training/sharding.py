@@ -30,6 +30,8 @@ AXIS = "data"
 def device_count(requested: int) -> int:
     """Devices a run uses: `requested`, or every device of jax.devices() for 0."""
     available = len(jax.devices())
+    if isinstance(requested, bool) or not isinstance(requested, int) or requested < 0:
+        raise ConfigError(f"devices must be a whole number >= 0 (0 = all {available} devices), got {requested!r}")
     if requested > available:
         raise ConfigError(f"config train.devices={requested} but only {available} devices are present "
                           f"({jax.default_backend()})")
