@@ -363,3 +363,15 @@ def test_cli_bad_input_exit_2_one_line_nothing_changed(tmp_path, case):
     for needle in needles:
         assert needle in lines[0]
     assert _tree(tmp_path) == before
+
+
+def test_other_numeric_flags(capsys):
+    from uavjax.deploy import fly_c_engine
+    from uavjax.training.sharding import device_count
+
+    for flags, needle in ((["--episodes", "0"], "--episodes must be in [1, 10000]"),
+                          (["--episodes", "1000000000"], "--episodes"), (["--seed", "-1"], "--seed must be in [0, ")):
+        assert fly_c_engine.main(["missing.npz"] + flags) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and needle in err, err
+    _one_line(ConfigError, lambda: device_count(-1), "devices must be a whole number >= 0")
