@@ -47,9 +47,9 @@ def _first_done(records):
 
 def test_jit_reset_and_step_shapes():
     env = h.env()
-    assert env.observation_size == 11 and env.action_size == 2
+    assert env.observation_size == 13 and env.action_size == 2
     state = jax.jit(env.reset)(jax.random.PRNGKey(3))
-    assert state.obs.shape == (11,) and state.obs.dtype == jnp.float32
+    assert state.obs.shape == (13,) and state.obs.dtype == jnp.float32
     assert np.all(np.isfinite(state.obs))
     assert float(state.done) == 0 and float(state.reward) == 0
     assert set(state.metrics) == set(h.run("mixed")[1]["metrics"])  # step (jitted in the rollout) logs the same
@@ -57,8 +57,8 @@ def test_jit_reset_and_step_shapes():
 
 def test_rollout_shapes_and_no_nan(mixed):
     first, r = mixed
-    assert first["obs"].shape == (h.EPISODES, 11)
-    assert r["obs"].shape == (h.EPISODES, STEPS, 11)
+    assert first["obs"].shape == (h.EPISODES, 13)
+    assert r["obs"].shape == (h.EPISODES, STEPS, 13)
     assert r["reward"].shape == r["done"].shape == (h.EPISODES, STEPS)
     assert all(v.shape == (h.EPISODES, STEPS) for v in r["metrics"].values())
     for name in ("obs", "next_obs", "reward"):
@@ -74,7 +74,7 @@ def test_obs_field_names_and_slices():
     assert [name for name, _ in OBS_FIELDS] == [
         "image_offset", "offset_rate", "velocity", "acceleration", "previous_action", "in_view"]
     assert [size for _, size in OBS_FIELDS] == [2, 2, 2, 2, 2, 1]
-    obs = jnp.arange(2 * 3 * 11, dtype=jnp.float32).reshape(2, 3, 11)  # batched
+    obs = jnp.arange(2 * 3 * 13, dtype=jnp.float32).reshape(2, 3, 13)  # batched
     start = 0
     for name, size in OBS_FIELDS:
         np.testing.assert_array_equal(obs_field(obs, name), obs[..., start:start + size])

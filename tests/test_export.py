@@ -53,7 +53,7 @@ def test_numpy_export_is_the_actor(micro_run):
     _, config, pool, _, written = micro_run
     policy = load_policy(written["npz"])
     actor = jax.tree.map(lambda x: x[written["agent"]], pool)
-    obs = np.random.default_rng(0).normal(size=(64, 11)).astype(np.float32)
+    obs = np.random.default_rng(0).normal(size=(64, 13)).astype(np.float32)
     env = TrackingEnv(config)
     expected = np.asarray(actor_policy_for(config, env)(actor, jnp.asarray(obs)))
     np.testing.assert_allclose(policy(obs), expected, atol=1e-5)
@@ -68,7 +68,7 @@ def test_onnx_export_runs_in_onnxruntime(micro_run, tmp_path):
     run_dir, config, _, _, written = micro_run
     paths = export.export_run(run_dir, tmp_path, agent=written["agent"])
     session = ort.InferenceSession(paths["onnx"], providers=["CPUExecutionProvider"])
-    obs = np.random.default_rng(1).normal(size=(17, 11)).astype(np.float32)
+    obs = np.random.default_rng(1).normal(size=(17, 13)).astype(np.float32)
     action, velocity = session.run(["action", "velocity_command_m_s"], {"obs": obs})
     np.testing.assert_allclose(action, load_policy(written["npz"])(obs), atol=1e-5)
     np.testing.assert_allclose(velocity, action * config.env.max_speed_m_s, atol=1e-6)

@@ -30,13 +30,13 @@ def venv(env):
 def test_spaces_shapes_and_dtypes(venv):
     assert venv.metadata["autoreset_mode"] == gymnasium.vector.AutoresetMode.SAME_STEP
     assert isinstance(venv, gymnasium.vector.VectorEnv)
-    assert venv.single_observation_space.shape == (11,) and venv.single_action_space.shape == (2,)
-    assert venv.observation_space.shape == (NUM_ENVS, 11) and venv.action_space.shape == (NUM_ENVS, 2)
+    assert venv.single_observation_space.shape == (13,) and venv.single_action_space.shape == (2,)
+    assert venv.observation_space.shape == (NUM_ENVS, 13) and venv.action_space.shape == (NUM_ENVS, 2)
     np.testing.assert_array_equal(venv.single_action_space.low, -1.0)
     obs, infos = venv.reset(seed=0)
     assert obs.dtype == np.float32 and obs in venv.observation_space and infos == {}
     obs, rewards, terminations, truncations, infos = venv.step(venv.action_space.sample())
-    assert obs.shape == (NUM_ENVS, 11) and obs.dtype == np.float32 and obs in venv.observation_space
+    assert obs.shape == (NUM_ENVS, 13) and obs.dtype == np.float32 and obs in venv.observation_space
     assert rewards.shape == (NUM_ENVS,) and np.issubdtype(rewards.dtype, np.floating) and np.all(np.isfinite(rewards))
     assert terminations.dtype == np.bool_ and truncations.dtype == np.bool_
     assert infos["image_error"].shape == (NUM_ENVS,)

@@ -348,3 +348,56 @@ def test_probe_actor_finds_best_action():
     fns, state = _train_probe(zeros, action, reward, zeros, np.ones(PROBE_ROWS))
     chosen = np.asarray(fns["act"](state.actor_params, jnp.zeros((1, 1))))
     np.testing.assert_allclose(chosen, 0.5, atol=0.05)
+
+
+# ----------------------------------------------------------------------------- residual actor on a prior
+
+PRIOR = np.array([[2.0, 0.0], [0.0, -1.5], [0.5, 0.5]], np.float32)  # (OBS, ACT)
+
+
+def test_fresh_residual_actor_is_its_prior_and_the_prior_never_trains():
+    """A new residual actor acts as tanh(obs @ prior); updates change the MLP but not the prior."""
+    config = dataclasses.replace(BASE, policy_delay=1)
+    td3 = make_td3(config, OBS, ACT, actor_prior=PRIOR)
+    state = td3.init(jax.random.PRNGKey(0))
+    obs = jnp.asarray(np.random.default_rng(3).normal(size=(64, OBS)), jnp.float32)
+    np.testing.assert_allclose(np.asarray(td3.act(state.actor_params, obs)), np.tanh(np.asarray(obs) @ PRIOR),
+                               rtol=1e-6, atol=1e-6)
+    update = jax.jit(td3.update)
+    for step in range(5):
+        state, _ = update(state, _random_batch(step, 32), jax.random.PRNGKey(step))
+    np.testing.assert_array_equal(np.asarray(state.actor_params["params"]["prior"]), PRIOR)
+    assert not np.allclose(np.asarray(td3.act(state.actor_params, obs)), np.tanh(np.asarray(obs) @ PRIOR))
+
+
+def test_actor_start_updates_holds_the_actor_while_the_critic_learns():
+    """Before actor_start_updates critic steps the actor is unchanged; after them it moves."""
+    config = dataclasses.replace(BASE, policy_delay=1, actor_start_updates=3, prior_weight=0.5)
+    td3 = make_td3(config, OBS, ACT, actor_prior=PRIOR)
+    state = td3.init(jax.random.PRNGKey(1))
+    first = state.actor_params
+    update = jax.jit(td3.update)
+    for step in range(3):
+        state, metrics = update(state, _random_batch(step, 32), jax.random.PRNGKey(step))
+        assert np.isfinite(float(metrics["actor_loss"]))
+    assert _leaves_equal(state.actor_params, first)
+    critic_before = state.critic_params
+    state, _ = update(state, _random_batch(9, 32), jax.random.PRNGKey(9))
+    assert not _leaves_equal(state.actor_params, first)
+    assert not _leaves_equal(state.critic_params, critic_before)
+
+
+def test_prior_weight_pulls_the_actor_back_to_its_prior():
+    """With a large prior_weight, training keeps the actor closer to the prior than without it."""
+    obs = jnp.asarray(np.random.default_rng(4).normal(size=(256, OBS)), jnp.float32)
+    distances = []
+    for weight in (0.0, 50.0):
+        config = dataclasses.replace(BASE, policy_delay=1, prior_weight=weight, actor_lr=3e-3)
+        td3 = make_td3(config, OBS, ACT, actor_prior=PRIOR)
+        state = td3.init(jax.random.PRNGKey(2))
+        update = jax.jit(td3.update)
+        for step in range(40):
+            state, _ = update(state, _random_batch(step, 32), jax.random.PRNGKey(step))
+        distances.append(float(np.mean((np.asarray(td3.act(state.actor_params, obs))
+                                        - np.tanh(np.asarray(obs) @ PRIOR)) ** 2)))
+    assert distances[1] < 0.5 * distances[0], distances

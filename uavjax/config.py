@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 SCENARIOS = ("fixed", "square", "circle", "blinking", "csv")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
+ACTOR_PRIORS = ("none", "pd_ff")
 SCHEDULES = ("multistage", "one-stage")
 
 
@@ -99,6 +100,8 @@ class PDConfig:
     tune_kp: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0)
     tune_kd: tuple[float, ...] = (0.0, 0.2, 0.4, 0.8, 1.2)
     tune_episodes: int = 16
+    # feedforward gains of the PD+FF prior (training/prior.py): command += kff * target velocity / max speed
+    tune_kff: tuple[float, ...] = (0.0, 0.5, 0.8, 1.0, 1.2)
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,10 @@ class TD3Config:
     policy_delay: int = 2
     exploration_noise: float = 0.1
     max_grad_norm: float = 0.0  # 0 = no clipping
+    # residual actors (train.actor_prior): keep the policy near its prior, TD3+BC style (Fujimoto & Gu
+    # 2021): actor loss = -mean Q1 / mean|Q1| + prior_weight * mean |pi(s) - prior(s)|^2; 0 = plain TD3 loss
+    prior_weight: float = 0.0
+    actor_start_updates: int = 0  # critic-only updates first: the actor stays fixed until this many
 
 
 @dataclass(frozen=True)
@@ -147,6 +154,9 @@ class TrainConfig:
     pd_mix_start: float = 0.5  # probability that an env step takes the PD action
     pd_mix_end: float = 0.0
     pd_mix_steps: int = 100_000  # env steps over which the mix decays
+    # "none": a plain actor; "pd_ff": the actor is tanh(PD+FF prior + MLP), the prior's gains tuned
+    # on this plant at the start of the run (training/prior.py), so learning starts from that tracker
+    actor_prior: str = "none"
     snapshot_every_epochs: int = 5
     checkpoint_every_epochs: int = 50
     checkpoint_buffer: bool = False
@@ -409,6 +419,8 @@ def validate(config: Config) -> None:
     if train.devices < 0:
         raise ConfigError(f"config train.devices must be >= 0 (0 = all devices), got {train.devices}")
     _non_negative("train.warmup_env_steps", train.warmup_env_steps)
+    if train.actor_prior not in ACTOR_PRIORS:
+        raise ConfigError(f"config train.actor_prior must be one of {', '.join(ACTOR_PRIORS)}, got '{train.actor_prior}'")
     if train.pd_mix_schedule not in PD_MIX_SCHEDULES:
         raise ConfigError(
             f"unknown train.pd_mix_schedule '{train.pd_mix_schedule}' (known: {', '.join(PD_MIX_SCHEDULES)})"

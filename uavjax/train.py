@@ -35,6 +35,7 @@ from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import TrainState, make_stage, make_train
 from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd
 from uavjax.presets import PRESETS, preset
+from uavjax.training.prior import prior_matrix, tune_prior
 from uavjax.evaluation.selection import actor_evaluator
 from uavjax.training.xla_flags import apply_xla_flags
 
@@ -59,6 +60,19 @@ def tuned_pd_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | Non
     gains, search = tune_pd(env, config)
     if path is not None:
         ckpt.write_json(path, {"tuned_gains": gains.tolist(), "search": search})
+    return gains
+
+
+def tuned_prior_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | None) -> np.ndarray | None:
+    """The PD+FF prior gains (kp, kd, kff) tuned on this plant (cached in run_dir/prior.json); None without a prior."""
+    if config.train.actor_prior == "none":
+        return None
+    path = None if run_dir is None else run_dir / "prior.json"
+    if path is not None and path.is_file():
+        return np.asarray(ckpt.read_json(path)["gains"], np.float32)
+    gains, search = tune_prior(env, config)
+    if path is not None:
+        ckpt.write_json(path, {"kind": config.train.actor_prior, "gains": gains.tolist(), "search": search})
     return gains
 
 
@@ -141,9 +155,11 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
         ckpt.write_json(run_dir / "config.json", {**ckpt.run_header(), "label": run_label(config),
                                                   "config": to_dict(config)})
     pd_gains = tuned_pd_gains(env, config, run_dir)
+    prior_gains = tuned_prior_gains(env, config, run_dir)
+    actor_prior = None if prior_gains is None else prior_matrix(prior_gains)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)
-    compiled = sharding.jit_trainer(make_train(config, env, mesh), mesh, key, stage_params[0])
+    compiled = sharding.jit_trainer(make_train(config, env, mesh, actor_prior), mesh, key, stage_params[0])
     epoch_fn, restart = compiled.epoch, compiled.restart
 
     state = compiled.init(key, stage_params[0])

@@ -6,7 +6,7 @@ agent (the last snapshot of the pool), or any pool index with --agent. Writes to
 
     policy.npz    plain numpy weights + metadata; forward pass in uavjax/deploy/numpy_policy.py (numpy only)
     policy.onnx   the same MLP as an ONNX graph (MatMul + Add, Relu, Tanh; opset 17), inputs
-                  obs (N, 11) float32, outputs action (N, 2) in [-1, 1] and velocity_command_m_s
+                  obs (N, 13) float32, outputs action (N, 2) in [-1, 1] and velocity_command_m_s
                   (N, 2) = action * env.max_speed_m_s; needs the `onnx` package (extra `export`)
     policy.json   the metadata alone (observation fields, action scale, config, source)
 

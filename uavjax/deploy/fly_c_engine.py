@@ -27,7 +27,7 @@ from uavjax.config import (Config, ConfigError, episode_steps, from_dict, overri
                            policy_dt)
 from uavjax.control.flight_stack import actuator_controls, make_flight_stack_params, velocity_command
 from uavjax.env.limits import failures
-from uavjax.env.observation import build_observation, image_offset, observe
+from uavjax.env.observation import build_observation, image_offset, observe, offset_scale_m
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.sim.model import ModelError, load_quadrotor
 from uavjax.evaluation.tracking_metrics import episode_metrics
@@ -58,7 +58,8 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target_yz, num_s
                                 env.camera_stabilized)
     offset, in_view = look()
     zeros2 = np.zeros(2)
-    obs = build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
+    scale_m = offset_scale_m(env.standoff_m, quad.camera_offset_m, tan_half_fov)
+    obs = build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s, scale_m)
     seen, velocity_before, lost_s, held_s, alive = offset, zeros2, 0.0, 0.0, 1.0
     dt, substeps = policy_dt(env), physics_substeps(env)
     records = {k: [] for k in ("image_offset", "uav_yz_m", "action", "alive", "failed")}
@@ -74,7 +75,8 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target_yz, num_s
         offset, in_view = look()
         offset, in_view = (zeros2, False) if diverged else (offset, bool(in_view))
         velocity = zeros2 if diverged else data.qvel[1:3].copy()
-        obs, seen, _ = observe(seen, velocity_before, offset, in_view, velocity, action, dt, env.max_speed_m_s)
+        obs, seen, _ = observe(seen, velocity_before, offset, in_view, velocity, action, dt, env.max_speed_m_s,
+                               scale_m)
         velocity_before = velocity
         lost_s = 0.0 if in_view else lost_s + dt
         held_s = held_s + dt if np.linalg.norm(offset) < env.tolerance else 0.0

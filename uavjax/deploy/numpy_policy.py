@@ -2,7 +2,7 @@
 
     from uavjax.deploy.numpy_policy import load_policy
     policy = load_policy("RUN_DIR/export/policy.npz")
-    action = policy(obs)                 # obs (..., 11) -> action (..., 2) in [-1, 1]
+    action = policy(obs)                 # obs (..., 13) -> action (..., 2) in [-1, 1]
     velocity = action * policy.max_speed_m_s   # the velocity command (y, z) in m/s the env flies
 
 The .npz holds the actor MLP as kernel_<i> (in, out) and bias_<i> (out,) arrays, i = 0..L-1

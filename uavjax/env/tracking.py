@@ -67,6 +67,8 @@ class TrackingEnv(Env):
         self.tan_half_fov = jnp.array([math.tan(math.radians(env.camera_hfov_deg) / 2),
                                        math.tan(math.radians(env.camera_vfov_deg) / 2)], jnp.float32)
         self.centre = jnp.array([0.0, env.hover_height_m], jnp.float32)
+        self.offset_scale_m = ob.offset_scale_m(env.standoff_m, jnp.asarray(self.quad.camera_offset_m, jnp.float32),
+                                                self.tan_half_fov)
         self._template = mjx.make_data(self.mjx_model)
         if env.trajectory_csv:
             self._trajectory = load_trajectory_csv(env.trajectory_csv)
@@ -137,7 +139,8 @@ class TrackingEnv(Env):
         offset, _ = self._image_offset(data, target_world)
         seen_offset, in_view = self._image_offset(data, target_world, dynamics)
         zeros2 = jnp.zeros(2)
-        obs = ob.build_observation(seen_offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
+        obs = ob.build_observation(seen_offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s,
+                                   self.offset_scale_m)
         info = {
             "time_s": jnp.zeros(()),
             "episode_step": jnp.zeros((), jnp.int32),
@@ -199,7 +202,8 @@ class TrackingEnv(Env):
                                         params.disturbance)
         velocity_yz = jnp.where(diverged, 0.0, data.qvel[1:3])
         obs, seen_offset, accel_yz = ob.observe(info["seen_offset"], info["velocity_yz_m_s"], sensed_offset, detected,
-                                                velocity_yz, action, self.dt, env.max_speed_m_s)
+                                                velocity_yz, action, self.dt, env.max_speed_m_s,
+                                                self.offset_scale_m)
         image_error = jnp.linalg.norm(offset)
 
         lost_s = jnp.where(detected, 0.0, info["lost_s"] + self.dt)

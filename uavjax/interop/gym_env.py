@@ -2,14 +2,14 @@
 
     from uavjax.interop.gym_env import TrackingVectorEnv
     envs = TrackingVectorEnv(num_envs=64)                 # gymnasium.vector.VectorEnv, numpy in / out
-    obs, infos = envs.reset(seed=0)                       # obs (64, 11) float32
+    obs, infos = envs.reset(seed=0)                       # obs (64, 13) float32
     obs, rewards, terminations, truncations, infos = envs.step(actions)   # actions (64, 2) in [-1, 1]
 
 TrackingVectorEnv runs the jitted, vmapped TrackingEnv.step_autoreset on the device and moves one
 tuple of numpy arrays to the host per step (obs, reward, terminated, truncated, final obs, image
 error). Autoreset is **same-step** (metadata["autoreset_mode"] = AutoresetMode.SAME_STEP): where an
 episode ends, `step` already returns the first observation of the next episode, and the true last
-observation is in infos["final_obs"][i] (a dense (N, 11) array, valid where infos["_final_obs"][i]).
+observation is in infos["final_obs"][i] (a dense (N, 13) array, valid where infos["_final_obs"][i]).
 This is the mode off-policy learners need (the replay buffer stores final_obs as next_obs, and
 bootstraps through truncations), and it is what SB3's VecEnv does ("terminal_observation").
 

@@ -45,8 +45,12 @@ def make_optimizer(learning_rate: float, max_grad_norm: float) -> optax.Gradient
     return optax.adam(learning_rate)
 
 
-def make_td3(config: TD3Config, obs_dim: int, act_dim: int) -> TD3:
-    """Builds the TD3 functions for observation size obs_dim and action size act_dim."""
+def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) -> TD3:
+    """Builds the TD3 functions for observation size obs_dim and action size act_dim.
+
+    actor_prior: an optional (obs_dim, act_dim) linear policy the actor starts as and learns a
+    residual on (networks.Actor); None for a plain actor.
+    """
     hidden = tuple(config.hidden_sizes)
     actor_fn = functools.partial(networks.actor_apply, hidden, act_dim)
     critic_fn = functools.partial(networks.critic_apply, hidden)
@@ -57,7 +61,7 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int) -> TD3:
     def init(key: jax.Array) -> TD3State:
         """Fresh online networks, identical targets and zeroed optimiser states."""
         actor_key, critic_key = jax.random.split(key)
-        actor_params = networks.actor_init(hidden, obs_dim, act_dim, actor_key)
+        actor_params = networks.actor_init(hidden, obs_dim, act_dim, actor_key, actor_prior)
         critic_params = networks.critic_init(hidden, obs_dim, act_dim, critic_key)
         return TD3State(
             actor_params=actor_params,
@@ -93,22 +97,29 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int) -> TD3:
             config.gamma, config.policy_noise, config.noise_clip,
         )
 
-    def actor_step(critic_params: Any, obs: jax.Array, operand: tuple) -> tuple:
-        """Actor gradient step and Polyak update of both targets."""
+    def actor_objective(actor_params: Any, critic_params: Any, obs: jax.Array) -> jax.Array:
+        """The actor's loss: plain TD3, or regularised towards the prior (config.prior_weight > 0)."""
+        if config.prior_weight > 0 and actor_prior is not None:  # static choice from config
+            return losses.prior_regularized_actor_loss(actor_fn, networks.prior_apply, q1_fn, actor_params,
+                                                       critic_params, obs, config.prior_weight)
+        return losses.actor_loss(actor_fn, q1_fn, actor_params, critic_params, obs)
+
+    def actor_step(critic_params: Any, obs: jax.Array, count: jax.Array, operand: tuple) -> tuple:
+        """Actor gradient step (once count > actor_start_updates) and Polyak update of both targets."""
         actor_params, actor_opt_state, target_actor, target_critic = operand
-        loss, grads = jax.value_and_grad(losses.actor_loss, argnums=2)(
-            actor_fn, q1_fn, actor_params, critic_params, obs
-        )
-        updates, actor_opt_state = actor_opt.update(grads, actor_opt_state, actor_params)
-        actor_params = optax.apply_updates(actor_params, updates)
+        loss, grads = jax.value_and_grad(actor_objective)(actor_params, critic_params, obs)
+        updates, new_opt_state = actor_opt.update(grads, actor_opt_state, actor_params)
+        started = count > config.actor_start_updates
+        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(started, a, b), new, old)  # noqa: E731
+        actor_params = keep(optax.apply_updates(actor_params, updates), actor_params)
+        actor_opt_state = keep(new_opt_state, actor_opt_state)
         target_actor = optax.incremental_update(actor_params, target_actor, config.tau)
         target_critic = optax.incremental_update(critic_params, target_critic, config.tau)
         return (actor_params, actor_opt_state, target_actor, target_critic), loss
 
-    def skip_step(critic_params: Any, obs: jax.Array, operand: tuple) -> tuple:
+    def skip_step(critic_params: Any, obs: jax.Array, count: jax.Array, operand: tuple) -> tuple:
         """No actor or target change; only the current actor loss is evaluated."""
-        loss = losses.actor_loss(actor_fn, q1_fn, operand[0], critic_params, obs)
-        return operand, loss
+        return operand, actor_objective(operand[0], critic_params, obs)
 
     def update(state: TD3State, batch: Transition, key: jax.Array) -> tuple[TD3State, dict]:
         """One critic step, plus the delayed actor and target step every policy_delay calls."""
@@ -123,8 +134,8 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int) -> TD3:
                    state.target_actor_params, state.target_critic_params)
         (actor_params, actor_opt_state, target_actor, target_critic), a_loss = jax.lax.cond(
             count % config.policy_delay == 0,
-            functools.partial(actor_step, critic_params, batch.obs),
-            functools.partial(skip_step, critic_params, batch.obs),
+            functools.partial(actor_step, critic_params, batch.obs, count),
+            functools.partial(skip_step, critic_params, batch.obs, count),
             operand,
         )
         new_state = TD3State(

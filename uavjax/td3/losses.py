@@ -52,3 +52,15 @@ def actor_loss(
 ) -> jax.Array:
     """Deterministic policy-gradient loss -mean(Q1(s, pi(s))) over obs (B, obs_dim)."""
     return -jnp.mean(q1_fn(critic_params, obs, actor_fn(actor_params, obs)))
+
+
+def prior_regularized_actor_loss(
+    actor_fn: Callable, prior_fn: Callable, q1_fn: Callable, actor_params: Any, critic_params: Any, obs: jax.Array,
+    prior_weight: float,
+) -> jax.Array:
+    """TD3+BC-style loss: -mean Q1 / mean|Q1| (scale-free) + prior_weight * mean |pi(s) - prior(s)|^2."""
+    action = actor_fn(actor_params, obs)
+    q = q1_fn(critic_params, obs, action)
+    scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) + 1e-6
+    distance = jnp.mean(jnp.sum(jnp.square(action - prior_fn(actor_params, obs)), axis=-1))
+    return -jnp.mean(q) / scale + prior_weight * distance

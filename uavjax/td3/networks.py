@@ -1,5 +1,10 @@
 """Actor and twin-critic MLPs (flax.linen) with pure init/apply functions.
 
+An actor may carry a fixed linear prior policy: action = tanh(obs @ prior + MLP(obs)), with the
+prior an (obs_dim, act_dim) matrix held in its parameters (params["params"]["prior"]) but never
+trained (its gradient is stopped) and the MLP's output layer initialised to zero, so that a fresh
+actor *is* the prior and learning adds a residual to it (residual policy learning).
+
 The twin critics are one Q network: two independent inits stacked on a leading ensemble axis
 (every critic parameter leaf has shape (2, ...)) and an apply vmapped over that axis.
 """
@@ -16,29 +21,37 @@ NUM_CRITICS = 2
 
 
 class MLP(nn.Module):
-    """Dense layers with relu between them and a linear output layer."""
+    """Dense layers with relu between them and a linear output layer (zero-initialised if zero_output)."""
 
     hidden_sizes: Sequence[int]
     out_dim: int
+    zero_output: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         """(..., in_dim) -> (..., out_dim)."""
         for width in self.hidden_sizes:
             x = nn.relu(nn.Dense(width)(x))
+        if self.zero_output:
+            return nn.Dense(self.out_dim, kernel_init=nn.initializers.zeros)(x)
         return nn.Dense(self.out_dim)(x)
 
 
 class Actor(nn.Module):
-    """Deterministic policy obs -> action in [-1, 1]^act_dim."""
+    """Deterministic policy obs -> action in [-1, 1]^act_dim, optionally a residual on a linear prior."""
 
     hidden_sizes: Sequence[int]
     act_dim: int
+    linear_prior: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """(..., obs_dim) -> (..., act_dim)."""
-        return jnp.tanh(MLP(self.hidden_sizes, self.act_dim)(obs))
+        pre_tanh = MLP(self.hidden_sizes, self.act_dim, zero_output=self.linear_prior)(obs)
+        if self.linear_prior:  # static network shape, not a traced value
+            prior = self.param("prior", nn.initializers.zeros, (obs.shape[-1], self.act_dim))
+            pre_tanh = pre_tanh + obs @ jax.lax.stop_gradient(prior)
+        return jnp.tanh(pre_tanh)
 
 
 class QNetwork(nn.Module):
@@ -52,14 +65,20 @@ class QNetwork(nn.Module):
         return MLP(self.hidden_sizes, 1)(jnp.concatenate([obs, action], axis=-1))[..., 0]
 
 
-def actor_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array) -> Any:
-    """Fresh actor parameters."""
-    return Actor(tuple(hidden_sizes), act_dim).init(key, jnp.zeros((1, obs_dim)))
+def actor_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array, prior=None) -> Any:
+    """Fresh actor parameters; prior (obs_dim, act_dim) makes it a residual actor on that linear policy."""
+    params = Actor(tuple(hidden_sizes), act_dim, prior is not None).init(key, jnp.zeros((1, obs_dim)))
+    if prior is None:
+        return params
+    prior = jnp.asarray(prior, jnp.float32)
+    if prior.shape != (obs_dim, act_dim):
+        raise ValueError(f"actor prior must have shape {(obs_dim, act_dim)}, got {prior.shape}")
+    return {"params": {**params["params"], "prior": prior}}
 
 
 def actor_apply(hidden_sizes: Sequence[int], act_dim: int, params: Any, obs: jax.Array) -> jax.Array:
-    """Deterministic actions (..., act_dim) for obs (..., obs_dim)."""
-    return Actor(tuple(hidden_sizes), act_dim).apply(params, obs)
+    """Deterministic actions (..., act_dim) for obs (..., obs_dim) (a residual actor if params hold a prior)."""
+    return Actor(tuple(hidden_sizes), act_dim, "prior" in params["params"]).apply(params, obs)
 
 
 def critic_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array) -> Any:
@@ -82,3 +101,8 @@ def first_critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array,
     """The first critic's values (...) only; the actor loss uses Q1 as in TD3."""
     q1_params = jax.tree.map(lambda leaf: leaf[0], params)
     return QNetwork(tuple(hidden_sizes)).apply(q1_params, obs, action)
+
+
+def prior_apply(params: Any, obs: jax.Array) -> jax.Array:
+    """The residual actor's prior alone: tanh(obs @ prior) (..., act_dim)."""
+    return jnp.tanh(obs @ jax.lax.stop_gradient(params["params"]["prior"]))

@@ -95,14 +95,19 @@ def pd_mix_probability(stage: StageParams, env_steps) -> jnp.ndarray:
     return options[stage.pd_mix_schedule]
 
 
-def make_train(config: Config, env: TrackingEnv, mesh=None) -> Trainer:
+def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) -> Trainer:
     """Builds pure init/epoch functions for a config (jit them, or vmap over keys first).
+
+    actor_prior: the (obs_dim, act_dim) linear policy a residual actor starts from (training/prior.py),
+    required when config.train.actor_prior is not "none".
 
     With a device mesh (uavjax.training.sharding) the env batch, the replay slots and each minibatch are
     constrained to be split over it; jit them with sharding.jit_trainer.
     """
     td3_config, train = config.td3, config.train
-    td3 = make_td3(td3_config, env.observation_size, env.action_size)
+    if (train.actor_prior != "none") != (actor_prior is not None):
+        raise ValueError(f"train.actor_prior={train.actor_prior!r} and the actor_prior matrix given do not agree")
+    td3 = make_td3(td3_config, env.observation_size, env.action_size, actor_prior)
     num_envs = train.num_envs
     updates_per_epoch = max(int(round(train.steps_per_epoch * train.updates_per_step)), 1)
     learn = train.updates_per_step > 0

@@ -1,0 +1,224 @@
+"""Learning variants x seeds against the classical yardstick, in one process (issue 15's measurement).
+
+    python benchmarks/residual_sweep.py --size gpu --seeds 0 1 2 --json OUT.json     # one GPU
+    python benchmarks/residual_sweep.py --size smoke --seeds 0                       # this CPU, seconds
+    python benchmarks/residual_sweep.py --variant "mine=td3.gamma=0.95;train.updates_per_step=8"
+
+For every (variant, seed): train (uavjax.train.train, evaluation off), score every pool snapshot
+on validation episodes (their own seed stream) per scenario relative to the PD+FF prior on the same
+episodes, choose the snapshot with the best worst-scenario ratio, and test it on the test episodes
+(the seed stream of uavjax.evaluate) against the PD tuned on the average, the PD tuned per
+scenario and the PD+FF (tanh) prior, all on the same episodes. One table row per launch and
+scenario; the spread over seeds last. Training, selection and test seconds are reported apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import pathlib
+import shutil
+import sys
+import tempfile
+import time
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from uavjax.config import override  # noqa: E402
+from uavjax.env.tracking import TrackingEnv  # noqa: E402
+from uavjax.evaluation.pd_tuning import TUNING_SCENARIOS, evaluate_gains, scenario_keys, tune_pd  # noqa: E402
+from uavjax.evaluation.rollout import make_evaluator  # noqa: E402
+from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_evaluator  # noqa: E402
+from uavjax.presets import preset  # noqa: E402
+from uavjax.training import checkpoint as ckpt  # noqa: E402
+from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
+from uavjax.training.prior import prior_policy, tune_prior  # noqa: E402
+
+SCENARIOS = ("fixed", "square", "blinking", "circle")
+# sizes on top of preset cpu
+SIZES = {
+    "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
+            "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "steps_per_epoch": 10,
+                      "updates_per_step": 16.0, "warmup_env_steps": 20_000, "snapshot_every_epochs": 10,
+                      "checkpoint_every_epochs": 1000, "checkpoint_buffer": False},
+            "pd": {"tune_episodes": 64}},
+    "cpu": {},
+    "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
+              "train": {"num_envs": 4, "total_env_steps": 800, "steps_per_epoch": 10, "warmup_env_steps": 80,
+                        "snapshot_every_epochs": 5, "checkpoint_every_epochs": 1000},
+              "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2},
+              "env": {"episode_seconds": 2.0}},
+}
+RESIDUAL = ["train.actor_prior=pd_ff", "reward.kind=linear", "reward.error_scale=0.05",
+            "reward.termination_penalty=100", "td3.gamma=0.97", "td3.tau=0.01", "train.pd_mix_schedule=off"]
+VARIANTS = {
+    "method-default": ["curriculum.training_type=FM"],  # the method as shipped: exp+ach reward, PD-mixed exploration, gamma 0.99
+    "residual-FM": RESIDUAL + ["curriculum.training_type=FM"],
+    "residual-onestage": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage"],
+    "residual-FM-bc1": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=1.0"],
+    "residual-FM-bc0.2-warm": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=0.2",
+                                          "td3.actor_start_updates=10000"],
+    "residual-FM-slow-warm": RESIDUAL + ["curriculum.training_type=FM", "td3.actor_lr=3e-5",
+                                         "td3.actor_start_updates=10000"],
+    "plain-FM": [item for item in RESIDUAL if "actor_prior" not in item] + ["curriculum.training_type=FM"],
+}
+
+
+def parse_variant(text: str) -> tuple[str, list[str]]:
+    """'NAME=section.field=value;section.field=value' -> (NAME, [overrides])."""
+    name, equals, sets = text.partition("=")
+    if not name or not equals:
+        raise SystemExit(f"error: --variant {text!r}: expected NAME=section.field=value[;...]")
+    return name, [item for item in sets.split(";") if item]
+
+
+def mean_errors(metrics) -> np.ndarray:
+    """(P,) mean image error over episodes of (P, N) metrics."""
+    return np.asarray(jax.device_get(metrics["mean_error"])).mean(axis=1)
+
+
+def baselines(env, config, episodes: int, seed: int, pd_gains, per_scenario_pd, prior_gains) -> dict:
+    """Per scenario: mean error of PD tuned (average), PD tuned for the scenario, and the PD+FF prior."""
+    prior_eval = make_evaluator(env, prior_policy)
+    out = {}
+    for scenario in SCENARIOS:
+        keys = scenario_keys(seed, scenario, episodes)
+        params = env.make_params(scenario_weights={scenario: 1.0})
+        pd = evaluate_gains(env, np.stack([pd_gains, per_scenario_pd[scenario]]), scenario, episodes, seed)
+        prior = mean_errors(prior_eval(jnp.asarray(prior_gains)[None], keys, params))[0]
+        out[scenario] = {"pd_tuned": float(pd["mean_error"][0].mean()),
+                         "pd_per_scenario": float(pd["mean_error"][1].mean()), "pd_ff_prior": float(prior)}
+    return out
+
+
+def per_scenario_pd_gains(search: dict) -> dict:
+    """The PD gains of tune_pd's grid that are best on each scenario alone."""
+    grid = np.asarray(search["grid"], np.float32)
+    return {s: grid[int(np.argmin(v))] for s, v in search["per_scenario"].items()}
+
+
+def score_pool(env, config, actors, episodes: int, seed: int) -> np.ndarray:
+    """(S, P) validation mean error of every snapshot per scenario."""
+    evaluate = actor_evaluator(env, config)
+    rows = []
+    for scenario in SCENARIOS:
+        keys = scenario_keys(seed, scenario, episodes)
+        rows.append(mean_errors(evaluate(actors, keys, env.make_params(scenario_weights={scenario: 1.0}))))
+    return np.stack(rows)
+
+
+def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work: pathlib.Path, episodes: int):
+    """Train one (variant, seed), select by worst-scenario ratio to the prior, test; a result dict."""
+    from uavjax.train import train
+
+    config = override(override(preset("cpu"), SIZES[size]), sets + [f"train.seed={seed}"])
+    run_dir = work / f"{name}-s{seed}"
+    shutil.rmtree(run_dir, ignore_errors=True)
+    run_dir.mkdir(parents=True)
+    ckpt.write_json(run_dir / "pd.json", {"tuned_gains": shared["pd_gains"].tolist(), "search": shared["pd_search"]})
+    ckpt.write_json(run_dir / "prior.json", {"kind": "pd_ff", "gains": shared["prior_gains"].tolist()})
+    start = time.time()
+    summary = train(config, run_dir, progress=False, evaluate=False)
+    train_s = time.time() - start
+    env = TrackingEnv(config)
+    actors, info = ckpt.load_pool(run_dir)
+    start = time.time()
+    validation_seed = config.eval.seed + VALIDATION_SEED_OFFSET
+    scores = score_pool(env, config, actors, episodes, validation_seed)  # (S, P)
+    reference = np.array([[shared["validation"][s]["pd_ff_prior"]] for s in SCENARIOS])
+    worst_ratio = (scores / reference).max(axis=0)
+    chosen = int(np.argmin(worst_ratio))
+    select_s = time.time() - start
+    start = time.time()
+    chosen_actor = jax.tree.map(lambda x: x[chosen:chosen + 1], actors)
+    final_actor = jax.tree.map(lambda x: x[-1:], actors)
+    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), chosen_actor, final_actor)
+    test = score_pool(env, config, both, episodes, config.eval.seed)  # (S, 2)
+    test_s = time.time() - start
+    return {"variant": name, "seed": seed, "train_s": train_s, "select_s": select_s, "test_s": test_s,
+            "env_steps": summary["env_steps"], "updates": summary["updates"], "agents": len(info),
+            "chosen": chosen, "chosen_info": info[chosen], "chosen_worst_ratio_validation": float(worst_ratio[chosen]),
+            "test": {s: {"selected": float(test[i, 0]), "final": float(test[i, 1])} for i, s in enumerate(SCENARIOS)}}
+
+
+def table(results: list[dict], reference: dict) -> str:
+    """Markdown: per launch and scenario the selected / final agent's test error and the baselines."""
+    lines = ["| variant | seed | scenario | selected | final | PD tuned | PD per scen. | PD+FF prior | sel./best classical |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        for s in SCENARIOS:
+            b = reference[s]
+            best = min(b.values())
+            lines.append(f"| {r['variant']} | {r['seed']} | {s} | {r['test'][s]['selected']:.4f} | "
+                         f"{r['test'][s]['final']:.4f} | {b['pd_tuned']:.4f} | {b['pd_per_scenario']:.4f} | "
+                         f"{b['pd_ff_prior']:.4f} | {r['test'][s]['selected'] / best:.3f} |")
+    lines += ["", "| variant | seed | train s | select s | agents | chosen (stage, epoch) | env steps | updates |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['variant']} | {r['seed']} | {r['train_s']:.1f} | {r['select_s']:.1f} | {r['agents']} | "
+                     f"{r['chosen']} ({r['chosen_info']['stage']}, {r['chosen_info']['epoch']}) | {r['env_steps']} | "
+                     f"{r['updates']} |")
+    lines += ["", "| variant | scenario | selected mean +- std over seeds | ratio to best classical (worst seed) |",
+              "|---|---|---|---|"]
+    for name in dict.fromkeys(r["variant"] for r in results):
+        rows = [r for r in results if r["variant"] == name]
+        for s in SCENARIOS:
+            values = np.array([r["test"][s]["selected"] for r in rows])
+            best = min(reference[s].values())
+            lines.append(f"| {name} | {s} | {values.mean():.4f} +- {values.std():.4f} | {values.max() / best:.3f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """CLI entry point."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--size", choices=sorted(SIZES), default="gpu")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--variants", nargs="*", default=None, help=f"names among {', '.join(VARIANTS)}")
+    parser.add_argument("--variant", action="append", default=[], help="NAME=overrides;... (your own)")
+    parser.add_argument("--episodes", type=int, default=None, help="validation and test episodes per scenario")
+    parser.add_argument("--json", help="write every result here")
+    args = parser.parse_args(argv)
+    enable_compilation_cache()
+    variants = {name: VARIANTS[name] for name in (args.variants if args.variants is not None else VARIANTS)}
+    variants.update(parse_variant(text) for text in args.variant)
+    episodes = args.episodes or (8 if args.size == "smoke" else 128)
+    base = override(preset("cpu"), SIZES[args.size])
+    env = TrackingEnv(base)
+    start = time.time()
+    _, pd_search = tune_pd(env, base, SCENARIOS)  # every scenario's grid; "PD tuned" averages the tuning ones
+    grid = np.asarray(pd_search["grid"], np.float32)
+    pd_gains = grid[int(np.argmin(np.mean([pd_search["per_scenario"][s] for s in TUNING_SCENARIOS], axis=0)))]
+    prior_config = override(base, RESIDUAL)
+    prior_gains, _ = tune_prior(env, prior_config)
+    tuning_s = time.time() - start
+    shared = {"pd_gains": pd_gains, "pd_search": pd_search, "prior_gains": prior_gains}
+    per_scenario = per_scenario_pd_gains(pd_search)
+    validation_seed = base.eval.seed + VALIDATION_SEED_OFFSET
+    shared["validation"] = baselines(env, base, episodes, validation_seed, pd_gains, per_scenario, prior_gains)
+    reference = baselines(env, base, episodes, base.eval.seed, pd_gains, per_scenario, prior_gains)
+    print(f"# {jax.devices()[0].device_kind}  size {args.size}  tuning {tuning_s:.1f} s  PD {pd_gains.tolist()}  "
+          f"PD+FF prior {prior_gains.tolist()}  {episodes} episodes per scenario", flush=True)
+    results = []
+    with tempfile.TemporaryDirectory() as work:
+        for (name, sets), seed in itertools.product(variants.items(), args.seeds):
+            results.append(run_one(name, sets, seed, args.size, shared, pathlib.Path(work), episodes))
+            r = results[-1]
+            print(f"{name} seed {seed}: train {r['train_s']:.1f} s, select {r['select_s']:.1f} s, chosen {r['chosen']}"
+                  f"/{r['agents']}: " + ", ".join(f"{s} {r['test'][s]['selected']:.4f}" for s in SCENARIOS), flush=True)
+            if args.json:
+                pathlib.Path(args.json).write_text(json.dumps({"reference": reference, "results": results,
+                                                               "pd_gains": pd_gains.tolist(),
+                                                               "prior_gains": prior_gains.tolist()}, indent=1))
+    print(table(results, reference))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
