@@ -82,7 +82,7 @@ def _all_terms(kind, dynamic_terms=True, failed=False):
 
 
 def test_terms_names():
-    assert TERMS == ("error", "velocity", "acceleration", "achievement", "termination")
+    assert TERMS == ("error", "velocity", "acceleration", "achievement", "action_rate", "termination")
     assert set(_all_terms("linear")) == set(TERMS)
 
 
@@ -122,6 +122,18 @@ def test_termination_term_is_the_penalty():
     params = make_reward_params(config, "linear")
     out = _terms(params, jnp.zeros(2), jnp.zeros(2), jnp.zeros(2), jnp.array([True, False]))
     np.testing.assert_allclose(out["termination"], [-7.5, 0.0])
+
+
+def test_action_rate_term_is_minus_weight_times_squared_change_for_every_kind():
+    """-w |da|^2, whatever the kind; zero with the default weight."""
+    change = jnp.array([[0.0, 0.0], [0.3, -0.4], [1.0, 1.0]])
+    for kind in REWARDS:
+        params = make_reward_params(dataclasses.replace(CONFIG, action_rate_weight=2.0), kind)
+        out = jax.vmap(reward_terms, in_axes=(None, 0, 0, 0, 0, 0))(params, jnp.zeros(3), jnp.zeros(3), jnp.zeros(3),
+                                                                    jnp.zeros(3, bool), change)
+        np.testing.assert_allclose(out["action_rate"], [0.0, -0.5, -4.0], rtol=1e-6)
+    default = reward_terms(make_reward_params(CONFIG, "linear"), 0.1, 0.0, 0.0, jnp.array(False), jnp.ones(2))
+    assert float(default["action_rate"]) == 0.0
 
 
 # ----------------------------------------------------------------------------- in the env

@@ -89,6 +89,7 @@ class RewardConfig:
     achievement_bands: tuple[float, ...] = (0.4, 0.2, 0.1, 0.05, 0.025)
     achievement_levels: tuple[float, ...] = (0.2, 0.2, 0.2, 0.2, 0.2)  # added on entering each band
     termination_penalty: float = 10.0
+    action_rate_weight: float = 0.0  # -w |a_t - a_(t-1)|^2 on the normalized action, any kind (0 = off)
 
 
 @dataclass(frozen=True)

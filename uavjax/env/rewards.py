@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from uavjax.config import REWARDS, ConfigError, RewardConfig
 from uavjax.leaves import f32
 
-TERMS = ("error", "velocity", "acceleration", "achievement", "termination")
+TERMS = ("error", "velocity", "acceleration", "achievement", "action_rate", "termination")
 
 # weight of each term per reward kind: (error, velocity, acceleration, achievement)
 KIND_WEIGHTS = {
@@ -38,6 +38,7 @@ class RewardParams:
     achievement_bands: jnp.ndarray  # (K,) decreasing tolerance bands on the image error
     achievement_levels: jnp.ndarray  # (K,) reward added on entering each band
     termination_penalty: jnp.ndarray
+    action_rate_weight: jnp.ndarray  # smoothness: -w |a_t - a_(t-1)|^2, for every kind (0 = off)
 
 
 def make_reward_params(config: RewardConfig, kind: str | None = None, dynamic_terms: bool = True) -> RewardParams:
@@ -58,6 +59,7 @@ def make_reward_params(config: RewardConfig, kind: str | None = None, dynamic_te
         achievement_bands=f32(config.achievement_bands),
         achievement_levels=f32(config.achievement_levels),
         termination_penalty=f32(config.termination_penalty),
+        action_rate_weight=f32(config.action_rate_weight),
     )
 
 
@@ -81,13 +83,21 @@ def achievement_term(params: RewardParams, image_error) -> jnp.ndarray:
     return jnp.sum(jnp.where(image_error < params.achievement_bands, params.achievement_levels, 0.0))
 
 
-def reward_terms(params: RewardParams, image_error, speed_m_s, accel_m_s2, failed) -> dict[str, jnp.ndarray]:
-    """Every named term, already weighted; the reward is their sum."""
+def action_rate_term(params: RewardParams, action_change) -> jnp.ndarray:
+    """Smoothness penalty on the change of the normalized action since the last step: -w |da|^2."""
+    return -params.action_rate_weight * jnp.sum(jnp.square(action_change))
+
+
+def reward_terms(params: RewardParams, image_error, speed_m_s, accel_m_s2, failed,
+                 action_change=None) -> dict[str, jnp.ndarray]:
+    """Every named term, already weighted; the reward is their sum (action_change (2,): a_t - a_(t-1))."""
     w = params.weights
+    action_change = jnp.zeros(2) if action_change is None else action_change
     return {
         "error": w[0] * error_term(params, image_error),
         "velocity": w[1] * velocity_term(params, speed_m_s),
         "acceleration": w[2] * acceleration_term(params, accel_m_s2),
         "achievement": w[3] * achievement_term(params, image_error),
+        "action_rate": action_rate_term(params, action_change),
         "termination": -params.termination_penalty * failed.astype(jnp.float32),
     }

@@ -218,7 +218,7 @@ class TrackingEnv(Env):
         truncation = (steps >= self.episode_steps) & ~terminated
 
         terms = reward_terms(params.reward, image_error, jnp.linalg.norm(velocity_yz), jnp.linalg.norm(accel_yz),
-                             failed)
+                             failed, action - info["previous_action"])
         reward = sum(terms.values())
         metrics = {
             "image_error": image_error,
