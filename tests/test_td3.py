@@ -401,3 +401,25 @@ def test_prior_weight_pulls_the_actor_back_to_its_prior():
         distances.append(float(np.mean((np.asarray(td3.act(state.actor_params, obs))
                                         - np.tanh(np.asarray(obs) @ PRIOR)) ** 2)))
     assert distances[1] < 0.5 * distances[0], distances
+
+
+@pytest.mark.slow  # ~25k updates of the cpu preset's networks: a minute or more on a 2-core CPU
+def test_cpu_preset_critic_converges_within_its_update_budget():
+    """Continuing constant reward: Q must reach r / (1 - gamma) within the cpu preset's update budget (5%)."""
+    from uavjax.presets import preset
+
+    config = preset("cpu")
+    train = config.train
+    budget = int(train.total_env_steps / train.num_envs * train.updates_per_step)
+    td3 = make_td3(config.td3, 1, 1)
+    obs, action, next_obs = _uniform_columns(5, 3)
+    rows = PROBE_ROWS
+    data = _device(Transition(obs, action, np.ones(rows), next_obs, np.zeros(rows)))
+    buffer = replay_insert(replay_init(example_transition(1, 1), rows), data)
+    sample = lambda b, k: replay_sample(b, k, config.td3.batch_size)  # noqa: E731
+    state = td3.init(jax.random.PRNGKey(0))
+    run = jax.jit(td3.update_many, static_argnames=("sample_fn", "num_updates"))
+    state, _ = run(state, sample, buffer, jax.random.PRNGKey(1), budget)
+    q = np.asarray(td3.critic_values(state.critic_params, jnp.zeros((5, 1)), jnp.linspace(-1, 1, 5)[:, None]))
+    expected = 1.0 / (1.0 - config.td3.gamma)
+    np.testing.assert_allclose(q, expected, rtol=0.05)

@@ -1,0 +1,48 @@
+"""The relative (worst-scenario ratio) choice and its successive halving: exact, hand-checked cases."""
+
+import numpy as np
+import pytest
+
+from uavjax.evaluation.relative_choice import halving_rounds, last_snapshots, successive_halving, worst_ratio
+
+
+def test_worst_ratio_is_the_largest_per_scenario_ratio():
+    errors = np.array([[0.02, 0.03, 0.01], [0.10, 0.05, 0.20]])  # (S=2, P=3)
+    reference = np.array([0.02, 0.10])
+    np.testing.assert_allclose(worst_ratio(errors, reference), [1.0, 1.5, 2.0])
+
+
+def test_worst_ratio_refuses_mismatched_shapes():
+    with pytest.raises(ValueError, match="errors must be"):
+        worst_ratio(np.ones((2, 3)), np.ones(3))
+
+
+def test_halving_rounds_double_episodes_and_halve_candidates_to_the_full_count():
+    assert halving_rounds(20, 16, 128) == [(20, 16), (10, 32), (5, 64), (3, 128)]
+    assert halving_rounds(1, 16, 128) == [(1, 128)]
+    assert halving_rounds(5, 128, 128) == [(5, 128)]
+    with pytest.raises(ValueError):
+        halving_rounds(3, 64, 32)
+
+
+def test_successive_halving_finds_the_best_and_scores_it_on_all_episodes():
+    # candidate k has worst ratio 1 + |k - 6| / 10 (plus noise shrinking with episodes): 6 is best
+    calls = []
+
+    def score(indices, episodes):
+        calls.append((list(indices), episodes))
+        noise = 0.2 / np.sqrt(episodes) * np.sin(np.asarray(indices) * 7.0)
+        errors = np.stack([1.0 + np.abs(np.asarray(indices) - 6) / 10 + noise, np.full(len(indices), 0.5)])
+        return errors, np.array([1.0, 1.0])
+
+    result = successive_halving(score, 12, 16, 128)
+    assert result["chosen"] == 6
+    assert calls[-1][1] == 128 and 6 in calls[-1][0]
+    assert [episodes for _, episodes in calls] == [16, 32, 64, 128]
+    assert len(calls[0][0]) == 12 and len(calls[-1][0]) == 2
+
+
+def test_last_snapshots_per_stage():
+    stages = [1, 1, 1, 1, 2, 2, 2]
+    np.testing.assert_array_equal(last_snapshots(stages, 2), [2, 3, 5, 6])
+    np.testing.assert_array_equal(last_snapshots(stages, 10), np.arange(7))
