@@ -41,7 +41,7 @@ from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.training.prior import prior_policy, tune_prior  # noqa: E402
 
 SCENARIOS = ("fixed", "square", "blinking", "circle")
-# sizes on top of preset cpu
+# sizes on top of preset cpu-method (the method as shipped); the variants add the rest
 SIZES = {
     "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
             "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "steps_per_epoch": 10,
@@ -118,7 +118,7 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
     """Train one (variant, seed), select by worst-scenario ratio to the prior, test; a result dict."""
     from uavjax.train import train
 
-    config = override(override(preset("cpu"), SIZES[size]), sets + [f"train.seed={seed}"])
+    config = override(override(preset("cpu-method"), SIZES[size]), sets + [f"train.seed={seed}"])
     run_dir = work / f"{name}-s{seed}"
     shutil.rmtree(run_dir, ignore_errors=True)
     run_dir.mkdir(parents=True)
@@ -190,7 +190,7 @@ def main(argv=None) -> int:
     variants = {name: VARIANTS[name] for name in (args.variants if args.variants is not None else VARIANTS)}
     variants.update(parse_variant(text) for text in args.variant)
     episodes = args.episodes or (8 if args.size == "smoke" else 128)
-    base = override(preset("cpu"), SIZES[args.size])
+    base = override(preset("cpu-method"), SIZES[args.size])
     env = TrackingEnv(base)
     start = time.time()
     _, pd_search = tune_pd(env, base, SCENARIOS)  # every scenario's grid; "PD tuned" averages the tuning ones

@@ -5,8 +5,24 @@ from __future__ import annotations
 from uavjax.config import Config, ConfigError, override
 
 PRESETS: dict[str, dict] = {
-    # The embedded default: trains on a 2-core laptop CPU in minutes.
+    # The embedded default: trains on a 2-core laptop CPU in minutes. Fixed then moving targets; the
+    # actor learns a residual on the PD+FF tracker tuned on this plant (train.actor_prior, kept near it
+    # TD3+BC style), with a reward equal to the test metric (-image error, scaled) and a termination
+    # penalty of the order of the error a lost episode is charged; gamma and tau chosen so the critic
+    # settles (~2 / (tau (1 - gamma)) = 6.7k updates) well inside the budget (25k updates).
     "cpu": {
+        "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
+                "prior_weight": 1.0},
+        "train": {"num_envs": 32, "total_env_steps": 200_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
+                  "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
+                  "checkpoint_buffer": True},
+        "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0},
+        "curriculum": {"training_type": "FM"},
+        "pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
+    },
+    # The method's default CPU run as it was shipped before the residual prior (exp+ach reward,
+    # PD-mixed exploration, fixed targets only): kept for comparison.
+    "cpu-method": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
         "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 5_000, "pd_mix_steps": 150_000, "checkpoint_buffer": True},
@@ -30,12 +46,15 @@ PRESETS: dict[str, dict] = {
         "curriculum": {"training_type": "FM", "schedule": "multistage"},
         "reward": {"kind": "exponential+achievement"},
     },
-    # One GPU: thousands of parallel episodes, large learner batches.
+    # One GPU: the cpu preset's learning setup with updates bought instead of envs (issue 15): 1024
+    # envs, 16 updates per vector step on batches of 1024, 3M env steps (47k updates).
     "gpu": {
-        "td3": {"hidden_sizes": [256, 256], "batch_size": 4096, "buffer_size": 2_000_000},
-        "train": {"num_envs": 4096, "total_env_steps": 20_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
-                  "warmup_env_steps": 100_000, "pd_mix_steps": 5_000_000, "checkpoint_buffer": False,
-                  "snapshot_every_epochs": 5, "checkpoint_every_epochs": 50},
+        "td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000, "gamma": 0.97, "tau": 0.01,
+                "prior_weight": 1.0},
+        "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "steps_per_epoch": 10, "updates_per_step": 16.0,
+                  "warmup_env_steps": 20_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
+                  "checkpoint_buffer": False, "snapshot_every_epochs": 10, "checkpoint_every_epochs": 100},
+        "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0},
         "curriculum": {"training_type": "FM", "schedule": "multistage"},
         "pd": {"tune_episodes": 64},
     },
