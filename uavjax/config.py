@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 SCENARIOS = ("fixed", "square", "circle", "blinking", "csv")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
+ACTOR_PRIORS = ("none", "pd_ff")
 SCHEDULES = ("multistage", "one-stage")
 
 
@@ -89,6 +90,7 @@ class RewardConfig:
     achievement_bands: tuple[float, ...] = (0.4, 0.2, 0.1, 0.05, 0.025)
     achievement_levels: tuple[float, ...] = (0.2, 0.2, 0.2, 0.2, 0.2)  # added on entering each band
     termination_penalty: float = 10.0
+    action_rate_weight: float = 0.0  # -w |a_t - a_(t-1)|^2 on the normalized action, any kind (0 = off)
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,8 @@ class PDConfig:
     tune_kp: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0)
     tune_kd: tuple[float, ...] = (0.0, 0.2, 0.4, 0.8, 1.2)
     tune_episodes: int = 16
+    # feedforward gains of the PD+FF prior (training/prior.py): command += kff * target velocity / max speed
+    tune_kff: tuple[float, ...] = (0.0, 0.5, 0.8, 1.0, 1.2)
 
 
 @dataclass(frozen=True)
@@ -118,6 +122,10 @@ class TD3Config:
     policy_delay: int = 2
     exploration_noise: float = 0.1
     max_grad_norm: float = 0.0  # 0 = no clipping
+    # residual actors (train.actor_prior): keep the policy near its prior, TD3+BC style (Fujimoto & Gu
+    # 2021): actor loss = -mean Q1 / mean|Q1| + prior_weight * mean |pi(s) - prior(s)|^2; 0 = plain TD3 loss
+    prior_weight: float = 0.0
+    actor_start_updates: int = 0  # critic-only updates first: the actor stays fixed until this many
 
 
 @dataclass(frozen=True)
@@ -148,6 +156,9 @@ class TrainConfig:
     pd_mix_start: float = 0.5  # probability that an env step takes the PD action
     pd_mix_end: float = 0.0
     pd_mix_steps: int = 100_000  # env steps over which the mix decays
+    # "none": a plain actor; "pd_ff": the actor is tanh(PD+FF prior + MLP), the prior's gains tuned
+    # on this plant at the start of the run (training/prior.py), so learning starts from that tracker
+    actor_prior: str = "none"
     snapshot_every_epochs: int = 5
     checkpoint_every_epochs: int = 50
     checkpoint_buffer: bool = False
@@ -494,10 +505,12 @@ RULES: dict[str, Rule] = {
     "reward.achievement_bands": _positive(10.0, "normalized image error bands, decreasing", max_items=32),
     "reward.achievement_levels": _at_least_zero(1e3, "reward added on entering each band", max_items=32),
     "reward.termination_penalty": _at_least_zero(1e6),
+    "reward.action_rate_weight": _at_least_zero(1e3, "0 = off"),
     "pd.kp": _at_least_zero(1e3, "m/s per normalized offset"),
     "pd.kd": _at_least_zero(1e3, "m per normalized offset"),
     "pd.tune_kp": _at_least_zero(1e3, "grid of PD gains", max_items=1024),
     "pd.tune_kd": _at_least_zero(1e3, "grid of PD gains", max_items=1024),
+    "pd.tune_kff": _at_least_zero(100.0, "grid of feedforward gains", max_items=1024),
     "pd.tune_episodes": Rule(1, MAX_BATCH_ENVS, "episodes per gain pair; the grid x episodes run at once"),
     "td3.hidden_sizes": Rule(1, 4096, "layer widths; parameters grow with width squared", max_items=8),
     "td3.actor_lr": _positive(1.0),
@@ -511,6 +524,8 @@ RULES: dict[str, Rule] = {
     "td3.policy_delay": Rule(1, 1000, "critic updates per actor update"),
     "td3.exploration_noise": _at_least_zero(10.0, "in action units, actions lie in [-1, 1]"),
     "td3.max_grad_norm": _at_least_zero(1e6, "0 = no clipping"),
+    "td3.prior_weight": _at_least_zero(1e6, "0 = the plain TD3 actor loss"),
+    "td3.actor_start_updates": Rule(0, 1e12, "critic-only updates before the actor learns"),
     "curriculum.training_type": Rule(choices=("F", "FM")),
     "curriculum.schedule": Rule(choices=SCHEDULES),
     "curriculum.staged_reward": Rule(),
@@ -524,6 +539,7 @@ RULES: dict[str, Rule] = {
     "train.updates_per_step": _at_least_zero(1000.0, "gradient updates per vectorised env step"),
     "train.warmup_env_steps": Rule(0, 1e12, "transitions"),
     "train.pd_mix_schedule": Rule(choices=PD_MIX_SCHEDULES),
+    "train.actor_prior": Rule(choices=ACTOR_PRIORS),
     "train.pd_mix_start": Rule(0, 1, "a probability"),
     "train.pd_mix_end": Rule(0, 1, "a probability"),
     "train.pd_mix_steps": Rule(0, 1e12, "transitions"),
@@ -678,6 +694,10 @@ def validate(config: Config) -> None:
     if updates > 1e6:
         raise ConfigError(f"config train.vector_steps_per_epoch x train.updates_per_step = {updates:g} gradient "
                           "updates per epoch must be at most 1e6 (one compiled scan between host syncs)")
-    check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env, len(pd.tune_kp) * len(pd.tune_kd),
-                        "gain pairs (pd.tune_kp x pd.tune_kd)")
+    if train.actor_prior == "none":
+        check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env, len(pd.tune_kp) * len(pd.tune_kd),
+                            "gain pairs (pd.tune_kp x pd.tune_kd)")
+    else:  # the prior's grid search (training/prior.py) also runs over pd.tune_kff
+        check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env,
+                            len(pd.tune_kp) * len(pd.tune_kd) * len(pd.tune_kff), "gains (pd.tune_kp x kd x kff)")
     check_episode_batch("config eval.episodes", config.eval.episodes, env)
