@@ -40,7 +40,7 @@ def test_method_file_spells_out_the_method_preset():
 def test_preset_flag_overrides_the_files_preset_and_set_comes_last(tmp_path):
     path = tmp_path / "c.toml"
     path.write_text('preset = "gpu"\n[train]\nnum_envs = 8\n')
-    assert build_config(_args(path)).td3.batch_size == 4096  # the file's preset
+    assert build_config(_args(path)).td3.batch_size == preset("gpu").td3.batch_size != preset("cpu").td3.batch_size
     config = build_config(_args(path, "tiny", ["train.num_envs=2"]))
     assert config.td3.batch_size == 32 and config.train.num_envs == 2
     path.write_text('preset = "nope"\n')
