@@ -56,7 +56,10 @@ class EnvConfig:
     tolerance: float = 0.05  # image-plane tolerance band (normalized offset) for "held"
     hold_seconds: float = 1.0  # time inside the band that counts as target held
     end_on_hold: bool = False  # terminate (success) once held
-    lost_seconds: float = 1.0  # out of view this long -> target lost (termination)
+    lost_seconds: float = 1.0  # out of view this long -> target lost (termination where lost_terminates)
+    # False: a lost target does not end the episode (no termination penalty either): the policy
+    # learns to search / recover or hold still; only leaving the volume or flipping ends it
+    lost_terminates: bool = True
     flight_half_extent_m: tuple[float, float] = (2.5, 1.4)  # |y|, |z - hover_height| limits
     max_tilt_deg: float = 80.0  # beyond this the vehicle counts as flipped
 

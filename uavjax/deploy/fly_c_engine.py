@@ -2,13 +2,17 @@
 
 The reference loop for an exported policy (uavjax.export): mujoco.MjModel / MjData and mj_step,
 with the same flight stack (uavjax/control/flight_stack.py), camera + observation
-(uavjax/env/observation.py), failure rules (uavjax/env/limits.py) and metrics
-(uavjax/evaluation/tracking_metrics.py) as the JAX env, run on numpy. Fixed-target episodes: the UAV starts
-hovering near the centre, the target is still (the `fixed` scenario); disturbances are off. It
-prints the same tracking metrics as the JAX evaluation (uavjax/evaluation/rollout.py); tests/test_export.py
-checks that both agree on the same policy and initial states.
+(uavjax/env/observation.py), target paths (uavjax/env/target_paths.py), episode rules
+(uavjax/env/limits.py) and metrics (uavjax/evaluation/tracking_metrics.py) as the JAX env, run on
+numpy. Every scenario (fixed, square, circle, blinking, csv with --trajectory): the UAV starts
+hovering near the centre, the target's parameters are drawn per episode with numpy from the
+env's ranges; disturbances are off. It prints the same tracking metrics as the JAX evaluation
+(uavjax/evaluation/rollout.py); tests/test_export.py checks that both agree per scenario on the
+same policy and initial states. Options for transfer checks (benchmarks/transfer.py): another
+MJCF, flight-stack gains with --set flight.x=v, a motor lag factor and a control latency.
 
     python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz --episodes 8 --seed 0
+    python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz --scenario square --scenario blinking
     python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz --targets "0.5,0.2;-0.4,-0.3" --json out.json
 """
 
@@ -23,85 +27,139 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 
-from uavjax.config import (Config, ConfigError, episode_steps, from_dict, override, physics_dt, physics_substeps,
-                           policy_dt)
+from uavjax.config import (SCENARIOS, Config, ConfigError, episode_steps, from_dict, override, physics_dt,
+                           physics_substeps, policy_dt)
 from uavjax.control.flight_stack import actuator_controls, make_flight_stack_params, velocity_command
-from uavjax.env.limits import failures
-from uavjax.env.observation import build_observation, image_offset, observe
 from uavjax.deploy.numpy_policy import load_policy
-from uavjax.sim.model import ModelError, load_quadrotor
+from uavjax.env.limits import episode_status
+from uavjax.env.observation import ACTION_SIZE, build_observation, image_offset, observe
+from uavjax.env.target_paths import RANGE_FIELDS, TARGET_FIELDS, load_trajectory_csv, target_position
 from uavjax.evaluation.tracking_metrics import episode_metrics
+from uavjax.sim.model import ModelError, load_quadrotor
+
+DEFAULT_SCENARIOS = ("fixed", "square", "circle", "blinking")
 
 
-def fixed_episode_starts(config: Config, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """(start_yz (N, 2), target_yz (N, 2)) world metres, drawn as the env's fixed scenario draws them."""
+def scenario_ranges(config: Config, trajectory=None) -> SimpleNamespace:
+    """The env's ScenarioRanges as numpy float32 (trajectory: (t (N,), yz (N, 2)) or None)."""
+    times, yz = trajectory if trajectory is not None else (np.array([0.0, 1.0]), np.zeros((2, 2)))
+    fields = {name: np.asarray(getattr(config.env, name), np.float32) for name in RANGE_FIELDS}
+    return SimpleNamespace(**fields, trajectory_t_s=np.asarray(times, np.float32), trajectory_yz_m=np.asarray(yz, np.float32))
+
+
+def draw_episodes(config: Config, scenario: str, episodes: int, seed: int, ranges) -> tuple[np.ndarray, SimpleNamespace]:
+    """(start_yz (N, 2) world metres, targets with (N, ...) TargetParams fields), drawn with numpy like the env."""
+    if scenario not in SCENARIOS:
+        raise ConfigError(f"unknown scenario '{scenario}' (known: {', '.join(SCENARIOS)})")
     env = config.env
     rng = np.random.default_rng(seed)
     centre = np.array([0.0, env.hover_height_m])
     start = centre + rng.uniform(-1.0, 1.0, (episodes, 2)) * env.start_jitter_m
-    target = centre + rng.uniform(-1.0, 1.0, (episodes, 2)) * np.asarray(env.fixed_half_range_m)
-    return start, target
+    between = lambda r: rng.uniform(r[0], r[1], episodes).astype(np.float32)  # noqa: E731
+    targets = SimpleNamespace(
+        scenario_id=np.full(episodes, SCENARIOS.index(scenario), np.int32),
+        fixed_yz_m=(rng.uniform(-1.0, 1.0, (episodes, 2)) * ranges.fixed_half_range_m).astype(np.float32),
+        size_fraction=rng.uniform(0.0, 1.0, episodes).astype(np.float32),
+        speed_m_s=between(ranges.target_speed_m_s),
+        phase=rng.uniform(0.0, 1.0, episodes).astype(np.float32),
+        direction=np.where(rng.uniform(size=episodes) < 0.5, 1.0, -1.0).astype(np.float32),
+        blink_period_s=between(ranges.blink_period_s),
+        blink_key=rng.integers(0, 2**32, (episodes, 2), dtype=np.uint32),
+    )
+    return start, targets
 
 
-def fly_episode(policy, config: Config, quad, flight, start_yz, target_yz, num_steps: int) -> dict:
-    """One closed-loop episode on the C engine; per-step records (T, ...) as run_episodes makes them."""
+def fixed_targets(target_yz_m) -> SimpleNamespace:
+    """Targets (N,) of the fixed scenario at given (y, z) offsets from the centre."""
+    target_yz_m = np.asarray(target_yz_m, np.float32).reshape(-1, 2)
+    count = len(target_yz_m)
+    zeros = np.zeros(count, np.float32)
+    return SimpleNamespace(scenario_id=np.zeros(count, np.int32), fixed_yz_m=target_yz_m, size_fraction=zeros,
+                           speed_m_s=zeros, phase=zeros, direction=zeros + 1, blink_period_s=zeros + 1,
+                           blink_key=np.zeros((count, 2), np.uint32))
+
+
+def episode_target(targets, index: int) -> SimpleNamespace:
+    """One episode's target parameters out of a batch (N, ...)."""
+    return SimpleNamespace(**{name: np.asarray(getattr(targets, name))[index] for name in TARGET_FIELDS})
+
+
+def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, num_steps: int,
+                latency_steps: int = 0) -> dict:
+    """One closed-loop episode on the C engine; per-step records (T, ...) as run_episodes makes them.
+
+    The flight stack flies the action of `latency_steps` policy steps ago (zeros before the first).
+    """
     env = config.env
     model = quad.mj_model
     data = mujoco.MjData(model)
     data.qpos[:] = [0.0, start_yz[0], start_yz[1], 1.0, 0.0, 0.0, 0.0]
     data.act[:] = quad.hover_act
     data.ctrl[:] = quad.hover_ctrl
-    target = np.array([env.standoff_m, target_yz[0], target_yz[1]])
-    data.mocap_pos[quad.target_mocap_id] = target
+    centre = np.array([0.0, env.hover_height_m], np.float32)
+    target_at = lambda t: np.concatenate([[env.standoff_m], centre + target_position(t, target, ranges)])  # noqa: E731
+    time_s = np.float32(0.0)
+    target_world = target_at(time_s)
+    data.mocap_pos[quad.target_mocap_id] = target_world
     tan_half_fov = np.tan(np.radians([env.camera_hfov_deg, env.camera_vfov_deg]) / 2)
-    look = lambda: image_offset(data.qpos[:3], data.qpos[3:7], quad.camera_offset_m, target, tan_half_fov,  # noqa: E731
-                                env.camera_stabilized)
+    look = lambda: image_offset(data.qpos[:3], data.qpos[3:7], quad.camera_offset_m, target_world,  # noqa: E731
+                                tan_half_fov, env.camera_stabilized)
     offset, in_view = look()
     zeros2 = np.zeros(2)
     obs = build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
     seen, velocity_before, lost_s, held_s, alive = offset, zeros2, 0.0, 0.0, 1.0
+    queue = [np.zeros(ACTION_SIZE)] * (latency_steps + 1)
     dt, substeps = policy_dt(env), physics_substeps(env)
-    records = {k: [] for k in ("image_offset", "uav_yz_m", "action", "alive", "failed")}
+    records = {k: [] for k in ("image_offset", "uav_yz_m", "target_yz_m", "action", "alive", "failed")}
     for _ in range(num_steps):
         action = np.clip(np.nan_to_num(policy(obs)), -1.0, 1.0)
-        command = action * env.max_speed_m_s
+        queue = [action] + queue[:-1]
+        command = queue[-1] * env.max_speed_m_s
         if alive > 0:  # after termination nothing recorded is used: stop simulating
             for _ in range(substeps):
                 velocity_cmd = velocity_command(flight, data.qpos[:3], command, np.zeros(()))
                 data.ctrl[:] = actuator_controls(flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
                 mujoco.mj_step(model, data)
+        time_s = np.float32(time_s + dt)  # float32 like the env's clock (the blink jumps fall on the same step)
+        target_world = target_at(time_s)
+        data.mocap_pos[quad.target_mocap_id] = target_world
         diverged = not (np.all(np.isfinite(data.qpos)) and np.all(np.isfinite(data.qvel)))
         offset, in_view = look()
         offset, in_view = (zeros2, False) if diverged else (offset, bool(in_view))
         velocity = zeros2 if diverged else data.qvel[1:3].copy()
         obs, seen, _ = observe(seen, velocity_before, offset, in_view, velocity, action, dt, env.max_speed_m_s)
         velocity_before = velocity
-        lost_s = 0.0 if in_view else lost_s + dt
-        held_s = held_s + dt if np.linalg.norm(offset) < env.tolerance else 0.0
+        status = episode_status(lost_s, held_s, in_view, np.linalg.norm(offset), data.qpos[:3], data.qpos[3:7],
+                                diverged, dt, env)
+        lost_s, held_s = status.lost_s, status.held_s
         position = np.zeros(3) if diverged else data.qpos[:3]
-        lost, out_of_bounds, flipped = failures(position, data.qpos[3:7] if not diverged else np.array([1.0, 0, 0, 0]),
-                                                lost_s, env)
-        failed = bool(lost or out_of_bounds or flipped or diverged)
-        terminated = failed or (held_s >= env.hold_seconds and env.end_on_hold)
-        for name, value in (("image_offset", offset), ("uav_yz_m", position[1:].copy()), ("action", action),
-                            ("alive", alive), ("failed", float(failed and alive > 0))):
+        for name, value in (("image_offset", offset), ("uav_yz_m", position[1:].copy()),
+                            ("target_yz_m", target_world[1:].copy()), ("action", action), ("alive", alive),
+                            ("failed", float(status.failed and alive > 0))):
             records[name].append(value)
-        alive = alive * (1.0 - float(terminated))
+        alive = alive * (1.0 - float(status.terminated))
     return {k: np.asarray(v) for k, v in records.items()}
 
 
-def fly(policy, config: Config, start_yz, target_yz, num_steps: int | None = None) -> tuple[dict, SimpleNamespace]:
-    """Fixed-target episodes (N,) on the C engine: (episode_metrics (N,), trace with (T, N, ...) fields)."""
+def fly(policy, config: Config, start_yz, targets, ranges=None, num_steps: int | None = None, latency_steps: int = 0,
+        motor_lag_scale: float = 1.0) -> tuple[dict, SimpleNamespace]:
+    """Episodes (N,) on the C engine: (episode_metrics (N,), trace with (T, N, ...) fields).
+
+    targets: TargetParams fields with a leading (N,) axis (draw_episodes, fixed_targets, or the
+    JAX env's info["target"]); ranges: the scenario ranges (default: the config's, no trajectory);
+    motor_lag_scale multiplies the MJCF's motor time constants (a plant the flight stack does not know).
+    """
     env = config.env
     quad = load_quadrotor(env.mjcf_path, timestep_s=physics_dt(env))
+    quad.mj_model.actuator_dynprm[:, 0] *= motor_lag_scale
     flight = make_flight_stack_params(quad, config.flight)
+    ranges = scenario_ranges(config) if ranges is None else ranges
     num_steps = episode_steps(env) if num_steps is None else num_steps
-    episodes = [fly_episode(policy, config, quad, flight, s, t, num_steps) for s, t in zip(start_yz, target_yz)]
+    episodes = [fly_episode(policy, config, quad, flight, s, episode_target(targets, i), ranges, num_steps,
+                            latency_steps) for i, s in enumerate(start_yz)]
     stacked = {k: np.stack([e[k] for e in episodes], axis=1) for k in episodes[0]}
-    trace = SimpleNamespace(
-        image_offset=stacked["image_offset"], uav_yz_m=stacked["uav_yz_m"], action=stacked["action"],
-        target_yz_m=np.broadcast_to(np.asarray(target_yz)[None], stacked["uav_yz_m"].shape),
-        alive=stacked["alive"], failed=np.any(stacked["failed"] > 0, axis=0).astype(np.float32))
+    trace = SimpleNamespace(**{k: stacked[k] for k in ("image_offset", "uav_yz_m", "target_yz_m", "action", "alive")},
+                            failed=np.any(stacked["failed"] > 0, axis=0).astype(np.float32))
     return episode_metrics(trace, env.tolerance, policy_dt(env)), trace
 
 
@@ -112,41 +170,64 @@ def _parse_targets(text: str) -> np.ndarray:
         raise ConfigError(f"--targets must be 'y,z;y,z;...' (metres from the centre), got {text!r}") from None
 
 
+METRIC_NAMES = ("mean_error", "rms_error_y", "rms_error_z", "arrival_time_s", "hold_fraction", "failed")
+
+
 def main(argv=None) -> int:
     """CLI entry point."""
     parser = argparse.ArgumentParser(prog="python -m uavjax.fly_c_engine", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("policy", help="policy.npz written by python -m uavjax.export")
-    parser.add_argument("--episodes", type=int, default=8, help="random fixed-target episodes (default 8)")
+    parser.add_argument("--episodes", type=int, default=8, help="random episodes per scenario (default 8)")
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--targets", help="explicit targets 'y,z;y,z' in metres from the centre (UAV starts at the centre)")
+    parser.add_argument("--scenario", action="append", choices=SCENARIOS,
+                        help=f"scenario to fly, repeatable (default: {', '.join(DEFAULT_SCENARIOS)}, + csv with --trajectory)")
+    parser.add_argument("--trajectory", help="CSV of (t, y, z) waypoints for the csv scenario")
+    parser.add_argument("--targets", help="explicit fixed targets 'y,z;y,z' in metres from the centre (UAV starts at the centre)")
     parser.add_argument("--mjcf", help="fly another MJCF than the one the policy was trained on")
+    parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
+                        help="config overrides of the flight (e.g. flight.max_tilt_deg=60)")
+    parser.add_argument("--latency-steps", type=int, default=0, help="control latency in policy steps")
+    parser.add_argument("--motor-lag-scale", type=float, default=1.0, help="factor on the MJCF motor time constants")
     parser.add_argument("--json", help="write the per-episode metrics to this file")
     args = parser.parse_args(argv)
     try:
         policy = load_policy(args.policy)
         config = from_dict(policy.metadata["config"])
-        if args.mjcf:
-            config = override(config, [f"env.mjcf_path={args.mjcf}"])
+        changes = ([f"env.mjcf_path={args.mjcf}"] if args.mjcf else []) + list(args.set)
+        config = override(config, changes) if changes else config
+        trajectory = None
+        if args.trajectory:
+            trajectory = load_trajectory_csv(args.trajectory)
+        ranges = scenario_ranges(config, trajectory)
         if args.targets:
-            target = np.array([0.0, config.env.hover_height_m]) + _parse_targets(args.targets)
-            start = np.broadcast_to(np.array([0.0, config.env.hover_height_m]), target.shape)
+            runs = {"fixed": (np.broadcast_to(np.array([0.0, config.env.hover_height_m]), (len(_parse_targets(args.targets)), 2)),
+                              fixed_targets(_parse_targets(args.targets)))}
         else:
-            start, target = fixed_episode_starts(config, args.episodes, args.seed)
-        metrics, _ = fly(policy, config, start, target)
+            scenarios = args.scenario or (DEFAULT_SCENARIOS + (("csv",) if trajectory is not None else ()))
+            if "csv" in scenarios and trajectory is None:
+                raise ConfigError("scenario 'csv' needs --trajectory CSV")
+            runs = {s: draw_episodes(config, s, args.episodes, args.seed, ranges) for s in scenarios}
+        results = {}
+        for scenario, (start, targets) in runs.items():
+            metrics, trace = fly(policy, config, start, targets, ranges, latency_steps=args.latency_steps,
+                                 motor_lag_scale=args.motor_lag_scale)
+            results[scenario] = {"start_yz_m": np.asarray(start).tolist(), "target_yz_m": trace.target_yz_m[0].tolist(),
+                                 **{k: np.asarray(v).tolist() for k, v in metrics.items()}}
     except (ConfigError, ModelError, OSError, KeyError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    names = ("mean_error", "rms_error_y", "rms_error_z", "arrival_time_s", "hold_fraction", "failed")
-    print(f"{len(start)} fixed-target episodes on the MuJoCo C engine ({config.env.mjcf_path}, "
-          f"agent {policy.metadata['source']['agent']}, {policy.metadata['source']['how']}):")
-    print(" ".join(f"{n:>14s}" for n in names))
-    print(" ".join(f"{float(np.mean(metrics[n])):14.4f}" for n in names) + "   (mean over episodes)")
+    count = len(next(iter(results.values()))["mean_error"])
+    print(f"{count} episodes per scenario on the MuJoCo C engine ({config.env.mjcf_path}, "
+          f"agent {policy.metadata['source']['agent']}), mean over episodes:")
+    print(f"{'scenario':>10s} " + " ".join(f"{n:>14s}" for n in METRIC_NAMES))
+    for scenario, metrics in results.items():
+        print(f"{scenario:>10s} " + " ".join(f"{float(np.mean(metrics[n])):14.4f}" for n in METRIC_NAMES))
     if args.json:
         with open(args.json, "w") as handle:
-            json.dump({"start_yz_m": np.asarray(start).tolist(), "target_yz_m": np.asarray(target).tolist(),
-                       **{k: np.asarray(v).tolist() for k, v in metrics.items()}}, handle, indent=2)
-    return 0 if all(math.isfinite(float(np.mean(metrics[n]))) for n in names) else 1
+            json.dump(results["fixed"] if args.targets else results, handle, indent=2)
+    finite = all(math.isfinite(float(np.mean(m[n]))) for m in results.values() for n in METRIC_NAMES)
+    return 0 if finite else 1
 
 
 if __name__ == "__main__":

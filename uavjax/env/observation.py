@@ -37,6 +37,63 @@ OBS_FIELDS = (
 )
 
 
+# The machine-readable description of every field (exported to policy.json by uavjax/deploy/export.py, so a
+# user can rebuild the observation without uavjax; tests/test_export.py rebuilds it from policy.json alone).
+# Each field is clip(signal / scale, -clip, clip) (clip None: no clip); scale is a number or a config key;
+# non-finite values are replaced by 0. Every name in OBS_FIELDS needs an entry (tests/test_export.py checks).
+OBS_SPEC = {
+    "image_offset": {
+        "signal": "seen_offset",
+        "formula": "seen_offset = detected ? image_offset : seen_offset[k-1]; image_offset = camera.formula",
+        "units": "normalized image units (+-1 = image edge; + = target left of / above the centre)",
+        "scale": 1.0, "clip": None,
+        "hold": "held at the last detected value while the target is not detected (in_view = 0)",
+        "initial": "image_offset at the first frame, as seen (even when out of view)",
+    },
+    "offset_rate": {
+        "signal": "seen_offset_rate",
+        "formula": "(seen_offset[k] - seen_offset[k-1]) / policy_dt_s",
+        "units": "1/s (normalized image units per second)",
+        "scale": 1.0, "clip": "OFFSET_RATE_CLIP",
+        "hold": "computed from the held seen_offset: 0 while undetected, a jump on reacquisition",
+        "initial": "0",
+    },
+    "velocity": {
+        "signal": "velocity_yz_m_s",
+        "formula": "UAV world-frame velocity (y, z) of the body origin (MuJoCo free joint qvel[1:3]) / scale",
+        "units": "m/s divided by scale (env.max_speed_m_s)",
+        "scale": "env.max_speed_m_s", "clip": None,
+        "hold": "none (measured every step)",
+        "initial": "0 (the UAV starts at rest)",
+    },
+    "acceleration": {
+        "signal": "acceleration_yz_m_s2",
+        "formula": "(velocity_yz_m_s[k] - velocity_yz_m_s[k-1]) / policy_dt_s / scale",
+        "units": "m/s^2 divided by scale (ACCEL_SCALE_M_S2; not reward.accel_scale_m_s2)",
+        "scale": "ACCEL_SCALE_M_S2", "clip": None,
+        "hold": "none",
+        "initial": "0",
+    },
+    "previous_action": {
+        "signal": "previous_action",
+        "formula": "the action the policy output at the previous step, after nan -> 0 and clip to [-1, 1]",
+        "units": "normalized action in [-1, 1]",
+        "scale": 1.0, "clip": None,
+        "hold": "none",
+        "initial": "0",
+    },
+    "in_view": {
+        "signal": "detected",
+        "formula": "1 if the target is detected this step (camera.in_view_rule), else 0",
+        "units": "flag (0 or 1)",
+        "scale": 1.0, "clip": None,
+        "hold": "none",
+        "initial": "camera.in_view_rule at the first frame",
+    },
+}
+MIN_DEPTH_M = 1e-3  # depth of the target along the optical axis below which it counts as behind the camera
+
+
 def _slices() -> dict[str, slice]:
     start, out = 0, {}
     for name, size in OBS_FIELDS:
@@ -70,9 +127,9 @@ def image_offset(uav_position_m, quat, camera_offset_m, target_position_m, tan_h
     relative = camera_rotation(quat, stabilized).T @ (target_position_m - camera_position)
     if mount_rotation is not None:  # static: a faulty camera mount, rotation relative to the nominal camera
         relative = mount_rotation.T @ relative
-    depth = xp.maximum(relative[0], 1e-3)
+    depth = xp.maximum(relative[0], MIN_DEPTH_M)
     offset = relative[1:] / depth / tan_half_fov
-    in_view = (relative[0] > 1e-3) & xp.all(xp.abs(offset) <= 1.0)
+    in_view = (relative[0] > MIN_DEPTH_M) & xp.all(xp.abs(offset) <= 1.0)
     return offset, in_view
 
 
@@ -104,3 +161,27 @@ def observe(seen_offset_before, velocity_yz_before_m_s, sensed_offset, detected,
 def obs_field(obs, name: str):
     """One named field of an observation (works on batched observations too)."""
     return obs[..., OBS_SLICES[name]]
+
+
+def spec_number(value, config):
+    """A spec scale/clip as a float: a number, a config key ('env.max_speed_m_s'), a constant of this module, or None."""
+    if value is None or isinstance(value, (int, float)):
+        return None if value is None else float(value)
+    if "." in value:
+        section, name = value.split(".")
+        return float(getattr(getattr(config, section), name))
+    return float(globals()[value])
+
+
+def observation_spec(config) -> list[dict]:
+    """OBS_FIELDS in order with their OBS_SPEC entries, index range and numbers resolved for a config."""
+    missing = [name for name, _ in OBS_FIELDS if name not in OBS_SPEC]
+    if missing:
+        raise KeyError(f"observation field(s) without an OBS_SPEC entry: {', '.join(missing)}")
+    fields = []
+    for name, size in OBS_FIELDS:
+        entry = dict(OBS_SPEC[name])
+        entry.update(name=name, size=size, index=[OBS_SLICES[name].start, OBS_SLICES[name].stop],
+                     scale=spec_number(entry["scale"], config), clip=spec_number(entry["clip"], config))
+        fields.append(entry)
+    return fields

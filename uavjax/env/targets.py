@@ -1,14 +1,13 @@
-"""Target scenarios: pure functions of time and per-episode random parameters.
+"""Target scenarios: per-episode random parameters (JAX sampler) and CSV waypoints.
 
-The target moves in the vertical plane x = standoff in front of the UAV. Positions here are
-(y, z) offsets in metres from the centre of the tracking area. Every scenario is evaluated and
-the episode's scenario id picks one, so choosing a scenario never recompiles.
+The target moves in the vertical plane x = standoff in front of the UAV. Positions are (y, z)
+offsets in metres from the centre of the tracking area. The paths themselves are pure functions
+of time written once for numpy and jax.numpy in uavjax/env/target_paths.py (re-exported here);
+every scenario is evaluated and the episode's scenario id picks one, so choosing a scenario
+never recompiles.
 """
 
 from __future__ import annotations
-
-import csv
-import pathlib
 
 import flax.struct
 import jax
@@ -16,6 +15,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavjax.config import SCENARIOS, ConfigError
+from uavjax.env.target_paths import (blinking_position, circle_position, load_trajectory_csv,  # noqa: F401
+                                     square_position, target_position, trajectory_position)
 
 SCENARIO_IDS = {name: index for index, name in enumerate(SCENARIOS)}
 
@@ -46,7 +47,7 @@ class TargetParams:
     phase: jnp.ndarray  # in [0, 1): where on the path the episode starts
     direction: jnp.ndarray  # +1 or -1
     blink_period_s: jnp.ndarray
-    blink_key: jax.Array  # key data for the blinking positions
+    blink_key: jax.Array  # (2,) uint32 seed of the blinking positions (target_paths.hashed_uniform)
 
 
 def scenario_weights_array(weights: dict[str, float]) -> np.ndarray:
@@ -55,35 +56,6 @@ def scenario_weights_array(weights: dict[str, float]) -> np.ndarray:
         if name not in SCENARIO_IDS:
             raise ConfigError(f"unknown scenario '{name}' (known: {', '.join(SCENARIOS)})")
     return np.array([float(weights.get(name, 0.0)) for name in SCENARIOS], np.float32)
-
-
-def load_trajectory_csv(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
-    """Reads (t, y, z) waypoints from a CSV with a header row; returns t (N,), yz (N, 2)."""
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise ConfigError(f"trajectory CSV not found: {path}")
-    with path.open(newline="") as handle:
-        reader = csv.DictReader(handle)
-        columns = [c.strip() for c in (reader.fieldnames or [])]
-        missing = [c for c in ("t", "y", "z") if c not in columns]
-        if missing:
-            raise ConfigError(f"trajectory CSV {path}: missing column(s) {', '.join(missing)} (need a header t,y,z)")
-        rows = []
-        for line_number, row in enumerate(reader, start=2):
-            row = {k.strip(): v for k, v in row.items() if k is not None}
-            try:
-                rows.append([float(row["t"]), float(row["y"]), float(row["z"])])
-            except (TypeError, ValueError):
-                raise ConfigError(f"trajectory CSV {path}: line {line_number} is not numeric: {row}") from None
-    data = np.asarray(rows, np.float64).reshape(-1, 3)
-    if len(data) < 2:
-        raise ConfigError(f"trajectory CSV {path}: needs at least 2 waypoints, got {len(data)}")
-    if not np.all(np.isfinite(data)):
-        raise ConfigError(f"trajectory CSV {path}: contains non-finite values")
-    if np.any(np.diff(data[:, 0]) <= 0):
-        line = int(np.argmax(np.diff(data[:, 0]) <= 0)) + 3
-        raise ConfigError(f"trajectory CSV {path}: time must be strictly increasing (line {line})")
-    return data[:, 0].astype(np.float32), data[:, 1:].astype(np.float32)
 
 
 def sample_target(key: jax.Array, ranges: ScenarioRanges) -> TargetParams:
@@ -99,53 +71,5 @@ def sample_target(key: jax.Array, ranges: ScenarioRanges) -> TargetParams:
         phase=jax.random.uniform(keys[5], ()),
         direction=jnp.where(jax.random.bernoulli(keys[6]), 1.0, -1.0),
         blink_period_s=uniform(keys[7], ranges.blink_period_s),
-        blink_key=jax.random.key_data(jax.random.fold_in(key, 99)),
+        blink_key=jax.random.bits(jax.random.fold_in(key, 99), (2,), jnp.uint32),
     )
-
-
-def _in_range(fraction, value_range) -> jnp.ndarray:
-    return value_range[0] + fraction * (value_range[1] - value_range[0])
-
-
-def square_position(t_s, side_m, speed_m_s, phase, direction) -> jnp.ndarray:
-    """Constant-speed path along a square of the given side centred on the origin."""
-    perimeter = 4.0 * side_m
-    s = jnp.mod(phase * perimeter + direction * speed_m_s * t_s, perimeter)
-    edge = jnp.clip(jnp.floor(s / side_m), 0, 3).astype(jnp.int32)
-    along = s - edge * side_m
-    half = 0.5 * side_m
-    corners = jnp.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) * half
-    directions = jnp.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]])
-    return corners[edge] + along * directions[edge]
-
-
-def circle_position(t_s, radius_m, speed_m_s, phase, direction) -> jnp.ndarray:
-    """Constant-speed path along a circle of the given radius centred on the origin."""
-    angle = 2.0 * jnp.pi * phase + direction * speed_m_s / radius_m * t_s
-    return radius_m * jnp.stack([jnp.cos(angle), jnp.sin(angle)])
-
-
-def blinking_position(t_s, period_s, key_data, half_range_m) -> jnp.ndarray:
-    """Jumps to a new uniform random position every period_s seconds."""
-    jump = jnp.floor(t_s / period_s).astype(jnp.int32)
-    key = jax.random.fold_in(jax.random.wrap_key_data(key_data), jump)
-    return jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0) * half_range_m
-
-
-def trajectory_position(t_s, times_s, yz_m) -> jnp.ndarray:
-    """Linear interpolation of CSV waypoints; holds the first and last waypoint outside them."""
-    return jnp.stack([jnp.interp(t_s, times_s, yz_m[:, 0]), jnp.interp(t_s, times_s, yz_m[:, 1])])
-
-
-def target_position(t_s, params: TargetParams, ranges: ScenarioRanges) -> jnp.ndarray:
-    """The target's (y, z) offset from the centre at time t_s, for the episode's scenario."""
-    side = _in_range(params.size_fraction, ranges.square_side_m)
-    radius = _in_range(params.size_fraction, ranges.circle_radius_m)
-    candidates = jnp.stack([
-        params.fixed_yz_m,
-        square_position(t_s, side, params.speed_m_s, params.phase, params.direction),
-        circle_position(t_s, radius, params.speed_m_s, params.phase, params.direction),
-        blinking_position(t_s, params.blink_period_s, params.blink_key, ranges.blink_half_range_m),
-        trajectory_position(t_s, ranges.trajectory_t_s, ranges.trajectory_yz_m),
-    ])
-    return candidates[params.scenario_id]

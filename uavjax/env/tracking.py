@@ -7,9 +7,10 @@ Pure API on brax's Env/State (so brax's trainers can run on it):
 
 `params` (EnvParams) holds everything one may sweep or stage: scenario weights and ranges,
 reward weights, flight-stack gains. It is a pytree argument, so changing it never recompiles;
-leaving it out uses the env's defaults. Termination (target lost, out of the flight volume,
-flipped, diverged, or held when end_on_hold) is kept apart from truncation (time limit) in
-info["terminated"] / info["truncation"], so learners bootstrap through time limits.
+leaving it out uses the env's defaults. Termination (target lost when env.lost_terminates, out of
+the flight volume, flipped, diverged, or held when end_on_hold; uavjax/env/limits.episode_status)
+is kept apart from truncation (time limit) in info["terminated"] / info["truncation"], so
+learners bootstrap through time limits; info["failed"] marks the failures.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from uavjax.control.flight_stack import FlightStackParams, actuator_controls, ma
 from uavjax.env import observation as ob
 from uavjax.env import randomization as rnd
 from uavjax.env.disturbances import DisturbanceParams, gust_step, make_disturbance_params, sample_wind, sense
-from uavjax.env.limits import failures
+from uavjax.env.limits import episode_status
 from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
 from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
                                 target_position)
@@ -149,6 +150,7 @@ class TrackingEnv(Env):
             "velocity_yz_m_s": zeros2,
             "lost_s": jnp.zeros(()),
             "held_s": jnp.zeros(()),
+            "failed": jnp.zeros(()),
             "terminated": jnp.zeros(()),
             "truncation": jnp.zeros(()),
             "rng": jax.random.key_data(key_next),
@@ -202,28 +204,23 @@ class TrackingEnv(Env):
                                                 velocity_yz, action, self.dt, env.max_speed_m_s)
         image_error = jnp.linalg.norm(offset)
 
-        lost_s = jnp.where(detected, 0.0, info["lost_s"] + self.dt)
-        held_s = jnp.where(image_error < env.tolerance, info["held_s"] + self.dt, 0.0)
+        status = episode_status(info["lost_s"], info["held_s"], detected, image_error, data.qpos[:3], data.qpos[3:7],
+                                diverged, self.dt, env)
         position = jnp.where(diverged, 0.0, data.qpos[:3])
-        lost, out_of_bounds, flipped = failures(position, jnp.where(diverged, jnp.array([1.0, 0, 0, 0]), data.qpos[3:7]),
-                                                lost_s, env)
-        failed = lost | out_of_bounds | flipped | diverged
-        held = held_s >= env.hold_seconds
-        terminated = failed | (held & env.end_on_hold)
         steps = info["episode_step"] + 1
-        truncation = (steps >= self.episode_steps) & ~terminated
+        truncation = (steps >= self.episode_steps) & ~status.terminated
 
         terms = reward_terms(params.reward, image_error, jnp.linalg.norm(velocity_yz), jnp.linalg.norm(accel_yz),
-                             failed)
+                             status.failed)
         reward = sum(terms.values())
         metrics = {
             "image_error": image_error,
             "position_error_m": jnp.linalg.norm(target_world[1:] - position[1:]),
             "in_view": in_view.astype(jnp.float32),
-            "held": held.astype(jnp.float32),
-            "lost": lost.astype(jnp.float32),
-            "out_of_bounds": out_of_bounds.astype(jnp.float32),
-            "flipped": flipped.astype(jnp.float32),
+            "held": status.held.astype(jnp.float32),
+            "lost": status.lost.astype(jnp.float32),
+            "out_of_bounds": status.out_of_bounds.astype(jnp.float32),
+            "flipped": status.flipped.astype(jnp.float32),
             "diverged": diverged.astype(jnp.float32),
             **{f"reward/{name}": value for name, value in terms.items()},
         }
@@ -236,14 +233,15 @@ class TrackingEnv(Env):
             "seen_offset": seen_offset,
             "previous_action": action,
             "velocity_yz_m_s": velocity_yz,
-            "lost_s": lost_s,
-            "held_s": held_s,
+            "lost_s": status.lost_s,
+            "held_s": status.held_s,
             "gust_n": gust,
             "action_queue": action_queue,
-            "terminated": terminated.astype(jnp.float32),
+            "failed": status.failed.astype(jnp.float32),
+            "terminated": status.terminated.astype(jnp.float32),
             "truncation": truncation.astype(jnp.float32),
         }
-        done = (terminated | truncation).astype(jnp.float32)
+        done = (status.terminated | truncation).astype(jnp.float32)
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics, info=info)
 
     def step_autoreset(self, state: State, action: jax.Array, params: EnvParams | None = None):

@@ -42,8 +42,7 @@ def run_episodes(env, policy: Callable, policy_params, keys: jax.Array, env_para
             state, alive = carry
             action = policy(policy_params, state.obs)
             state = env.step(state, action, params)
-            failed = (state.metrics["lost"] + state.metrics["out_of_bounds"] + state.metrics["flipped"]
-                      + state.metrics["diverged"]) > 0
+            failed = state.info["failed"] > 0
             record = (state.info["image_offset"], state.pipeline_state.qpos[1:3],
                       state.info["target_position_m"][1:], action, alive, failed & (alive > 0))
             alive = alive * (1.0 - state.info["terminated"])

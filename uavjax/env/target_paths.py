@@ -1,0 +1,128 @@
+"""Target paths as pure functions of time, written once for two backends (jax.numpy in the env, numpy on the C engine).
+
+Positions are (y, z) offsets in metres from the centre of the tracking area. `target_position`
+evaluates every scenario's path and the episode's scenario id picks one (no Python branch on a
+traced value). The blinking target's positions come from a counter-based integer hash of
+(episode seed, jump index), so numpy and jax.numpy draw the same positions bit for bit; this
+module imports no JAX. The per-episode parameters (`TargetParams`, `ScenarioRanges`) and their
+JAX sampler live in uavjax/env/targets.py; any object with the same fields works here.
+"""
+
+from __future__ import annotations
+
+import csv
+import pathlib
+
+import numpy as np
+
+from uavjax.arrays import array_module
+from uavjax.config import ConfigError
+
+_HASH_MULTIPLIERS = (0x7FEB352D, 0x846CA68B)  # Wellons' lowbias32 integer hash
+
+
+def hash_uint32(xp, x):
+    """lowbias32 hash of uint32 arrays (wrapping arithmetic, identical in numpy and jax.numpy)."""
+    x = xp.asarray(x, np.uint32)
+    x = x ^ (x >> np.uint32(16))
+    x = x * np.uint32(_HASH_MULTIPLIERS[0])
+    x = x ^ (x >> np.uint32(15))
+    x = x * np.uint32(_HASH_MULTIPLIERS[1])
+    return x ^ (x >> np.uint32(16))
+
+
+def hashed_uniform(seed, counter):
+    """(2,) uniforms in [0, 1) from a (2,) uint32 seed and an integer counter (float32, 24-bit)."""
+    xp = array_module(seed, counter)
+    seed = xp.asarray(seed, np.uint32)
+    lanes = xp.asarray(counter, np.uint32) * np.uint32(2) + xp.arange(2, dtype=np.uint32)  # (2,)
+    bits = hash_uint32(xp, hash_uint32(xp, lanes ^ seed[0]) ^ seed[1])
+    return xp.asarray(bits >> np.uint32(8), np.float32) * np.float32(2.0**-24)
+
+
+def load_trajectory_csv(path: str | pathlib.Path) -> tuple[np.ndarray, np.ndarray]:
+    """Reads (t, y, z) waypoints from a CSV with a header row; returns t (N,), yz (N, 2)."""
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise ConfigError(f"trajectory CSV not found: {path}")
+    with path.open(newline="") as handle:
+        reader = csv.DictReader(handle)
+        columns = [c.strip() for c in (reader.fieldnames or [])]
+        missing = [c for c in ("t", "y", "z") if c not in columns]
+        if missing:
+            raise ConfigError(f"trajectory CSV {path}: missing column(s) {', '.join(missing)} (need a header t,y,z)")
+        rows = []
+        for line_number, row in enumerate(reader, start=2):
+            row = {k.strip(): v for k, v in row.items() if k is not None}
+            try:
+                rows.append([float(row["t"]), float(row["y"]), float(row["z"])])
+            except (TypeError, ValueError):
+                raise ConfigError(f"trajectory CSV {path}: line {line_number} is not numeric: {row}") from None
+    data = np.asarray(rows, np.float64).reshape(-1, 3)
+    if len(data) < 2:
+        raise ConfigError(f"trajectory CSV {path}: needs at least 2 waypoints, got {len(data)}")
+    if not np.all(np.isfinite(data)):
+        raise ConfigError(f"trajectory CSV {path}: contains non-finite values")
+    if np.any(np.diff(data[:, 0]) <= 0):
+        line = int(np.argmax(np.diff(data[:, 0]) <= 0)) + 3
+        raise ConfigError(f"trajectory CSV {path}: time must be strictly increasing (line {line})")
+    return data[:, 0].astype(np.float32), data[:, 1:].astype(np.float32)
+
+
+def square_position(t_s, side_m, speed_m_s, phase, direction):
+    """Constant-speed path along a square of the given side centred on the origin."""
+    xp = array_module(t_s, side_m, speed_m_s, phase, direction)
+    perimeter = 4.0 * side_m
+    s = xp.mod(phase * perimeter + direction * speed_m_s * t_s, perimeter)
+    edge = xp.clip(xp.floor(s / side_m), 0, 3).astype(np.int32)
+    along = s - edge * side_m
+    half = 0.5 * side_m
+    corners = xp.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]], np.float32) * half
+    directions = xp.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0], [0.0, -1.0]], np.float32)
+    return corners[edge] + along * directions[edge]
+
+
+def circle_position(t_s, radius_m, speed_m_s, phase, direction):
+    """Constant-speed path along a circle of the given radius centred on the origin."""
+    xp = array_module(t_s, radius_m, speed_m_s, phase, direction)
+    angle = 2.0 * np.pi * phase + direction * speed_m_s / radius_m * t_s
+    return radius_m * xp.stack([xp.cos(angle), xp.sin(angle)])
+
+
+def blinking_position(t_s, period_s, seed, half_range_m):
+    """Jumps to a new uniform random position every period_s seconds (seed: (2,) uint32 per episode)."""
+    xp = array_module(t_s, period_s, seed, half_range_m)
+    jump = xp.floor(t_s / period_s).astype(np.int32)
+    return (2.0 * hashed_uniform(seed, jump) - 1.0) * half_range_m
+
+
+def trajectory_position(t_s, times_s, yz_m):
+    """Linear interpolation of CSV waypoints; holds the first and last waypoint outside them."""
+    xp = array_module(t_s, times_s, yz_m)
+    return xp.stack([xp.interp(t_s, times_s, yz_m[:, 0]), xp.interp(t_s, times_s, yz_m[:, 1])])
+
+
+def in_range(fraction, value_range):
+    """value_range[0] + fraction (value_range[1] - value_range[0])."""
+    return value_range[0] + fraction * (value_range[1] - value_range[0])
+
+
+def target_position(t_s, params, ranges):
+    """The target's (y, z) offset from the centre at time t_s, for the episode's scenario (SCENARIOS order)."""
+    xp = array_module(t_s, params.fixed_yz_m, params.phase, ranges.square_side_m, ranges.trajectory_yz_m)
+    side = in_range(params.size_fraction, ranges.square_side_m)
+    radius = in_range(params.size_fraction, ranges.circle_radius_m)
+    candidates = xp.stack([
+        xp.asarray(params.fixed_yz_m, np.float32),
+        square_position(t_s, side, params.speed_m_s, params.phase, params.direction),
+        circle_position(t_s, radius, params.speed_m_s, params.phase, params.direction),
+        blinking_position(t_s, params.blink_period_s, params.blink_key, ranges.blink_half_range_m),
+        trajectory_position(t_s, ranges.trajectory_t_s, ranges.trajectory_yz_m),
+    ])
+    return candidates[params.scenario_id]
+
+
+TARGET_FIELDS = ("scenario_id", "fixed_yz_m", "size_fraction", "speed_m_s", "phase", "direction", "blink_period_s",
+                 "blink_key")  # uavjax.env.targets.TargetParams
+RANGE_FIELDS = ("fixed_half_range_m", "square_side_m", "circle_radius_m", "target_speed_m_s", "blink_period_s",
+                "blink_half_range_m")  # the EnvConfig fields behind uavjax.env.targets.ScenarioRanges
