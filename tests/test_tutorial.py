@@ -25,6 +25,8 @@ TEST_SIZE = {
     "uavjax.select": ["--episodes", "2"],
     "uavjax.evaluate": ["--episodes", "2", "--no-video"],
     "uavjax.report": ["--episodes", "2", "--no-video"],
+    "uavjax.fly_c_engine": ["--episodes", "1"],
+    "benchmarks.transfer": ["--episodes", "1", "--variant", "nominal", "--variant", "no_tilt_cap"],
 }
 TEST_OVERRIDES = {"uavjax.train": ["train.total_env_steps=400"]}  # joined to the command's own --set
 
@@ -67,7 +69,8 @@ def test_tutorial_has_the_workflow():
     for needed in ("uavjax.train", "uavjax.select", "uavjax.evaluate", "uavjax.report"):
         assert needed in modules, needed
     assert modules.index("uavjax.train") < modules.index("uavjax.select") < modules.index("uavjax.evaluate")
-    assert "## 8. Export" in TUTORIAL.read_text()
+    assert "## 8. Export" in TUTORIAL.read_text() and "## 9. Deploy from policy.json" in TUTORIAL.read_text()
+    assert modules.index("uavjax.export") < modules.index("uavjax.fly_c_engine") < modules.index("benchmarks.transfer")
 
 
 def test_install_command_names_existing_extras():

@@ -110,7 +110,7 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
     seen, velocity_before, lost_s, held_s, alive = offset, zeros2, 0.0, 0.0, 1.0
     queue = [np.zeros(ACTION_SIZE)] * (latency_steps + 1)
     dt, substeps = policy_dt(env), physics_substeps(env)
-    records = {k: [] for k in ("image_offset", "uav_yz_m", "target_yz_m", "action", "alive", "failed")}
+    records = {k: [] for k in ("image_offset", "uav_yz_m", "target_yz_m", "action", "alive", "failed", "crashed")}
     for _ in range(num_steps):
         action = np.clip(np.nan_to_num(policy(obs)), -1.0, 1.0)
         queue = [action] + queue[:-1]
@@ -135,7 +135,8 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
         position = np.zeros(3) if diverged else data.qpos[:3]
         for name, value in (("image_offset", offset), ("uav_yz_m", position[1:].copy()),
                             ("target_yz_m", target_world[1:].copy()), ("action", action), ("alive", alive),
-                            ("failed", float(status.failed and alive > 0))):
+                            ("failed", float(status.failed and alive > 0)),
+                            ("crashed", float((status.out_of_bounds or status.flipped or diverged) and alive > 0))):
             records[name].append(value)
         alive = alive * (1.0 - float(status.terminated))
     return {k: np.asarray(v) for k, v in records.items()}
@@ -143,7 +144,8 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
 
 def fly(policy, config: Config, start_yz, targets, ranges=None, num_steps: int | None = None, latency_steps: int = 0,
         motor_lag_scale: float = 1.0) -> tuple[dict, SimpleNamespace]:
-    """Episodes (N,) on the C engine: (episode_metrics (N,), trace with (T, N, ...) fields).
+    """Episodes (N,) on the C engine: (episode_metrics (N,), trace with (T, N, ...) fields; crashed (N,):
+    left the volume, flipped or diverged).
 
     targets: TargetParams fields with a leading (N,) axis (draw_episodes, fixed_targets, or the
     JAX env's info["target"]); ranges: the scenario ranges (default: the config's, no trajectory);
@@ -159,7 +161,8 @@ def fly(policy, config: Config, start_yz, targets, ranges=None, num_steps: int |
                             latency_steps) for i, s in enumerate(start_yz)]
     stacked = {k: np.stack([e[k] for e in episodes], axis=1) for k in episodes[0]}
     trace = SimpleNamespace(**{k: stacked[k] for k in ("image_offset", "uav_yz_m", "target_yz_m", "action", "alive")},
-                            failed=np.any(stacked["failed"] > 0, axis=0).astype(np.float32))
+                            failed=np.any(stacked["failed"] > 0, axis=0).astype(np.float32),
+                            crashed=np.any(stacked["crashed"] > 0, axis=0).astype(np.float32))
     return episode_metrics(trace, env.tolerance, policy_dt(env)), trace
 
 

@@ -1,0 +1,151 @@
+"""Transfer check: the exported policy and the tuned PD behind flight stacks and plants they were not trained with.
+
+    python benchmarks/transfer.py RUN_DIR                       # every variant x scenario, 16 episodes each
+    python benchmarks/transfer.py RUN_DIR --episodes 4 --variant nominal --variant no_tilt_cap
+
+Flies RUN_DIR/export/policy.npz (exported first where missing: selection's agent) and the PD with
+the run's tuned gains (RUN_DIR/pd.json) on the plain MuJoCo C engine (uavjax.fly_c_engine: the
+same observation, target paths, episode rules and metrics as the JAX env; no JAX needed to fly),
+the same episodes (starts and targets drawn with numpy, --seed) for both controllers, behind each
+variant of the flight stack / plant:
+
+    nominal              what the policy was trained behind
+    no_tilt_cap          flight.max_tilt_deg 30 -> 89 (the velocity loop's tilt limit gone)
+    no_caps              no tilt cap and flight.max_accel_m_s2 5 -> 50
+    slow_attitude        flight.attitude_gain halved (a slower attitude loop)
+    double_motor_lag     the MJCF's motor time constants doubled (the flight stack does not know)
+    latency_1, latency_2 the flight stack flies the command of 1 or 2 policy steps ago
+
+Prints a markdown table per scenario: mean image error (the evaluation's metric, a failed
+episode's remaining steps count 2) and crash counts (left the flight volume, flipped past
+env.max_tilt_deg or diverged) of N episodes; failures also count lost targets where
+env.lost_terminates. --json writes every number.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from uavjax.config import ConfigError, from_dict, override  # noqa: E402
+from uavjax.control.pd import pd_action  # noqa: E402
+from uavjax.deploy.fly_c_engine import DEFAULT_SCENARIOS, draw_episodes, fly, scenario_ranges  # noqa: E402
+from uavjax.deploy.numpy_policy import load_policy  # noqa: E402
+from uavjax.env.observation import obs_field  # noqa: E402
+from uavjax.training import checkpoint as ckpt  # noqa: E402
+
+# name -> (config overrides, latency steps, motor lag factor)
+VARIANTS = {
+    "nominal": ([], 0, 1.0),
+    "no_tilt_cap": (["flight.max_tilt_deg=89"], 0, 1.0),
+    "no_caps": (["flight.max_tilt_deg=89", "flight.max_accel_m_s2=50"], 0, 1.0),
+    "slow_attitude": (["flight.attitude_gain=*0.5"], 0, 1.0),
+    "double_motor_lag": ([], 0, 2.0),
+    "latency_1": ([], 1, 1.0),
+    "latency_2": ([], 2, 1.0),
+}
+
+
+def variant_config(config, changes):
+    """The config behind a variant ('*f' multiplies the trained value)."""
+    resolved = []
+    for change in changes:
+        key, value = change.split("=")
+        if value.startswith("*"):
+            section, name = key.split(".")
+            value = str(getattr(getattr(config, section), name) * float(value[1:]))
+        resolved.append(f"{key}={value}")
+    return override(config, resolved) if resolved else config
+
+
+def pd_controller(gains):
+    """The PD tracker on the observation (numpy), as policy(obs) -> action."""
+    gains = np.asarray(gains, np.float64)
+    return lambda obs: pd_action(gains, obs_field(obs, "image_offset"), obs_field(obs, "offset_rate"))
+
+
+def exported_policy(run_dir: pathlib.Path):
+    """RUN_DIR/export/policy.npz, exported first (selection's agent) where missing."""
+    path = run_dir / "export" / "policy.npz"
+    if not path.is_file():
+        from uavjax.deploy.export import export_run  # imports JAX: only needed to export
+
+        export_run(run_dir, onnx=False)
+    return load_policy(path)
+
+
+def transfer(run_dir: pathlib.Path, variants, scenarios, episodes: int, seed: int) -> dict:
+    """{variant: {scenario: {controller: {mean_error, failed, crashed, episodes}}}}."""
+    policy = exported_policy(run_dir)
+    config = from_dict(ckpt.read_json(run_dir / "config.json")["config"])
+    controllers = {"rl": policy, "pd_tuned": pd_controller(ckpt.read_json(run_dir / "pd.json")["tuned_gains"])}
+    ranges = scenario_ranges(config)
+    results = {}
+    for variant in variants:
+        changes, latency, lag = VARIANTS[variant]
+        flown = variant_config(config, changes)
+        results[variant] = {}
+        for scenario in scenarios:
+            start, targets = draw_episodes(config, scenario, episodes, seed, ranges)
+            row = {}
+            for name, controller in controllers.items():
+                metrics, trace = fly(controller, flown, start, targets, ranges, latency_steps=latency, motor_lag_scale=lag)
+                row[name] = {"mean_error": float(np.mean(metrics["mean_error"])), "failed": int(metrics["failed"].sum()),
+                             "crashed": int(trace.crashed.sum()), "episodes": episodes}
+            results[variant][scenario] = row
+    return {"agent": policy.metadata["source"], "pd_gains": ckpt.read_json(run_dir / "pd.json")["tuned_gains"],
+            "results": results}
+
+
+def table(report: dict) -> str:
+    """Markdown: one row per variant, per scenario RL / PD mean error and crashes."""
+    results = report["results"]
+    scenarios = list(next(iter(results.values())))
+    head = "| variant | " + " | ".join(f"{s} RL / PD error (crashes)" for s in scenarios) + " |"
+    lines = [head, "|---" * (len(scenarios) + 1) + "|"]
+    for variant, per_scenario in results.items():
+        cells = []
+        for s in scenarios:
+            rl, pd = per_scenario[s]["rl"], per_scenario[s]["pd_tuned"]
+            cells.append(f"{rl['mean_error']:.4f} ({rl['crashed']}) / {pd['mean_error']:.4f} ({pd['crashed']})")
+        lines.append(f"| {variant} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    """CLI entry point."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run_dir")
+    parser.add_argument("--episodes", type=int, default=16, help="episodes per scenario and variant (default 16)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--variant", action="append", choices=list(VARIANTS), help="repeatable (default: all)")
+    parser.add_argument("--scenario", action="append", help=f"repeatable (default: {', '.join(DEFAULT_SCENARIOS)})")
+    parser.add_argument("--json", help="write every number here")
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    try:
+        report = transfer(pathlib.Path(args.run_dir), args.variant or list(VARIANTS),
+                          args.scenario or list(DEFAULT_SCENARIOS), args.episodes, args.seed)
+    except (ConfigError, ckpt.CheckpointError, OSError, KeyError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    source = report["agent"]
+    print(f"transfer of {args.run_dir} agent {source['agent']} vs PD {report['pd_gains']}, {args.episodes} episodes "
+          f"per cell on the MuJoCo C engine ({time.perf_counter() - start:.0f} s):")
+    print(table(report))
+    if args.json:
+        pathlib.Path(args.json).write_text(json.dumps(report, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
