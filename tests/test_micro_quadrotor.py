@@ -18,7 +18,7 @@ import test_physics as phys
 from uavjax.config import Config, override
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
-from uavjax.deploy.fly_c_engine import fixed_episode_starts, fly
+from uavjax.deploy.fly_c_engine import draw_episodes, fly, scenario_ranges
 from uavjax.sim.model import load_quadrotor
 
 MJCF = pathlib.Path(__file__).resolve().parents[1] / "mjcf" / "micro_quadrotor.xml"
@@ -112,9 +112,10 @@ def test_pd_tracker_centres_fixed_targets_on_the_micro_quad():
     config = override(Config(), [f"env.mjcf_path={MJCF}", "env.episode_seconds=6", "env.lost_seconds=2"])
     gains = np.array([6.0, 0.3])
     policy = lambda obs: pd_action(gains, obs_field(obs, "image_offset"), obs_field(obs, "offset_rate"))  # noqa: E731
-    start, target = fixed_episode_starts(config, 6, seed=3)
+    start, targets = draw_episodes(config, "fixed", 6, 3, scenario_ranges(config))
+    target = targets.fixed_yz_m + np.array([0.0, config.env.hover_height_m])
     assert np.median(np.linalg.norm(target - start, axis=1)) > 0.3  # targets start well away
-    metrics, trace = fly(policy, config, start, target)
+    metrics, trace = fly(policy, config, start, targets)
     error_m = np.linalg.norm(trace.target_yz_m - trace.uav_yz_m, axis=-1)  # (T, N)
     settled = int(round(config.env.policy_rate_hz))  # the last second
     assert error_m[-settled:].max() < 0.02, error_m[-settled:].max(axis=0)
