@@ -22,6 +22,7 @@ from uavjax.config import SCENARIOS, from_dict, override
 from uavjax.deploy import export
 from uavjax.deploy.fly_c_engine import fly
 from uavjax.deploy.numpy_policy import load_policy
+from uavjax.env.observation import OBS_SIZE
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.selection import actor_evaluator, actor_policy_for
 from uavjax.training import checkpoint as ckpt
@@ -35,7 +36,7 @@ OBS_TOLERANCE = 1e-6
 # Signals that are differences over one policy step: the env's float32 offsets carry ~1e-7 of rounding
 # (measured: up to 9e-8 against this float64 rebuild), which (x[k] - x[k-1]) / dt at 25 Hz makes 2.2e-6;
 # these fields are compared per step, |rebuilt - env| * policy_dt_s <= OBS_TOLERANCE.
-PER_STEP_DIFFERENCES = ("seen_offset_rate", "acceleration_yz_m_s2")
+PER_STEP_DIFFERENCES = ("seen_offset_rate", "acceleration_yz_m_s2", "target_velocity_estimate_m_s")
 CSV_TEXT = "t,y,z\n0,0.0,0.0\n1,0.3,0.1\n2,-0.2,0.25\n3,-0.3,-0.2\n"
 
 
@@ -72,12 +73,12 @@ def test_numpy_export_is_the_actor(micro_run):
     _, config, pool, _, written = micro_run
     policy = load_policy(written["npz"])
     actor = jax.tree.map(lambda x: x[written["agent"]], pool)
-    obs = np.random.default_rng(0).normal(size=(64, 11)).astype(np.float32)
+    obs = np.random.default_rng(0).normal(size=(64, 13)).astype(np.float32)
     env = TrackingEnv(config)
     expected = np.asarray(actor_policy_for(config, env)(actor, jnp.asarray(obs)))
     np.testing.assert_allclose(policy(obs), expected, atol=1e-5)
     assert np.abs(expected).max() > 0.05  # a real (non-zero) policy
-    assert policy.metadata["layer_sizes"] == [11, *config.td3.hidden_sizes, 2]
+    assert policy.metadata["layer_sizes"][0] == OBS_SIZE and policy.metadata["layer_sizes"][-1] == 2
     assert policy.max_speed_m_s == config.env.max_speed_m_s
 
 
@@ -89,6 +90,29 @@ def test_agent_choice_selection_or_given(tmp_path):
     assert export.choose_agent(tmp_path, 5, 0)[:2] == (0, "given with --agent")
     with pytest.raises(ckpt.CheckpointError, match="agent 7 is not in the pool of 5"):
         export.choose_agent(tmp_path, 5, 7)
+
+
+def test_residual_actor_exports_its_prior():
+    """A residual actor (tanh(MLP(obs) + obs @ prior)): numpy and ONNX exports carry the prior."""
+    from uavjax.deploy.numpy_policy import forward
+    from uavjax.td3.networks import actor_apply, actor_init
+
+    rng = np.random.default_rng(3)
+    prior = (0.3 * rng.normal(size=(OBS_SIZE, 2))).astype(np.float32)
+    params = actor_init((8, 8), OBS_SIZE, 2, jax.random.PRNGKey(0), prior)
+    params = {"params": {**jax.tree.map(lambda x: x + 0.05, {k: v for k, v in params["params"].items() if k != "prior"}),
+                         "prior": params["params"]["prior"]}}  # a non-zero residual
+    obs = rng.normal(size=(32, OBS_SIZE)).astype(np.float32)
+    expected = np.asarray(actor_apply((8, 8), 2, params, jnp.asarray(obs)))
+    kernels, biases = export.actor_layers(params)
+    np.testing.assert_allclose(export.actor_prior(params), prior)
+    np.testing.assert_allclose(forward(kernels, biases, obs, export.actor_prior(params)), expected, atol=1e-5)
+    assert np.abs(forward(kernels, biases, obs) - expected).max() > 1e-2  # the prior matters
+    ort = pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    model = export.onnx_model(kernels, biases, 1.0, prior=export.actor_prior(params))
+    session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    np.testing.assert_allclose(session.run(["action"], {"obs": obs})[0], expected, atol=1e-5)
 
 
 # ----------------------------------------------------------------------------- policy.json alone
@@ -145,6 +169,7 @@ def rebuild_observations(meta, qpos, qvel, target, actions):
     offset_body = np.asarray(camera["position_body_m"])
     tan_half_fov = np.asarray(camera["tan_half_fov"])
     dt, max_action = meta["policy_dt_s"], meta["action"]["range"][1]
+    constants = meta["observation"]["constants"]
 
     def rotation(q):
         w, x, y, z = q / np.linalg.norm(q)
@@ -181,6 +206,9 @@ def rebuild_observations(meta, qpos, qvel, target, actions):
                            "previous_action": np.clip(np.nan_to_num(previous), -max_action, max_action),
                            "detected": detected}
                 seen = new_seen
+            rate_clip, scale_m = constants["OFFSET_RATE_CLIP"], np.asarray(constants["offset_scale_m"])
+            signals["target_velocity_estimate_m_s"] = (np.clip(signals["seen_offset_rate"], -rate_clip, rate_clip) * scale_m
+                                                      + signals["velocity_yz_m_s"])
             velocity_before, previous = velocity, actions[t, n]
             for field in meta["observation"]["fields"]:
                 assert field["signal"] in signals, f"policy.json field {field['name']}: no re-implementation here"
@@ -218,9 +246,12 @@ def test_observation_spec_agrees_with_build_observation():
     signals = {"seen_offset": rng.normal(size=2), "seen_offset_rate": 10 * rng.normal(size=2),
                "velocity_yz_m_s": rng.normal(size=2), "acceleration_yz_m_s2": 8 * rng.normal(size=2),
                "previous_action": rng.uniform(-1, 1, 2), "detected": True}
+    scale_m = np.array([1.3, 0.9])
     obs = ob.build_observation(signals["seen_offset"], signals["seen_offset_rate"], signals["velocity_yz_m_s"],
                                signals["acceleration_yz_m_s2"], signals["previous_action"], signals["detected"],
-                               config.env.max_speed_m_s)
+                               config.env.max_speed_m_s, scale_m)
+    signals["target_velocity_estimate_m_s"] = ob.target_velocity_estimate(signals["seen_offset_rate"],
+                                                                          signals["velocity_yz_m_s"], scale_m)
     for field in ob.observation_spec(config):
         value = np.asarray(signals[field["signal"]], np.float64) / field["scale"]
         value = value if field["clip"] is None else np.clip(value, -field["clip"], field["clip"])
@@ -237,7 +268,7 @@ def test_onnx_export_runs_in_onnxruntime(micro_run, moving_episodes, tmp_path):
     paths = export.export_run(run_dir, tmp_path, agent=written["agent"])
     policy = load_policy(written["npz"])
     session = ort.InferenceSession(paths["onnx"], providers=["CPUExecutionProvider"])
-    obs = np.random.default_rng(1).normal(size=(17, 11)).astype(np.float32)
+    obs = np.random.default_rng(1).normal(size=(17, OBS_SIZE)).astype(np.float32)
     action, velocity = session.run(["action", "velocity_command_m_s"], {"obs": obs})
     np.testing.assert_allclose(action, policy(obs), atol=1e-5)
     np.testing.assert_allclose(velocity, action * config.env.max_speed_m_s, atol=1e-6)

@@ -31,12 +31,19 @@ import jax
 import numpy as np
 
 from uavjax.config import ConfigError, from_dict, physics_dt, policy_dt
-from uavjax.env.observation import ACTION_SIZE, MIN_DEPTH_M, OBS_SIZE, observation_spec
+from uavjax.env.observation import (ACCEL_SCALE_M_S2, ACTION_SIZE, MIN_DEPTH_M, OBS_SIZE, OFFSET_RATE_CLIP,
+                                     observation_spec, offset_scale_m)
 from uavjax.evaluation.selection import ensure_selection
 from uavjax.sim.model import CAMERA_SITE, load_quadrotor
 from uavjax.training import checkpoint as ckpt
 
 ONNX_OPSET = 17
+
+
+def actor_prior(actor_params) -> np.ndarray | None:
+    """The residual actor's fixed linear prior (obs_dim, act_dim), or None for a plain actor."""
+    prior = actor_params["params"].get("prior")
+    return None if prior is None else np.asarray(prior, np.float32)
 
 
 def actor_layers(actor_params) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -128,6 +135,7 @@ def export_metadata(config_dict: dict, run_dir: pathlib.Path, agent: int, how: s
     """Everything a user of the exported weights needs besides them: policy.json (see the module docstring)."""
     config = from_dict(config_dict)
     quad = load_quadrotor(config.env.mjcf_path, timestep_s=physics_dt(config.env))
+    camera = camera_section(config, quad)
     chosen_scores = ({k: float(v[agent]) for k, v in selection.get("scores", {}).items()} if selection else {})
     return {
         "format": "uavjax actor MLP: x -> relu(x @ kernel_i + bias_i) ..., tanh on the last layer",
@@ -136,8 +144,11 @@ def export_metadata(config_dict: dict, run_dir: pathlib.Path, agent: int, how: s
             "rule": "field = clip(signal / scale, -clip, clip) (clip null: none); fields concatenated in order; "
                     "non-finite entries -> 0",
             "fields": observation_spec(config),
+            "constants": {"offset_scale_m": [float(v) for v in offset_scale_m(
+                config.env.standoff_m, np.asarray(quad.camera_offset_m), np.asarray(camera["tan_half_fov"]))],
+                "OFFSET_RATE_CLIP": OFFSET_RATE_CLIP, "ACCEL_SCALE_M_S2": ACCEL_SCALE_M_S2},
         },
-        "camera": camera_section(config, quad),
+        "camera": camera,
         **command_section(config),
         "layer_sizes": [int(layers[0].shape[0])] + [int(k.shape[1]) for k in layers],
         "agent": {"index": agent, "why": how, "snapshot": info, "selection_scores": chosen_scores},
@@ -170,7 +181,7 @@ def _onnx_observation(fields, helper, numpy_helper):
     return nodes, initializers
 
 
-def onnx_model(kernels, biases, max_speed_m_s: float, fields=None, metadata: dict | None = None):
+def onnx_model(kernels, biases, max_speed_m_s: float, fields=None, metadata: dict | None = None, prior=None):
     """The actor as an onnx.ModelProto (batch dimension free); with fields (observation_spec) it also builds obs.
 
     Without fields the input is obs (N, OBS_SIZE); with fields the inputs are the raw signals, one
@@ -193,8 +204,14 @@ def onnx_model(kernels, biases, max_speed_m_s: float, fields=None, metadata: dic
         nodes += [helper.make_node("MatMul", [x, f"kernel_{index}"], [f"matmul_{index}"]),
                   helper.make_node("Add", [f"matmul_{index}", f"bias_{index}"], [f"pre_{index}"])]
         last = index == len(kernels) - 1
+        pre = f"pre_{index}"
+        if last and prior is not None:  # residual actor: + obs @ prior before the tanh
+            initializers.append(numpy_helper.from_array(prior, "prior"))
+            nodes += [helper.make_node("MatMul", ["obs", "prior"], ["prior_out"]),
+                      helper.make_node("Add", [pre, "prior_out"], ["pre_with_prior"])]
+            pre = "pre_with_prior"
         x = "action" if last else f"hidden_{index}"
-        nodes.append(helper.make_node("Tanh" if last else "Relu", [f"pre_{index}"], [x]))
+        nodes.append(helper.make_node("Tanh" if last else "Relu", [pre], [x]))
     initializers.append(numpy_helper.from_array(np.asarray(max_speed_m_s, np.float32), "max_speed_m_s"))
     nodes.append(helper.make_node("Mul", ["action", "max_speed_m_s"], ["velocity_command_m_s"]))
     action_size = int(kernels[-1].shape[1])
@@ -216,11 +233,14 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
     saved = ckpt.read_json(run_dir / "config.json")
     pool, pool_info = ckpt.load_pool(run_dir)
     agent, how, selection = choose_agent(run_dir, len(pool_info), agent)
-    kernels, biases = actor_layers(jax.tree.map(lambda leaf: np.asarray(leaf)[agent], pool))
+    actor = jax.tree.map(lambda leaf: np.asarray(leaf)[agent], pool)
+    (kernels, biases), prior = actor_layers(actor), actor_prior(actor)
     metadata = export_metadata(saved["config"], run_dir, agent, how, pool_info[agent], kernels, selection)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"npz": out_dir / "policy.npz", "json": out_dir / "policy.json"}
     arrays = {f"kernel_{i}": k for i, k in enumerate(kernels)} | {f"bias_{i}": b for i, b in enumerate(biases)}
+    arrays |= {} if prior is None else {"prior": prior}
+    metadata["format"] += "" if prior is None else "; residual actor: + obs @ prior before the tanh (npz 'prior')"
     np.savez(paths["npz"], metadata=np.asarray(json.dumps(metadata)), **arrays)
     ckpt.write_json(paths["json"], metadata)
     if onnx:
@@ -229,9 +249,9 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
         speed, fields = metadata["action"]["max_speed_m_s"], metadata["observation"]["fields"]
         props = {"observation": metadata["observation"], "action": metadata["action"]}
         paths["onnx"] = out_dir / "policy.onnx"
-        onnx_package.save(onnx_model(kernels, biases, speed, metadata=props), str(paths["onnx"]))
+        onnx_package.save(onnx_model(kernels, biases, speed, metadata=props, prior=prior), str(paths["onnx"]))
         paths["onnx_signals"] = out_dir / "policy_from_signals.onnx"
-        onnx_package.save(onnx_model(kernels, biases, speed, fields, props), str(paths["onnx_signals"]))
+        onnx_package.save(onnx_model(kernels, biases, speed, fields, props, prior), str(paths["onnx_signals"]))
     return {"agent": agent, "how": how, **{k: str(v) for k, v in paths.items()}}
 
 

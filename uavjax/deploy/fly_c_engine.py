@@ -32,7 +32,7 @@ from uavjax.config import (SCENARIOS, Config, ConfigError, episode_steps, from_d
 from uavjax.control.flight_stack import actuator_controls, make_flight_stack_params, velocity_command
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.env.limits import episode_status
-from uavjax.env.observation import ACTION_SIZE, build_observation, image_offset, observe
+from uavjax.env.observation import ACTION_SIZE, build_observation, image_offset, observe, offset_scale_m
 from uavjax.env.target_paths import RANGE_FIELDS, TARGET_FIELDS, load_trajectory_csv, target_position
 from uavjax.evaluation.tracking_metrics import episode_metrics
 from uavjax.sim.model import ModelError, load_quadrotor
@@ -106,7 +106,8 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
                                 tan_half_fov, env.camera_stabilized)
     offset, in_view = look()
     zeros2 = np.zeros(2)
-    obs = build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s)
+    scale_m = offset_scale_m(env.standoff_m, quad.camera_offset_m, tan_half_fov)
+    obs = build_observation(offset, zeros2, zeros2, zeros2, zeros2, in_view, env.max_speed_m_s, scale_m)
     seen, velocity_before, lost_s, held_s, alive = offset, zeros2, 0.0, 0.0, 1.0
     queue = [np.zeros(ACTION_SIZE)] * (latency_steps + 1)
     dt, substeps = policy_dt(env), physics_substeps(env)
@@ -127,7 +128,8 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
         offset, in_view = look()
         offset, in_view = (zeros2, False) if diverged else (offset, bool(in_view))
         velocity = zeros2 if diverged else data.qvel[1:3].copy()
-        obs, seen, _ = observe(seen, velocity_before, offset, in_view, velocity, action, dt, env.max_speed_m_s)
+        obs, seen, _ = observe(seen, velocity_before, offset, in_view, velocity, action, dt, env.max_speed_m_s,
+                               scale_m)
         velocity_before = velocity
         status = episode_status(lost_s, held_s, in_view, np.linalg.norm(offset), data.qpos[:3], data.qpos[3:7],
                                 diverged, dt, env)
