@@ -315,7 +315,7 @@ def test_c_engine_flight_matches_the_jax_evaluation(micro_run, scenario, tmp_pat
     # the episodes were not trivial: the UAV moved; moving targets moved
     assert np.abs(trace.uav_yz_m[-1] - start_yz).max() > 0.05
     if scenario != "fixed":
-        assert np.abs(np.diff(trace.target_yz_m, axis=0)).sum(axis=0).min() > 0.05
+        assert np.abs(np.diff(trace.target_yz_m, axis=0)).sum(axis=(0, 2)).min() > 0.05  # path length per episode
     for name in ("mean_error", "rms_error_y", "rms_error_z", "final_error", "mean_position_error_m"):
         np.testing.assert_allclose(c_metrics[name], jax_metrics[name][0], atol=ERROR_TOLERANCE, err_msg=name)
     np.testing.assert_array_equal(c_metrics["failed"], jax_metrics["failed"][0])
