@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from uavjax.config import (MAX_BATCH_ENVS, RENAMED_KEYS, RULES, Config, ConfigError, EnvConfig, episode_steps,
                            from_dict, load_file, override, physics_substeps, to_dict, validate,
                            visible_half_extent_m)
-from uavjax.env.targets import load_trajectory_csv
+from uavjax.env.target_paths import load_trajectory_csv
 from uavjax.presets import PRESETS, build_config
 from uavjax.sim.model import ModelError, allocation_is_singular, load_quadrotor
 from uavjax.sim.wrap import main as wrap_main
@@ -370,7 +370,8 @@ def test_other_numeric_flags(capsys):
     from uavjax.training.sharding import device_count
 
     for flags, needle in ((["--episodes", "0"], "--episodes must be in [1, 10000]"),
-                          (["--episodes", "1000000000"], "--episodes"), (["--seed", "-1"], "--seed must be in [0, ")):
+                          (["--episodes", "1000000000"], "--episodes"), (["--seed", "-1"], "--seed must be in [0, "),
+                          (["--latency-steps", "-1"], "--latency-steps"), (["--motor-lag-scale", "nan"], "factor")):
         assert fly_c_engine.main(["missing.npz"] + flags) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and needle in err, err

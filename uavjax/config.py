@@ -58,7 +58,10 @@ class EnvConfig:
     tolerance: float = 0.05  # image-plane tolerance band (normalized offset) for "held"
     hold_seconds: float = 1.0  # time inside the band that counts as target held
     end_on_hold: bool = False  # terminate (success) once held
-    lost_seconds: float = 1.0  # out of view this long -> target lost (termination)
+    lost_seconds: float = 1.0  # out of view this long -> target lost (termination where lost_terminates)
+    # False: a lost target does not end the episode (no termination penalty either): the policy
+    # learns to search / recover or hold still; only leaving the volume or flipping ends it
+    lost_terminates: bool = True
     flight_half_extent_m: tuple[float, float] = (2.5, 1.4)  # |y|, |z - hover_height| limits
     flip_tilt_deg: float = 80.0  # beyond this tilt the vehicle counts as flipped (episode ends)
 
@@ -487,6 +490,7 @@ RULES: dict[str, Rule] = {
     "env.lost_seconds": _positive(HOUR_S, "s"),
     "env.flight_half_extent_m": _positive(1000.0, "m"),
     "env.flip_tilt_deg": _positive(180.0, "deg from upright"),
+    "env.lost_terminates": Rule(),
     "flight.velocity_gain": _GAIN,
     "flight.forward_position_gain": _GAIN,
     "flight.max_accel_m_s2": _positive(1000.0, "m/s^2"),
