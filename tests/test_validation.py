@@ -73,7 +73,7 @@ def test_defaults_and_presets_are_valid():
     ("flight.rate_gain=-60", ["flight.rate_gain", "(0, 10000]"]),
     ("flight.attitude_gain=inf", ["flight.attitude_gain"]),
     ("flight.max_command_tilt_deg=-30", ["flight.max_command_tilt_deg", "(0, 90)"]),
-    ("flight.max_command_tilt_deg=85", ["flight.max_command_tilt_deg", "env.flip_tilt_deg"]),
+    ("flight.max_command_tilt_deg=90", ["flight.max_command_tilt_deg", "(0, 90)", "no vertical thrust"]),
     ("pd.tune_episodes=0", ["pd.tune_episodes", "[1, "]),
     ("pd.kp=-1", ["pd.kp", "[0, 1000]"]),
     ("disturbance.offset_noise_std=-0.1", ["disturbance.offset_noise_std", "[0, 10]"]),

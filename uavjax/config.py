@@ -677,9 +677,6 @@ def validate(config: Config) -> None:
     if episode_steps(env) < 1:
         raise ConfigError(f"config env.episode_seconds ({env.episode_seconds}) must last at least one policy step "
                           f"({policy_dt(env):.4g} s)")
-    if config.flight.max_command_tilt_deg >= env.flip_tilt_deg:
-        raise ConfigError(f"config flight.max_command_tilt_deg ({config.flight.max_command_tilt_deg}) must be below "
-                          f"env.flip_tilt_deg ({env.flip_tilt_deg}): the command limit would count as a flip")
     for weights_name, weights in (("env.scenario_weights", env.scenario_weights),
                                   ("curriculum.moving_weights", cur.moving_weights)):
         if weights.get("csv", 0) > 0 and not env.trajectory_csv:
