@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import signal
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -14,6 +17,7 @@ from uavjax.training.curriculum import run_label, stages
 from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import make_stage, make_train, pd_mix_probability
 from uavjax.presets import preset
+from uavjax.training.rundir import FORMAT_VERSION, read_metrics
 
 GAINS = [4.0, 0.2]
 
@@ -100,10 +104,11 @@ def _prepare_run(run_dir, config):
 
 
 def _metrics(run_dir):
-    return ckpt.read_metrics(run_dir)
+    return read_metrics(run_dir)
 
 
 def test_interrupt_and_resume_matches_uninterrupted(tmp_path, monkeypatch):
+    """A real SIGINT in the middle of epoch 7's bookkeeping: epoch 7 is finished and checkpointed, nothing more."""
     config = override(preset("tiny"), {"curriculum": {"training_type": "FM"},
                                        "train": {"total_env_steps": 640, "checkpoint_every_epochs": 100}})
     whole = _prepare_run(tmp_path / "whole", config)
@@ -113,14 +118,15 @@ def test_interrupt_and_resume_matches_uninterrupted(tmp_path, monkeypatch):
     original_write = train_module.MetricsLog.write
 
     def write_then_interrupt(self, record):
+        if record["epoch"] == 7:  # stage 1 has 8 epochs: mid stage 1
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C, as the terminal sends it
         original_write(self, record)
-        if record["epoch"] == 7:  # inside stage 2 (4 epochs per stage)... stage 1 has 8 epochs: mid stage 1
-            raise KeyboardInterrupt
 
     monkeypatch.setattr(train_module.MetricsLog, "write", write_then_interrupt)
     with pytest.raises(KeyboardInterrupt):
         train_module.train(config, broken, progress=False, evaluate=False)
     assert ckpt.latest_step(broken / "checkpoints") == 7
+    assert [r["epoch"] for r in _metrics(broken)] == list(range(1, 8))
     monkeypatch.setattr(train_module.MetricsLog, "write", original_write)
     train_module.train(config, broken, resume=True, progress=False, evaluate=False)
 
@@ -167,7 +173,8 @@ def test_corrupted_checkpoint_is_a_one_line_error(tmp_path):
 
 def test_resume_refuses_a_run_from_another_version(tmp_path, capsys):
     run_dir = tmp_path / "old"
-    ckpt.write_json(run_dir / "config.json", {"uavjax_version": "0.0.1", "config": {}})
+    ckpt.write_json(run_dir / "config.json", {"uavjax_version": "0.0.1", "format_version": FORMAT_VERSION,
+                                              "config": {}})
     assert train_module.main(["--resume", str(run_dir)]) == 2
     message = capsys.readouterr().err.strip()
     assert "written by uavjax 0.0.1" in message and "\n" not in message

@@ -5,10 +5,11 @@
     python -m uavjax.train --config experiments/configs/fm_multistage_expach.toml
     python -m uavjax.train --resume runs/F-exp+ach-20261213-031500
 
-One host sync per epoch: the compiled epoch (learner.make_train) runs steps_per_epoch vector env
-steps and the epoch's gradient updates on the device; the host then logs one line of metrics,
-snapshots the actor into the agent pool every snapshot_every_epochs and writes a full checkpoint
-every checkpoint_every_epochs (and on Ctrl-C). Run-directory layout: uavjax/training/checkpoint.py.
+The host loop is uavjax/training/loop.py (one host sync per epoch; snapshots into the agent pool
+every snapshot_every_epochs; a checkpoint with the pool every checkpoint_every_epochs and at the
+epoch boundary after Ctrl-C); this module adds the metrics log, the progress bar, the PD tuning,
+the final comparison and the CLI. The run directory is locked while a trainer uses it. Layout and
+reader: uavjax/training/rundir.py.
 """
 
 from __future__ import annotations
@@ -16,46 +17,36 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import math
 import pathlib
-import shutil
 import sys
-import time
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
-from uavjax.training.compile_cache import enable_compilation_cache
+from uavjax.config import Config, ConfigError, load_file, override
+from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd
+from uavjax.evaluation.selection import actor_evaluator
+from uavjax.presets import PRESETS, preset
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
-from uavjax.config import Config, ConfigError, load_file, override, to_dict
-from uavjax.training.curriculum import Stage, run_label, stages
-from uavjax.env.tracking import TrackingEnv
-from uavjax.training.learner import TrainState, make_stage, make_train
-from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd
-from uavjax.presets import PRESETS, preset
-from uavjax.evaluation.selection import actor_evaluator
+from uavjax.training.compile_cache import enable_compilation_cache
+from uavjax.training.curriculum import run_label, stages
+from uavjax.training.learner import make_stage, make_train
+from uavjax.training.loop import (EpochRecord, LoopFns, Position, RunCheckpointer, TrainingError,  # noqa: F401
+                                  check_finite, epochs_per_stage, run_loop)
+from uavjax.training.rundir import (RunDir, RunLock, clear_run_dir, is_empty_run_dir, read_pd_gains,
+                                    write_run_config)
 from uavjax.training.xla_flags import apply_xla_flags
 
 DEFAULT_PRESET = "cpu"
-
-
-class TrainingError(RuntimeError):
-    """Training cannot go on (non-finite loss or parameters); the last good checkpoint is kept."""
-
-
-def epochs_per_stage(config: Config, plan: list[Stage]) -> list[int]:
-    """Epoch count of each stage from the env-step budget."""
-    per_epoch = config.train.num_envs * config.train.steps_per_epoch
-    return [max(1, math.ceil(stage.fraction * config.train.total_env_steps / per_epoch)) for stage in plan]
 
 
 def tuned_pd_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | None) -> np.ndarray:
     """The PD gains tuned on this plant (cached in run_dir/pd.json)."""
     path = None if run_dir is None else run_dir / "pd.json"
     if path is not None and path.is_file():
-        return np.asarray(ckpt.read_json(path)["tuned_gains"], np.float32)
+        return read_pd_gains(run_dir)
     gains, search = tune_pd(env, config)
     if path is not None:
         ckpt.write_json(path, {"tuned_gains": gains.tolist(), "search": search})
@@ -116,140 +107,79 @@ class MetricsLog:
             self.writer.close()
 
 
-def check_finite(metrics: dict, epoch: int, checkpoint_dir: pathlib.Path) -> None:
-    """Raises TrainingError if a loss or parameter norm of the epoch is NaN/inf (nothing of it is saved)."""
-    bad = [name for name, value in metrics.items() if name.startswith("td3/") and not np.isfinite(value)]
-    if bad:
-        last = ckpt.latest_step(checkpoint_dir)
-        kept = f"last good checkpoint {checkpoint_dir}/{last} kept" if last is not None else "no checkpoint written yet"
-        raise TrainingError(f"non-finite {', '.join(bad)} at epoch {epoch}; training stopped, {kept}")
-
-
 def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress: bool = True,
           evaluate: bool = True) -> dict:
     """Trains one seed into run_dir (resuming from its newest checkpoint if asked); returns the summary.
 
     evaluate=False skips the final comparison against the PD (summary without final_agent_vs_pd).
+    Holds the run directory's lock throughout; a resume of a finished run is refused.
     """
     run_dir = pathlib.Path(run_dir)
+    with RunLock(run_dir):
+        if resume and (run_dir / "summary.json").is_file():
+            raise ckpt.CheckpointError(f"run {run_dir} finished already (summary.json); nothing to resume")
+        return _train_locked(config, run_dir, resume, progress, evaluate)
+
+
+def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress: bool, evaluate: bool) -> dict:
     apply_xla_flags(config)  # before anything starts JAX's backend
     mesh = sharding.mesh_for(config)  # sizes checked against the device count before anything compiles
     env = TrackingEnv(config)
     plan = stages(config)
     epochs = epochs_per_stage(config, plan)
     if not resume:
-        ckpt.write_json(run_dir / "config.json", {**ckpt.run_header(), "label": run_label(config),
-                                                  "config": to_dict(config)})
+        write_run_config(run_dir, config, run_label(config))
     pd_gains = tuned_pd_gains(env, config, run_dir)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)
     compiled = sharding.jit_trainer(make_train(config, env, mesh), mesh, key, stage_params[0])
-    epoch_fn, restart = compiled.epoch, compiled.restart
-
     state = compiled.init(key, stage_params[0])
-    position = {"stage": 0, "epoch_in_stage": 0, "epoch": 0, "wall_s": 0.0}
-    pool: list = []
-    pool_info: list[dict] = []
-    checkpoint_dir = run_dir / "checkpoints"
+    checkpointer = RunCheckpointer(run_dir, config)
+    position, pool = Position(), []
     if resume:
-        step, saved = ckpt.restore_state(checkpoint_dir, {"train": _checkpointable(state, config),
-                                                           "position": _position_tree(position)})
-        state = sharding.place(_merge_restored(state, saved["train"], config), compiled.shardings)
-        position = {k: (float(v) if k == "wall_s" else int(v)) for k, v in saved["position"].items()}
-        pool, pool_info = _load_stage_pool(run_dir, position["stage"])
-        print(f"resumed {run_dir} at epoch {position['epoch']} (stage {position['stage'] + 1}, "
+        state, position, pool = checkpointer.restore(state)
+        state = sharding.place(state, compiled.shardings)
+        print(f"resumed {run_dir} at epoch {position.epoch} (stage {position.stage + 1}, "
               f"{int(state.env_steps)} env steps)")
 
     log = MetricsLog(run_dir)
-    total_epochs = sum(epochs)
-    bar = _progress_bar(total_epochs, position["epoch"], progress)
-    start_wall = time.time() - position["wall_s"]
-    compile_s = None
+    bar = _progress_bar(sum(epochs), position.epoch, progress)
+    first_epoch_s = []
+    steps_per_epoch = config.train.num_envs * config.train.steps_per_epoch
 
-    def save_checkpoint(current: TrainState) -> None:
-        position["wall_s"] = time.time() - start_wall
-        ckpt.save_state(checkpoint_dir, position["epoch"], {"train": _checkpointable(current, config),
-                                                             "position": _position_tree(position)})
-        ckpt.save_pool(run_dir, position["stage"] + 1, pool, pool_info)
+    def on_epoch(record: EpochRecord) -> None:
+        metrics = {k: float(v) for k, v in record.metrics.items()}
+        check_finite(metrics, record.position.epoch, checkpointer.directory)
+        first_epoch_s.append(record.elapsed_s)
+        line = {"epoch": record.position.epoch, "stage": record.stage.name, "wall_s": record.position.wall_s,
+                "env_steps_per_s": steps_per_epoch / record.elapsed_s, **metrics}
+        log.write(line)
+        bar.set_postfix_str(f"{record.stage.name} {line['env_steps_per_s']:.3g} steps/s "
+                            f"err {metrics['image_error']:.3f}", refresh=False)
+        bar.update(1)
 
-    pending = None
+    clear_buffer = not config.curriculum.keep_buffer
+    fns = LoopFns(compiled.epoch, lambda s, p: compiled.restart(s, p, clear_buffer))
     try:
-        for stage_index in range(position["stage"], len(plan)):
-            stage, params = plan[stage_index], stage_params[stage_index]
-            if stage_index > position["stage"] or (position["epoch_in_stage"] == 0 and stage_index > 0):
-                position.update(stage=stage_index, epoch_in_stage=0)
-                pool, pool_info = [], []
-                state = restart(state, params, not config.curriculum.keep_buffer)
-            while position["epoch_in_stage"] < epochs[stage_index]:
-                tick = time.time()
-                pending, metrics = epoch_fn(state, params)
-                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}  # the epoch's one host sync
-                state, pending = pending, None
-                elapsed = time.time() - tick
-                compile_s = elapsed if compile_s is None else compile_s
-                position["epoch"] += 1
-                position["epoch_in_stage"] += 1
-                check_finite(metrics, position["epoch"], checkpoint_dir)
-                record = {"epoch": position["epoch"], "stage": stage.name, "wall_s": time.time() - start_wall,
-                          "env_steps_per_s": config.train.num_envs * config.train.steps_per_epoch / elapsed,
-                          **metrics}
-                log.write(record)
-                bar.set_postfix_str(f"{stage.name} {record['env_steps_per_s']:.3g} steps/s "
-                                    f"err {metrics['image_error']:.3f}", refresh=False)
-                bar.update(1)
-                if position["epoch_in_stage"] % config.train.snapshot_every_epochs == 0 or \
-                        position["epoch_in_stage"] == epochs[stage_index]:
-                    pool.append(jax.device_get(state.td3.actor_params))
-                    pool_info.append({"stage": stage_index + 1, "stage_name": stage.name,
-                                      "epoch": position["epoch"], "env_steps": int(metrics["env_steps"])})
-                if position["epoch"] % config.train.checkpoint_every_epochs == 0:
-                    save_checkpoint(state)
-            ckpt.save_pool(run_dir, stage_index + 1, pool, pool_info)
+        result = run_loop(fns, plan, stage_params, epochs, state, snapshot_every=config.train.snapshot_every_epochs,
+                          position=position, pool=pool, on_epoch=on_epoch, checkpointer=checkpointer)
     except KeyboardInterrupt:
-        current = pending if pending is not None else state
-        jax.block_until_ready(current)
-        save_checkpoint(current)
         bar.close()
-        log.close()
-        print(f"\ninterrupted: checkpoint saved at epoch {position['epoch']}; continue with "
-              f"python -m uavjax.train --resume {run_dir}")
+        newest = ckpt.latest_step(checkpointer.directory)
+        print(f"\ninterrupted: newest checkpoint at epoch {newest if newest is not None else 0}; continue with "
+              f"python -m uavjax.train --resume {run_dir}", file=sys.stderr)
         raise
     finally:
         bar.close()
         log.close()
-    save_checkpoint(state)
-    wall = time.time() - start_wall
-    summary = {"label": run_label(config), "wall_s": wall, "first_epoch_s_incl_compile": compile_s,
+    state = result.state
+    summary = {"label": run_label(config), "wall_s": result.position.wall_s,
+               "first_epoch_s_incl_compile": first_epoch_s[0] if first_epoch_s else None,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     if evaluate:
         summary["final_agent_vs_pd"] = compare_with_pd(env, config, jax.device_get(state.td3.actor_params), pd_gains)
     ckpt.write_json(run_dir / "summary.json", summary)
     return summary
-
-
-def _checkpointable(state: TrainState, config: Config):
-    """The TrainState pytree to save (the replay buffer only if train.checkpoint_buffer)."""
-    return state if config.train.checkpoint_buffer else state.replace(buffer=None)
-
-
-def _merge_restored(state: TrainState, restored, config: Config) -> TrainState:
-    restored = jax.tree.map(jnp.asarray, restored)
-    if config.train.checkpoint_buffer:
-        return restored
-    return restored.replace(buffer=state.buffer)
-
-
-def _position_tree(position: dict) -> dict:
-    return {k: np.asarray(v, np.float64 if k == "wall_s" else np.int64) for k, v in position.items()}
-
-
-def _load_stage_pool(run_dir: pathlib.Path, stage_index: int) -> tuple[list, list]:
-    directory = run_dir / "pool" / f"stage{stage_index + 1}"
-    if ckpt.latest_step(directory) is None:
-        return [], []
-    stacked, info = ckpt.load_pool_stage(directory)
-    count = len(info)
-    return [jax.tree.map(lambda x: x[i], stacked) for i in range(count)], info
 
 
 def _progress_bar(total: int, initial: int, enabled: bool):
@@ -287,25 +217,30 @@ def main(argv=None) -> int:
     try:
         if args.resume:
             run_dir = pathlib.Path(args.resume)
-            config = ckpt.load_run_config(run_dir)
             if args.set or args.config:
                 raise ConfigError("--resume continues the saved config; drop --set / --config")
-            if ckpt.latest_step(run_dir / "checkpoints") is None:
-                raise ConfigError(f"run {run_dir} has no checkpoint to resume from")
+            run = RunDir(run_dir)
+            run.check_same_version()
+            config = run.config
+            if run.finished:
+                print(f"run {run_dir} finished already (summary.json); nothing to resume, nothing changed")
+                return 0
         else:
             config = build_config(args)
             stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
             run_dir = pathlib.Path(args.run_dir or f"runs/{run_label(config)}-{stamp}")
-            if run_dir.exists() and any(run_dir.iterdir()):
-                if not args.overwrite:
-                    raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
-                shutil.rmtree(run_dir)
-            run_dir.mkdir(parents=True, exist_ok=True)
-        apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
-        print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
-              f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
-              f"{sharding.device_count(config.train.devices)} device(s)")
-        summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
+            if run_dir.exists() and not run_dir.is_dir():
+                raise ConfigError(f"--run-dir {run_dir} is a file, not a directory")
+            if not is_empty_run_dir(run_dir) and not args.overwrite:
+                raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
+        with RunLock(run_dir):  # refused here (one line, the holder's pid) while another trainer uses it
+            if args.overwrite and not args.resume:
+                clear_run_dir(run_dir)
+            apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
+            print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
+                  f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
+                  f"{sharding.device_count(config.train.devices)} device(s)")
+            summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
     except (ConfigError, ckpt.CheckpointError, TrainingError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

@@ -1,13 +1,6 @@
-"""Run-directory files: self-describing, atomically written checkpoints, agent pools and JSON.
+"""Run-directory file primitives: atomic JSON, checkpoints keyed by field name, agent pools (orbax).
 
-Layout of a run directory (also in the README):
-
-    config.json            the full Config, the uavjax version and run-directory format that wrote it
-    metrics.jsonl          one line per epoch
-    checkpoints/<epoch>/   full training state (orbax), the newest few kept
-    pool/stage<k>/         stacked actor snapshots of stage k (orbax) + pool.json (their epochs)
-    pd.json                the tuned PD gains and their search
-    summary.json           final evaluation (RL vs PD)
+The layout of a run directory and its one reader are in uavjax/training/rundir.py.
 """
 
 from __future__ import annotations
@@ -15,15 +8,13 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import re
 import tempfile
 from typing import Any
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
-
-import uavjax
-from uavjax.config import Config, ConfigError, from_dict
 
 
 class CheckpointError(ValueError):
@@ -53,31 +44,66 @@ def read_json(path: pathlib.Path) -> Any:
         raise CheckpointError(f"corrupt JSON in {path}: {error}") from None
 
 
-def read_metrics(run_dir: pathlib.Path) -> list[dict]:
-    """The records of RUN_DIR/metrics.jsonl, one per epoch."""
-    path = pathlib.Path(run_dir) / "metrics.jsonl"
-    if not path.is_file():
-        raise CheckpointError(f"{run_dir} has no metrics.jsonl (not a training run directory?)")
-    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-
-
 def _manager(directory: pathlib.Path, max_to_keep: int | None) -> ocp.CheckpointManager:
     options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True, enable_async_checkpointing=False)
     return ocp.CheckpointManager(pathlib.Path(directory).absolute(), options=options)
 
 
-def _flat_leaves(tree: Any) -> dict:
-    """Non-empty leaves by position ({"leaf00012": array}); orbax cannot store zero-size arrays."""
-    leaves = jax.tree.leaves(jax.device_get(tree))
-    return {f"leaf{index:05d}": np.asarray(leaf) for index, leaf in enumerate(leaves) if np.size(leaf) > 0}
+def _key_name(entry) -> str:
+    """One path entry (attribute, dict key, index) as a storage-safe name."""
+    raw = getattr(entry, "name", getattr(entry, "key", getattr(entry, "idx", entry)))
+    return re.sub(r"[^A-Za-z0-9_]", "_", str(raw))
 
 
-def save_state(directory: pathlib.Path, step: int, state: Any, max_to_keep: int = 3) -> None:
-    """Saves a pytree as checkpoint `step` (orbax writes to a temporary folder, then renames)."""
+def field_path(path) -> str:
+    """A leaf's field path as written in error messages, e.g. td3.actor_params.params.MLP_0.Dense_0.bias."""
+    return ".".join(_key_name(entry) for entry in path)
+
+
+def named_leaves(tree: Any) -> dict:
+    """The pytree as a nested dict keyed by field names (orbax cannot store zero-size arrays: left out)."""
+    named: dict = {}
+    for path, leaf in jax.tree_util.tree_flatten_with_path(jax.device_get(tree))[0]:
+        if np.size(leaf) == 0:
+            continue
+        *parents, last = [_key_name(entry) for entry in path] or ["value"]
+        node = named
+        for name in parents:
+            node = node.setdefault(name, {})
+        if last in node:
+            raise CheckpointError(f"two fields share the checkpoint name {field_path(path)}")
+        node[last] = np.asarray(leaf)
+    return named
+
+
+def fill_named(like: Any, named: dict, where: str) -> Any:
+    """The pytree `like` with every leaf taken by field name from `named` (shapes checked)."""
+    paths, treedef = jax.tree_util.tree_flatten_with_path(jax.device_get(like))
+    leaves = []
+    for path, want in paths:
+        if np.size(want) == 0:
+            leaves.append(want)
+            continue
+        node = named
+        for entry in path:
+            node = node.get(_key_name(entry)) if isinstance(node, dict) else None
+        if node is None or isinstance(node, dict):
+            raise CheckpointError(f"cannot restore {where}: it has no field {field_path(path)} "
+                                  "(a checkpoint of another config or uavjax?)")
+        if np.shape(node) != np.shape(want):  # orbax restores the saved shape whatever it is asked for
+            raise CheckpointError(f"cannot restore {where}: field {field_path(path)} has shape {np.shape(node)}, "
+                                  f"the config needs {np.shape(want)} (a checkpoint of another config?)")
+        leaves.append(np.asarray(node))
+    return jax.tree.unflatten(treedef, leaves)
+
+
+def save_state(directory: pathlib.Path, step: int, state: Any, max_to_keep: int = 3, meta: dict | None = None) -> None:
+    """Saves a pytree (by field name) and a JSON dict as checkpoint `step`, as one atomic orbax step."""
     with _manager(directory, max_to_keep) as manager:
         if step in manager.all_steps():  # the same epoch's state is already saved
             return
-        manager.save(step, args=ocp.args.StandardSave(_flat_leaves(state)), force=True)
+        manager.save(step, args=ocp.args.Composite(state=ocp.args.StandardSave(named_leaves(state)),
+                                                   meta=ocp.args.JsonSave(meta or {})), force=True)
         manager.wait_until_finished()
 
 
@@ -89,25 +115,30 @@ def latest_step(directory: pathlib.Path) -> int | None:
         return manager.latest_step()
 
 
-def restore_state(directory: pathlib.Path, like: Any, step: int | None = None) -> tuple[int, Any]:
-    """Restores checkpoint `step` (default newest) shaped like the pytree `like`."""
-    step = latest_step(directory) if step is None else step
-    if step is None:
-        raise CheckpointError(f"no checkpoint in {directory}")
-    leaves, treedef = jax.tree.flatten(jax.device_get(like))
-    abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, _flat_leaves(like))
+def _restore(directory: pathlib.Path, step: int, **items) -> dict:
     try:
         with _manager(directory, None) as manager:
-            restored = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+            return manager.restore(step, args=ocp.args.Composite(**items))
     except Exception as error:  # orbax raises many types for truncated or mismatched files
         message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise CheckpointError(f"cannot restore checkpoint {directory}/{step}: {message[:300]}") from None
-    filled = [restored.get(f"leaf{index:05d}", leaf) for index, leaf in enumerate(leaves)]
-    for index, (got, want) in enumerate(zip(filled, leaves)):
-        if np.shape(got) != np.shape(want):  # orbax restores the saved shape whatever it is asked for
-            raise CheckpointError(f"cannot restore checkpoint {directory}/{step}: leaf {index} has shape "
-                                  f"{np.shape(got)}, the config needs {np.shape(want)} (a checkpoint of another config?)")
-    return step, jax.tree.unflatten(treedef, filled)
+
+
+def restore_meta(directory: pathlib.Path, step: int | None = None) -> tuple[int, dict]:
+    """The JSON dict saved with checkpoint `step` (default newest)."""
+    step = latest_step(directory) if step is None else step
+    if step is None:
+        raise CheckpointError(f"no checkpoint in {directory}")
+    return step, _restore(directory, step, meta=ocp.args.JsonRestore())["meta"]
+
+
+def restore_state(directory: pathlib.Path, like: Any, step: int | None = None) -> tuple[int, Any]:
+    """Restores checkpoint `step` (default newest) into the pytree `like`, leaf by field name."""
+    step = latest_step(directory) if step is None else step
+    if step is None:
+        raise CheckpointError(f"no checkpoint in {directory}")
+    named = _restore(directory, step, state=ocp.args.StandardRestore())["state"]
+    return step, fill_named(like, named, f"checkpoint {directory}/{step}")
 
 
 def save_pool(run_dir: pathlib.Path, stage: int, snapshots: list, info: list[dict]) -> None:
@@ -132,8 +163,16 @@ def load_pool_stage(directory: pathlib.Path) -> tuple[Any, list[dict]]:
         with _manager(directory, None) as manager:
             restored = manager.restore(step, args=ocp.args.StandardRestore())
     except Exception as error:  # orbax raises many types for truncated files
-        raise CheckpointError(f"cannot read agent pool {directory}: {str(error).strip()[:200]}") from None
-    return restored["actors"], read_json(pathlib.Path(directory) / "pool.json")["agents"]
+        message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise CheckpointError(f"cannot read agent pool {directory}: {message[:200]}") from None
+    path = pathlib.Path(directory) / "pool.json"
+    info = read_json(path)
+    agents = info.get("agents") if isinstance(info, dict) else None
+    leaves = jax.tree.leaves(restored.get("actors", {}))
+    count = leaves[0].shape[0] if leaves else 0
+    if not isinstance(agents, list) or len(agents) != count:
+        raise CheckpointError(f"{path} does not describe the {count} snapshots of {directory}")
+    return restored["actors"], agents
 
 
 def load_pool(run_dir: pathlib.Path) -> tuple[Any, list[dict]]:
@@ -148,29 +187,3 @@ def load_pool(run_dir: pathlib.Path) -> tuple[Any, list[dict]]:
     if not pools:
         raise CheckpointError(f"run {run_dir} has no agent pool (pool/stage*/)")
     return jax.tree.map(lambda *xs: np.concatenate(xs), *pools), infos
-
-
-FORMAT_VERSION = 1  # run-directory layout; bump when a saved file changes meaning
-
-
-def run_header() -> dict:
-    """What a run directory records about the code that wrote it."""
-    return {"uavjax_version": uavjax.__version__, "format_version": FORMAT_VERSION}
-
-
-def load_run_config(run_dir: pathlib.Path) -> Config:
-    """The Config saved in run_dir/config.json, refused (one line) if another version or format wrote it."""
-    path = pathlib.Path(run_dir) / "config.json"
-    saved = read_json(path)
-    if not isinstance(saved, dict) or not isinstance(saved.get("config"), dict):
-        raise CheckpointError(f"{path} holds no saved config (not a uavjax run directory?)")
-    if saved.get("uavjax_version") != uavjax.__version__:
-        raise CheckpointError(f"run {run_dir} was written by uavjax {saved.get('uavjax_version')}, "
-                              f"this is {uavjax.__version__}")
-    if saved.get("format_version", 1) != FORMAT_VERSION:  # runs from before the field was added are format 1
-        raise CheckpointError(f"run {run_dir} has run-directory format {saved.get('format_version')}, "
-                              f"this uavjax reads format {FORMAT_VERSION}")
-    try:
-        return from_dict(saved["config"])
-    except ConfigError as error:
-        raise CheckpointError(f"{path} is not a config this uavjax accepts: {error}") from None

@@ -1,0 +1,222 @@
+"""The one reader of a run directory (RunDir), its format version, and the trainer's exclusive lock.
+
+Every consumer (train --resume, select, evaluate, report, export, the experiment scripts) opens a
+run through RunDir, which checks config.json's format version first; a missing or corrupt file
+(config.json, pd.json, metrics.jsonl, pool, checkpoint, selection.json) is a one-line
+CheckpointError naming the file. Layout (also in the README):
+
+    config.json            the full Config, the uavjax version and run-directory format that wrote it
+    metrics.jsonl          one line per epoch (epochs after the newest checkpoint are dropped on resume)
+    checkpoints/<epoch>/   full training state by field name + position + the agent pool so far (orbax, atomic)
+    pool/stage<k>/         stacked actor snapshots of stage k (orbax) + pool.json, published from each checkpoint
+    pd.json                the tuned PD gains and their search
+    summary.json           final evaluation (RL vs PD); its presence marks the run finished
+    lock                   pid of the trainer holding the run's exclusive lock (fcntl)
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+
+import uavjax
+from uavjax.config import Config, ConfigError, from_dict, to_dict
+from uavjax.training.checkpoint import CheckpointError, latest_step, load_pool, read_json, write_json
+
+FORMAT_VERSION = 2  # run-directory layout; bump when a saved file changes meaning (2: checkpoints by field name)
+LOCK_FILE = "lock"
+
+
+def run_header() -> dict:
+    """What a run directory records about the code that wrote it."""
+    return {"uavjax_version": uavjax.__version__, "format_version": FORMAT_VERSION}
+
+
+def write_run_config(run_dir: pathlib.Path, config: Config, label: str) -> None:
+    """Writes RUN_DIR/config.json: the header, the run's label and its full config."""
+    write_json(pathlib.Path(run_dir) / "config.json", {**run_header(), "label": label, "config": to_dict(config)})
+
+
+class RunDir:
+    """A trained (or training) run directory, opened after its config.json's format version is checked."""
+
+    def __init__(self, path):
+        self.path = pathlib.Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise CheckpointError(f"{self.path} is a file, not a run directory")
+        config_path = self.path / "config.json"
+        saved = read_json(config_path)
+        if not isinstance(saved, dict) or not isinstance(saved.get("config"), dict):
+            raise CheckpointError(f"{config_path} holds no saved config (not a uavjax run directory?)")
+        format_version = saved.get("format_version", 1)  # runs from before the field was added are format 1
+        if format_version != FORMAT_VERSION:
+            raise CheckpointError(f"run {self.path} has run-directory format {format_version}, this uavjax reads "
+                                  f"format {FORMAT_VERSION} (train it again with this uavjax)")
+        self.header = saved
+        try:
+            self.config: Config = from_dict(saved["config"])
+        except ConfigError as error:
+            raise CheckpointError(f"{config_path} is not a config this uavjax accepts: {error}") from None
+
+    @property
+    def label(self) -> str:
+        """The run's agent-type label (its directory name if none was saved)."""
+        return str(self.header.get("label") or self.path.name)
+
+    def check_same_version(self) -> None:
+        """Refuses (one line) a run that another uavjax version wrote: training cannot continue across versions."""
+        if self.header.get("uavjax_version") != uavjax.__version__:
+            raise CheckpointError(f"run {self.path} was written by uavjax {self.header.get('uavjax_version')}, "
+                                  f"this is {uavjax.__version__}")
+
+    def file(self, name: str) -> pathlib.Path:
+        """The path of a file in the run."""
+        return self.path / name
+
+    def has(self, name: str) -> bool:
+        """Whether the run holds this file."""
+        return (self.path / name).is_file()
+
+    def json(self, name: str) -> dict:
+        """A JSON object file of the run (one-line error if missing, corrupt or not an object)."""
+        value = read_json(self.path / name)
+        if not isinstance(value, dict):
+            raise CheckpointError(f"{self.path / name} holds {type(value).__name__}, not a JSON object")
+        return value
+
+    def metrics(self) -> list[dict]:
+        """The records of metrics.jsonl, one per epoch (at least one)."""
+        records = read_metrics(self.path)
+        if not records:
+            raise CheckpointError(f"{self.path / 'metrics.jsonl'} has no records (training stopped before epoch 1?)")
+        return records
+
+    def pd_gains(self) -> np.ndarray:
+        """The tuned PD gains (kp, kd) of pd.json."""
+        return read_pd_gains(self.path)
+
+    def pool(self) -> tuple[Any, list[dict]]:
+        """All stages' actor snapshots stacked in order, and their info (stage, epoch, env_steps)."""
+        return load_pool(self.path)
+
+    def selection(self) -> dict:
+        """selection.json (written by uavjax.select)."""
+        return self.json("selection.json")
+
+    def summary(self) -> dict:
+        """summary.json (written when training finished)."""
+        return self.json("summary.json")
+
+    @property
+    def finished(self) -> bool:
+        """Whether training completed (summary.json written)."""
+        return self.has("summary.json")
+
+    def latest_checkpoint(self) -> int | None:
+        """The newest complete checkpoint's epoch, or None."""
+        return latest_step(self.path / "checkpoints")
+
+
+def read_pd_gains(run_dir: pathlib.Path) -> np.ndarray:
+    """The tuned PD gains (kp, kd) of RUN_DIR/pd.json (one-line error if missing or malformed)."""
+    path = pathlib.Path(run_dir) / "pd.json"
+    saved = read_json(path)
+    gains = saved.get("tuned_gains") if isinstance(saved, dict) else None
+    if not (isinstance(gains, list) and len(gains) == 2 and all(isinstance(g, (int, float)) for g in gains)
+            and np.all(np.isfinite(gains))):
+        raise CheckpointError(f"{path} has no valid tuned_gains [kp, kd] (got {gains!r})")
+    return np.asarray(gains, np.float32)
+
+
+def read_metrics(run_dir: pathlib.Path) -> list[dict]:
+    """The records of RUN_DIR/metrics.jsonl (a torn last line, from a kill mid-write, is left out)."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        raise CheckpointError(f"{run_dir} has no metrics.jsonl (not a training run directory?)")
+    lines = [line for line in path.read_text().splitlines() if line.strip()]
+    records = []
+    for number, line in enumerate(lines, 1):
+        try:
+            record = json.loads(line)
+        except json.JSONDecodeError:
+            if number == len(lines):
+                break  # torn by a kill while it was written
+            raise CheckpointError(f"corrupt line {number} of {path}") from None
+        if not isinstance(record, dict) or "epoch" not in record:
+            raise CheckpointError(f"line {number} of {path} is not an epoch record")
+        records.append(record)
+    return records
+
+
+def truncate_metrics(run_dir: pathlib.Path, epoch: int) -> None:
+    """Keeps the metrics.jsonl records of epochs 1..epoch (those a resume from checkpoint `epoch` does not redo)."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    if not path.is_file():
+        return
+    kept = [record for record in read_metrics(run_dir) if record["epoch"] <= epoch]
+    text = "".join(json.dumps(record) + "\n" for record in kept)
+    if text != path.read_text():
+        temporary = path.with_name(f".{path.name}.resume")
+        temporary.write_text(text)
+        os.replace(temporary, path)
+
+
+_HELD: dict[str, list] = {}  # resolved run dir -> [fd, depth]: the lock is re-entrant within this process
+
+
+class RunLock:
+    """Exclusive lock on a run directory (fcntl on RUN_DIR/lock); a second holder is refused in one line."""
+
+    def __init__(self, run_dir: pathlib.Path):
+        self.run_dir = pathlib.Path(run_dir)
+        self.key = str(self.run_dir.resolve())
+
+    def __enter__(self) -> "RunLock":
+        held = _HELD.get(self.key)
+        if held is not None:
+            held[1] += 1
+            return self
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.run_dir / LOCK_FILE, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise CheckpointError(f"run directory {self.run_dir} is in use by another trainer (pid {holder}); "
+                                  "wait for it or stop it first") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _HELD[self.key] = [fd, 1]
+        return self
+
+    def __exit__(self, *exc) -> None:
+        held = _HELD[self.key]
+        held[1] -= 1
+        if held[1] == 0:
+            del _HELD[self.key]
+            os.close(held[0])  # closing the descriptor releases the flock
+
+
+def clear_run_dir(run_dir: pathlib.Path) -> None:
+    """Deletes everything in a run directory but its lock file (call while holding the lock)."""
+    import shutil
+
+    for entry in pathlib.Path(run_dir).iterdir():
+        if entry.name == LOCK_FILE:
+            continue
+        if entry.is_dir() and not entry.is_symlink():
+            shutil.rmtree(entry)
+        else:
+            entry.unlink()
+
+
+def is_empty_run_dir(run_dir: pathlib.Path) -> bool:
+    """True for a missing directory or one holding nothing but a lock file."""
+    run_dir = pathlib.Path(run_dir)
+    return not run_dir.exists() or all(entry.name == LOCK_FILE for entry in run_dir.iterdir())
