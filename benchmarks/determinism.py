@@ -27,6 +27,7 @@ sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
 
 from uavjax.training import checkpoint as ckpt  # noqa: E402
+from uavjax.training.rundir import read_metrics  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
@@ -40,7 +41,7 @@ def train_once(config, run_dir: pathlib.Path) -> list[dict]:
     """metrics.jsonl records of one run in run_dir (fixed PD gains, no final evaluation)."""
     ckpt.write_json(run_dir / "pd.json", {"tuned_gains": PD_GAINS})
     train(config, run_dir, progress=False, evaluate=False)
-    return ckpt.read_metrics(run_dir)
+    return read_metrics(run_dir)
 
 
 def train_twice(config, argv_for_child: list[str] | None = None) -> tuple[list[dict], list[dict]]:
@@ -58,7 +59,7 @@ def train_twice(config, argv_for_child: list[str] | None = None) -> tuple[list[d
                 continue
             env = {**os.environ, "UAVJAX_COMPILATION_CACHE": "off"}
             subprocess.run([sys.executable, __file__, "--single", str(run_dir), *argv_for_child], check=True, env=env)
-            runs.append(ckpt.read_metrics(run_dir))
+            runs.append(read_metrics(run_dir))
     return runs[0], runs[1]
 
 

@@ -4,10 +4,10 @@
     python benchmarks/time_to_solve.py --size cpu --time-cap 180   # this CPU, capped
     python benchmarks/time_to_solve.py --smoke                     # tiny, for the test suite
 
-The training loop is uavjax's (learner.make_train: compiled epoch of collect + TD3 updates, one
-host sync per epoch) over the config's curriculum (default FM-multistage, achievement reward, the
+The training loop is uavjax's (uavjax.training.loop.run_loop over learner.make_train's compiled
+epoch of collect + TD3 updates, one host sync per epoch) over the config's curriculum (default FM-multistage, achievement reward, the
 type that beat the tuned PD on all three scenarios in the GPU experiment). Every --eval-every
-epochs the actor is snapshotted and scored in ONE compiled call on the validation episodes
+epochs of a stage, and at each stage's end (the loop's snapshot rule), the actor is snapshotted and scored in ONE compiled call on the validation episodes
 (fixed, square, blinking; uavjax.select's seeds) and on the test episodes (fixed, square; the same
 keys as the PD's). The selected agent is uavjax.evaluation.selection.choose over all snapshots so far (Pareto
 front of arrival time and hold %, then lowest mean error on validation); "solved" = its mean test
@@ -41,45 +41,32 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from uavjax.config import Config, override  # noqa: E402
+from uavjax.config import Config  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.rollout import run_episodes  # noqa: E402
 from uavjax.evaluation.tracking_metrics import episode_metrics  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
 from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
-from uavjax.presets import preset  # noqa: E402
-from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_policy_for, choose, validation_scenarios  # noqa: E402
-from uavjax.train import epochs_per_stage  # noqa: E402
+from uavjax.presets import SIZES, sized  # noqa: E402, F401  (SIZES: the --size choices, also of the scripts built on this)
+from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scenarios, validation_keys,  # noqa: E402
+                                         validation_scenarios, validation_seed)
+from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square")
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result on this plant (RESULTS.md); --pd-gains tune re-tunes
 
-SIZES = {
-    # the GPU experiment's size (experiments/run_experiment.py "gpu") with its winning agent type
-    "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
-            "train": {"num_envs": 1024, "total_env_steps": 2_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
-                      "warmup_env_steps": 50_000, "pd_mix_steps": 1_000_000},
-            "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
-            "eval": {"episodes": 64}},
-    "cpu": {"td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
-            "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
-                      "warmup_env_steps": 5_000, "pd_mix_steps": 150_000},
-            "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
-            "eval": {"episodes": 16}},
-    "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
-              "train": {"num_envs": 4, "total_env_steps": 240, "steps_per_epoch": 10, "warmup_env_steps": 40,
-                        "pd_mix_steps": 100},
-              "curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"},
-              "env": {"episode_seconds": 2.0}, "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2},
-              "eval": {"episodes": 3}},
-}
+# the benchmark's agent type (the one that beat the tuned PD on all three scenarios in the GPU experiment) and
+# its env-step budgets, on top of the experiment sizes of uavjax.presets.SIZES
+AGENT_TYPE = {"curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"}}
+BUDGETS = {"gpu": {"train": {"total_env_steps": 2_000_000}}, "cpu": {"eval": {"episodes": 16}},
+           "smoke": {"train": {"total_env_steps": 240}}}
 EVAL_EVERY = {"gpu": 5, "cpu": 20, "smoke": 1}  # gpu: the GPU experiment's snapshot cadence
 
 
 def build_config(size: str, sets: list[str]) -> Config:
-    """The size's config (on top of preset cpu), then --set overrides."""
-    return override(override(preset("cpu"), SIZES[size]), sets)
+    """The experiment size's config with this benchmark's agent type and budget, then --set overrides."""
+    return sized(size, AGENT_TYPE, BUDGETS[size], sets)
 
 
 def make_set_evaluator(env: TrackingEnv, policy):
@@ -103,11 +90,9 @@ def make_set_evaluator(env: TrackingEnv, policy):
 def episode_sets(env: TrackingEnv, config: Config) -> tuple[list[str], jax.Array, object]:
     """Names, keys (K, N) and stacked env params of the validation sets, then the test sets."""
     names, keys, params = [], [], []
-    validation_seed = config.eval.seed + VALIDATION_SEED_OFFSET
     for index, scenario in enumerate(validation_scenarios(config)):  # uavjax.select's validation keys
         names.append(f"val/{scenario}")
-        keys.append(jax.random.split(jax.random.fold_in(jax.random.PRNGKey(validation_seed), index),
-                                     config.eval.episodes))
+        keys.append(validation_keys(validation_seed(config), index, config.eval.episodes))
         params.append(env.make_params(scenario_weights={scenario: 1.0}))
     for scenario in TEST_SCENARIOS:  # the PD's test keys
         names.append(f"test/{scenario}")
@@ -196,59 +181,55 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     del td3
 
     state = init(key0, stage_params[0])
-    validation = [i for i, n in enumerate(names) if n.startswith("val/")]
+    scenarios = validation_scenarios(config)
+    validation = [names.index(f"val/{s}") for s in scenarios]
     tests = {s: names.index(f"test/{s}") for s in TEST_SCENARIOS}
     scores: dict[str, list] = {"arrival_time_s": [], "hold_fraction": [], "mean_error": []}
     test_errors: list[dict] = []
     curve: list[dict] = []
-    solved = None
-    hindsight = None  # the first snapshot that beats the PD on both test scenarios, selected or not
-    count = 0
+    outcome = {"solved": None, "hindsight": None}  # hindsight: the first snapshot beating the PD, selected or not
     per_epoch = config.train.num_envs * config.train.steps_per_epoch
-    done = False
-    for stage_index, (stage, params, stage_epochs) in enumerate(zip(plan, stage_params, epochs)):
-        if stage_index > 0:
-            state = restart(state, params)
-        for index in range(stage_epochs):
-            tick = time.perf_counter()
-            state, metrics = epoch(state, params)
-            train_error = float(jax.device_get(metrics["image_error"]))  # the epoch's one host sync
-            clock.add("epochs_s", time.perf_counter() - tick)
-            count += 1
-            last_of_stage = index + 1 == stage_epochs
-            if count % eval_every and not last_of_stage:
-                continue
-            tick = time.perf_counter()
-            actor = jax.tree.map(lambda x: x[None], state.td3.actor_params)
-            result = {k: np.asarray(v)[:, 0] for k, v in jax.device_get(evaluate(actor, key_sets, param_sets)).items()}
-            clock.add("eval_s", time.perf_counter() - tick)
-            tick = time.perf_counter()
-            for name in scores:
-                scores[name].append(float(np.mean(result[name][validation])))
-            test_errors.append({s: float(np.mean(result["mean_error"][i])) for s, i in tests.items()})
-            chosen, _ = choose({k: np.asarray(v) for k, v in scores.items()})
-            selected = test_errors[chosen]
-            wall = time.perf_counter() - LAUNCH
-            train_wall = clock.totals["compile_s"] + clock.totals["epochs_s"]
-            record = {"epoch": count, "stage": stage.name, "env_steps": count * per_epoch, "wall_s": wall,
-                      "train_wall_s": train_wall, "train_image_error": train_error,
-                      "latest": test_errors[-1], "selected": selected, "selected_index": chosen,
-                      "beats_pd": {s: selected[s] < pd_errors[s] for s in TEST_SCENARIOS}}
-            curve.append(record)
-            if hindsight is None and all(test_errors[-1][s] < pd_errors[s] for s in TEST_SCENARIOS):
-                hindsight = record
-            if solved is None and all(record["beats_pd"].values()):
-                solved = record
-                log(f"SOLVED at epoch {count} ({record['env_steps']} env steps): {wall:.1f} s from launch")
-            clock.add("host_s", time.perf_counter() - tick)
-            log(f"epoch {count:4d} {stage.name:14s} {record['env_steps']:9d} steps  {wall:7.1f} s  "
-                f"latest fixed {record['latest']['fixed']:.4f} square {record['latest']['square']:.4f}  "
-                f"selected #{chosen} fixed {selected['fixed']:.4f} square {selected['square']:.4f}")
-            if (solved is not None and stop_when_solved) or (time_cap_s is not None and wall > time_cap_s):
-                done = True
-                break
-        if done:
-            break
+
+    def on_epoch(record: EpochRecord) -> None:
+        clock.add("epochs_s", record.elapsed_s)
+
+    def on_snapshot(snapshot: Snapshot, record: EpochRecord) -> bool:
+        tick = time.perf_counter()
+        actor = jax.tree.map(lambda x: x[None], record.state.td3.actor_params)  # evaluated where it lives
+        result = {k: np.asarray(v)[:, 0] for k, v in jax.device_get(evaluate(actor, key_sets, param_sets)).items()}
+        clock.add("eval_s", time.perf_counter() - tick)
+        tick = time.perf_counter()
+        per_scenario = [{name: result[name][i].mean() for name in scores} for i in validation]
+        for name, value in combine_scenarios(per_scenario, scenarios).items():
+            if name in scores:
+                scores[name].append(float(value))
+        test_errors.append({s: float(np.mean(result["mean_error"][i])) for s, i in tests.items()})
+        chosen, _ = choose({k: np.asarray(v) for k, v in scores.items()})
+        selected = test_errors[chosen]
+        wall = time.perf_counter() - LAUNCH
+        epoch = record.position.epoch
+        entry = {"epoch": epoch, "stage": record.stage.name, "env_steps": epoch * per_epoch, "wall_s": wall,
+                 "train_wall_s": clock.totals["compile_s"] + clock.totals["epochs_s"],
+                 "train_image_error": float(record.metrics["image_error"]), "latest": test_errors[-1],
+                 "selected": selected, "selected_index": chosen,
+                 "beats_pd": {s: selected[s] < pd_errors[s] for s in TEST_SCENARIOS}}
+        curve.append(entry)
+        if outcome["hindsight"] is None and all(test_errors[-1][s] < pd_errors[s] for s in TEST_SCENARIOS):
+            outcome["hindsight"] = entry
+        if outcome["solved"] is None and all(entry["beats_pd"].values()):
+            outcome["solved"] = entry
+            log(f"SOLVED at epoch {epoch} ({entry['env_steps']} env steps): {wall:.1f} s from launch")
+        clock.add("host_s", time.perf_counter() - tick)
+        log(f"epoch {epoch:4d} {record.stage.name:14s} {entry['env_steps']:9d} steps  {wall:7.1f} s  "
+            f"latest fixed {entry['latest']['fixed']:.4f} square {entry['latest']['square']:.4f}  "
+            f"selected #{chosen} fixed {selected['fixed']:.4f} square {selected['square']:.4f}")
+        return (outcome["solved"] is not None and stop_when_solved) or (time_cap_s is not None and wall > time_cap_s)
+
+    # the training loop's snapshot rule: every eval_every epochs of a stage and at each stage's end
+    result = run_loop(LoopFns(epoch, restart), plan, stage_params, epochs, state, snapshot_every=eval_every,
+                      on_epoch=on_epoch, on_snapshot=on_snapshot)
+    count = result.position.epoch
+    solved, hindsight = outcome["solved"], outcome["hindsight"]
     total = time.perf_counter() - LAUNCH
     accounted = sum(clock.totals.values())
     clock.add("other_host_s", max(0.0, total - accounted))

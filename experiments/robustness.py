@@ -24,13 +24,14 @@ import jax.numpy as jnp
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from uavjax.training import checkpoint as ckpt  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import DisturbanceConfig, RandomizationConfig  # noqa: E402
 from uavjax.env.disturbances import make_disturbance_params  # noqa: E402
 from uavjax.env.randomization import make_randomization_params  # noqa: E402
 from uavjax.evaluation.pd_tuning import pd_evaluator, scenario_keys  # noqa: E402
-from uavjax.evaluation.selection import actor_evaluator, load_run  # noqa: E402
+from uavjax.env.tracking import TrackingEnv  # noqa: E402
+from uavjax.evaluation.selection import actor_evaluator  # noqa: E402
+from uavjax.training.rundir import RunDir  # noqa: E402
 
 SWEEPS = {  # name: (EnvParams section, axis label, levels)
     "wind_force_n": ("disturbance", "steady wind (N)", [0.0, 0.25, 0.5, 1.0, 1.5]),
@@ -61,11 +62,12 @@ def nominal(params):
 
 def curves(run_dir: pathlib.Path, episodes: int, scenario: str) -> dict:
     """Mean image error of the chosen agent and the tuned PD at every level of every disturbance."""
-    config, env = load_run(run_dir)
-    selection = ckpt.read_json(run_dir / "selection.json")
-    actors, _ = ckpt.load_pool(run_dir)
+    run = RunDir(run_dir)
+    config, env = run.config, TrackingEnv(run.config)
+    selection = run.selection()
+    actors, _ = run.pool()
     chosen = jax.tree.map(lambda x: x[selection["chosen"]][None], actors)
-    pd_gains = jnp.asarray([ckpt.read_json(run_dir / "pd.json")["tuned_gains"]], jnp.float32)
+    pd_gains = jnp.asarray([run.pd_gains()], jnp.float32)
     rl_eval = actor_evaluator(env, config)
     pd_eval = pd_evaluator(env)
     keys = scenario_keys(config.eval.seed, scenario, episodes)

@@ -7,7 +7,8 @@ Agent types: F-<reward> (fixed target only) and FM-multistage-<reward>, FM-one-s
 for reward in {linear, exponential, achievement, exponential+achievement}. For each type the
 seeds train together under vmap (train is a pure function of (config, key)); all types share
 one compiled epoch because the type only changes leaves (stage params, reward weights). Every
-seed's pool goes through the two-objective selection (uavjax.select), and the chosen agents are
+seed's pool goes through uavjax.select's scorer and two-objective selection (F types validated on
+fixed targets only, as select does), and the chosen agents are
 tested with the tuned and the default PD on fixed, square and blinking targets, the same episode
 keys for every controller. Writes results.json, report.md and PNG figures into --out.
 """
@@ -29,35 +30,16 @@ sys.path.insert(0, str(ROOT))
 
 from experiments.report import write_report  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
-from uavjax.config import REWARDS, Config, override  # noqa: E402
+from uavjax.config import REWARDS, Config, override, to_dict  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
 from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
-from uavjax.presets import preset  # noqa: E402
-from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_evaluator, choose  # noqa: E402
-from uavjax.train import epochs_per_stage  # noqa: E402
+from uavjax.presets import SIZES, sized  # noqa: E402
+from uavjax.evaluation.selection import actor_evaluator, choose, score_pool  # noqa: E402
+from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop, stack_pool  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")
-VALIDATION_SCENARIOS = ("fixed", "square", "blinking")
-
-SIZES = {
-    "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
-            "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
-                      "warmup_env_steps": 50_000, "pd_mix_steps": 1_000_000, "snapshot_every_epochs": 5},
-            "pd": {"tune_episodes": 64}, "eval": {"episodes": 64}},
-    "cpu": {"td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
-            "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
-                      "warmup_env_steps": 5_000, "pd_mix_steps": 150_000, "snapshot_every_epochs": 10},
-            "eval": {"episodes": 32}},
-    "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
-              "train": {"num_envs": 4, "total_env_steps": 160, "steps_per_epoch": 10, "warmup_env_steps": 40,
-                        "pd_mix_steps": 100, "snapshot_every_epochs": 1},
-              "env": {"episode_seconds": 2.0},
-              "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2}, "eval": {"episodes": 3}},
-}
-
-
 def agent_types(smoke: bool) -> list[dict]:
     """Curriculum/reward overrides of every agent type of the experiment."""
     # exp+ach and linear first: a run cut short by a time limit still has the main comparison
@@ -73,32 +55,30 @@ def agent_types(smoke: bool) -> list[dict]:
 
 
 def train_seeds(config: Config, env: TrackingEnv, trainer, pd_gains, seeds: list[int], log) -> tuple:
-    """Trains all seeds of one agent type together (vmap); returns the pool (P, S, ...) and its info."""
+    """Trains all seeds of one agent type together (vmap) in the training loop; returns the pool (P, S, ...)
+    and its info."""
     plan = stages(config)
     epochs = epochs_per_stage(config, plan)
     # the env is shared by every agent type, so the type's reward kind is passed explicitly
     params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms, reward_kind=config.reward.kind)
               for s in plan]
     keys = jax.vmap(jax.random.PRNGKey)(np.asarray(seeds))
-    init = _compiled(trainer, "init")
-    epoch = _compiled(trainer, "epoch")
-    restart = _compiled(trainer, "restart", not config.curriculum.keep_buffer)
-    state = init(keys, params[0])
-    snapshots, info, count = [], [], 0
-    for stage_index, (stage, stage_params, stage_epochs) in enumerate(zip(plan, params, epochs)):
-        if stage_index > 0:
-            state = restart(state, stage_params)
-        for index in range(stage_epochs):
-            state, metrics = epoch(state, stage_params)
-            error, reward = (float(v.mean()) for v in jax.device_get((metrics["image_error"], metrics["reward"])))
-            count += 1
-            if (index + 1) % config.train.snapshot_every_epochs == 0 or index + 1 == stage_epochs:
-                snapshots.append(jax.device_get(state.td3.actor_params))
-                info.append({"stage": stage_index + 1, "epoch": count, "train_image_error": error,
-                             "train_reward": reward})
-        log(f"    {stage.name}: {stage_epochs} epochs, last training image error {error:.4f}")
-    pool = jax.tree.map(lambda *xs: np.stack(xs), *snapshots)  # (P, S, ...)
-    return pool, info
+    fns = LoopFns(_compiled(trainer, "epoch"), _compiled(trainer, "restart", not config.curriculum.keep_buffer))
+    training = []  # per snapshot: the seeds' mean training image error and reward of its epoch
+
+    def on_epoch(record: EpochRecord) -> None:
+        if record.position.epoch_in_stage == epochs[record.position.stage]:
+            log(f"    {record.stage.name}: {epochs[record.position.stage]} epochs, last training image error "
+                f"{float(np.mean(record.metrics['image_error'])):.4f}")
+
+    def on_snapshot(snapshot: Snapshot, record: EpochRecord) -> None:
+        training.append({"train_image_error": float(np.mean(record.metrics["image_error"])),
+                         "train_reward": float(np.mean(record.metrics["reward"]))})
+
+    result = run_loop(fns, plan, params, epochs, _compiled(trainer, "init")(keys, params[0]),
+                      snapshot_every=config.train.snapshot_every_epochs, on_epoch=on_epoch, on_snapshot=on_snapshot)
+    pool, infos = stack_pool(result.pool)  # (P, S, ...)
+    return pool, [{**info, **extra} for info, extra in zip(infos, training)]
 
 
 @functools.lru_cache(maxsize=None)
@@ -108,16 +88,11 @@ def _compiled(trainer, name: str, clear_buffer: bool = False):
     return jax.jit(jax.vmap(functools.partial(trainer.restart, clear_buffer=clear_buffer), in_axes=(0, None)))
 
 
-def score_pool(evaluate, env: TrackingEnv, pool, episodes: int, seed: int) -> dict:
-    """Validation scores (P, S) of every agent of every seed, averaged over scenarios and episodes."""
+def score_seed_pools(env: TrackingEnv, config: Config, pool) -> dict:
+    """Validation scores (P, S) of every agent of every seed: uavjax.select's scorer on the flattened pool."""
     count, seeds = jax.tree.leaves(pool)[0].shape[:2]
     flat = jax.tree.map(lambda x: x.reshape((count * seeds,) + x.shape[2:]), pool)
-    per_scenario = []
-    for index, scenario in enumerate(VALIDATION_SCENARIOS):
-        keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), index), episodes)
-        metrics = jax.device_get(evaluate(flat, keys, env.make_params(scenario_weights={scenario: 1.0})))
-        per_scenario.append({k: v.mean(axis=1).reshape(count, seeds) for k, v in metrics.items()})
-    return {k: np.mean([s[k] for s in per_scenario], axis=0) for k in per_scenario[0]}
+    return {k: v.reshape(count, seeds) for k, v in score_pool(env, config, flat).items()}
 
 
 def test_controllers(evaluate, env: TrackingEnv, config: Config, chosen, pd_gains) -> dict:
@@ -137,10 +112,7 @@ def test_controllers(evaluate, env: TrackingEnv, config: Config, chosen, pd_gain
 def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, env_steps: int | None = None) -> dict:
     """The whole experiment; returns the results dict also written to out/results.json."""
     out.mkdir(parents=True, exist_ok=True)
-    sizes = json.loads(json.dumps(SIZES[size]))
-    if env_steps:
-        sizes["train"]["total_env_steps"] = env_steps
-    base = override(preset("cpu"), sizes)
+    base = sized(size, {"train": {"total_env_steps": env_steps}} if env_steps else {})
     env = TrackingEnv(base)
     trainer = make_train(base, env)
     start = time.time()
@@ -148,7 +120,8 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
     log(f"tuned PD gains kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f} ({time.time() - start:.1f} s)")
     evaluate = actor_evaluator(env, base)
     results = {"size": size, "seeds": seeds, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
-               "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd], "config": sizes,
+               "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd],
+               "config": {section: to_dict(base)[section] for section in SIZES[size]},
                "agents": {}}
     for overrides in agent_types(smoke):
         config = override(base, overrides)
@@ -157,7 +130,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
         log(f"  {label}: training {len(seeds)} seeds")
         pool, info = train_seeds(config, env, trainer, pd_gains, seeds, log)
         train_s = time.time() - tick
-        scores = score_pool(evaluate, env, pool, config.eval.episodes, config.eval.seed + VALIDATION_SEED_OFFSET)
+        scores = score_seed_pools(env, config, pool)
         chosen_index = [choose({k: v[:, s] for k, v in scores.items()})[0] for s in range(len(seeds))]
         chosen = jax.tree.map(lambda x: np.stack([x[c, s] for s, c in enumerate(chosen_index)]), pool)
         tests = test_controllers(evaluate, env, config, chosen, pd_gains)

@@ -16,12 +16,14 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 import json  # noqa: E402
 import pathlib  # noqa: E402
+import signal  # noqa: E402
 import tempfile  # noqa: E402
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 from uavjax.training import checkpoint as ckpt  # noqa: E402
+from uavjax.training.rundir import read_metrics  # noqa: E402
 from uavjax.evaluation import selection as select  # noqa: E402
 from uavjax.training import sharding  # noqa: E402
 from uavjax import train as train_module  # noqa: E402
@@ -51,7 +53,7 @@ def run_dir(root: pathlib.Path, name: str) -> pathlib.Path:
 
 def metrics(path: pathlib.Path) -> list[dict]:
     """metrics.jsonl as records."""
-    return ckpt.read_metrics(path)
+    return read_metrics(path)
 
 
 def largest_difference(a: list[dict], b: list[dict]) -> dict:
@@ -106,7 +108,7 @@ def part_resume(root: pathlib.Path) -> dict:
     def write_then_interrupt(self, record):
         original_write(self, record)
         if record["epoch"] == 5:
-            raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGINT)  # a real Ctrl-C: epoch 5 finishes and is checkpointed
 
     train_module.MetricsLog.write = write_then_interrupt
     try:

@@ -16,8 +16,8 @@ import pytest
 
 from _tiny_run import POOL_SIZE, tiny_run_dir
 from uavjax.training import checkpoint as ckpt
+from uavjax.training.rundir import RunDir, read_metrics
 from uavjax.deploy import export
-from uavjax.config import from_dict
 from uavjax.env.tracking import TrackingEnv
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.deploy.fly_c_engine import fly
@@ -33,7 +33,7 @@ ERROR_TOLERANCE = 1e-4  # measured: at most 2e-6 over 16 episodes (2026-12-13, C
 @pytest.fixture(scope="module")
 def micro_run(tmp_path_factory):
     run_dir = tiny_run_dir(tmp_path_factory, MICRO)
-    config = from_dict(ckpt.read_json(run_dir / "config.json")["config"])
+    config = RunDir(run_dir).config
     pool, info = ckpt.load_pool(run_dir)
     written = export.export_run(run_dir, tmp_path_factory.mktemp("export"), onnx=False)
     return run_dir, config, pool, info, written
@@ -43,7 +43,7 @@ def test_micro_run_trained_on_the_micro_plant(micro_run):
     run_dir, config, pool, info, written = micro_run
     assert config.env.mjcf_path == MICRO
     assert len(info) == POOL_SIZE
-    records = ckpt.read_metrics(run_dir)
+    records = read_metrics(run_dir)
     assert records and all(np.isfinite(r["image_error"]) and np.isfinite(r["td3/critic_loss"]) for r in records)
     assert TrackingEnv(config).quad.layout == "wrench"
     assert written["agent"] == POOL_SIZE - 1 and written["how"].startswith("final agent")  # no selection.json yet

@@ -25,6 +25,8 @@ from uavjax.config import Config, ConfigError, override
 from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import make_stage, make_train
 from uavjax.presets import preset
+from uavjax.training.loop import RunCheckpointer
+from uavjax.training.rundir import FORMAT_VERSION, read_metrics
 from uavjax.sim.model import ModelError, load_quadrotor
 
 GAINS = [4.0, 0.2]
@@ -52,7 +54,7 @@ def _run(run_dir: pathlib.Path, config) -> pathlib.Path:
 
 
 def _metrics(run_dir):
-    return ckpt.read_metrics(run_dir)
+    return read_metrics(run_dir)
 
 
 @pytest.fixture(scope="module")
@@ -115,10 +117,9 @@ def test_non_finite_loss_stops_training_and_keeps_the_last_good_checkpoint(tmp_p
     assert len(_metrics(run_dir)) == 1 and not (run_dir / "pool").exists()
     env = TrackingEnv(config)
     state = jax.jit(make_train(config, env).init)(jax.random.PRNGKey(0), original(config, env, {"fixed": 1.0}, GAINS))
-    position = train_module._position_tree({"stage": 0, "epoch_in_stage": 0, "epoch": 0, "wall_s": 0.0})
-    _, saved = ckpt.restore_state(run_dir / "checkpoints",
-                                  {"train": train_module._checkpointable(state, config), "position": position})
-    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(saved["train"].td3))  # networks good
+    saved, position, _ = RunCheckpointer(run_dir, config).restore(state)
+    assert position.epoch == 1 and len(_metrics(run_dir)) == 1
+    assert all(np.all(np.isfinite(leaf)) for leaf in jax.tree.leaves(saved.td3))  # networks good
 
 
 def test_check_finite_names_each_bad_metric(tmp_path):
@@ -199,7 +200,8 @@ def _snapshot(run_dir: pathlib.Path) -> dict:
 
 
 @pytest.mark.parametrize("edit,needles", [
-    (lambda saved: saved.update(format_version=99), ["format 99", "format 1"]),
+    (lambda saved: saved.update(format_version=99), ["format 99", f"format {FORMAT_VERSION}"]),
+    (lambda saved: saved.pop("format_version"), ["format 1", f"format {FORMAT_VERSION}"]),  # runs before named leaves
     (lambda saved: saved["config"]["td3"].update(hidden_layers=[8]), ["unknown config key 'td3.hidden_layers'"]),
     (lambda saved: saved["config"]["td3"].update(hidden_sizes=[8, 8]), ["cannot restore checkpoint"]),
     (lambda saved: saved.pop("config"), ["no saved config"]),
@@ -220,7 +222,7 @@ def test_resume_refuses_a_run_from_another_format_or_config_and_loses_nothing(ti
 
 def test_new_run_writes_the_format_version(tiny_run):
     saved = json.loads((tiny_run / "config.json").read_text())
-    assert saved["format_version"] == ckpt.FORMAT_VERSION and saved["config"]["randomization"]["mass_scale"] == [1, 1]
+    assert saved["format_version"] == FORMAT_VERSION and saved["config"]["randomization"]["mass_scale"] == [1, 1]
 
 
 # ----------------------------------------------------------------------------- crash safety
@@ -267,6 +269,7 @@ def test_existing_run_dir_without_resume_or_overwrite_loses_nothing(tiny_run, tm
 
 def test_resume_beside_a_leftover_of_a_killed_checkpoint_write(tiny_run, tmp_path):
     run_dir = _copy_run(tiny_run, tmp_path / "copy")
+    (run_dir / "summary.json").unlink()  # killed after the last checkpoint, before the summary
     leftover = run_dir / "checkpoints" / "7.orbax-checkpoint-tmp" / "default.orbax-checkpoint-tmp"
     leftover.mkdir(parents=True)
     (leftover / "partial").write_bytes(b"\x00" * 100)

@@ -58,3 +58,32 @@ def preset(name: str) -> Config:
     if name not in PRESETS:
         raise ConfigError(f"unknown preset '{name}' (known: {', '.join(PRESETS)})")
     return override(Config(), PRESETS[name])
+
+
+# Experiment sizes: the one table of the experiment runner (experiments/run_experiment.py) and the
+# benchmarks (benchmarks/time_to_solve.py and those built on it), applied on top of preset cpu.
+SIZES: dict[str, dict] = {
+    "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
+            "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
+                      "warmup_env_steps": 50_000, "pd_mix_steps": 1_000_000, "snapshot_every_epochs": 5},
+            "pd": {"tune_episodes": 64}, "eval": {"episodes": 64}},
+    "cpu": {"td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
+            "train": {"num_envs": 32, "total_env_steps": 300_000, "steps_per_epoch": 25, "updates_per_step": 4.0,
+                      "warmup_env_steps": 5_000, "pd_mix_steps": 150_000, "snapshot_every_epochs": 10},
+            "eval": {"episodes": 32}},
+    "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
+              "train": {"num_envs": 4, "total_env_steps": 160, "steps_per_epoch": 10, "warmup_env_steps": 40,
+                        "pd_mix_steps": 100, "snapshot_every_epochs": 1},
+              "env": {"episode_seconds": 2.0},
+              "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2}, "eval": {"episodes": 3}},
+}
+
+
+def sized(size: str, *changes) -> Config:
+    """The experiment size's config (preset cpu + SIZES[size]), then each change (dict or --set list) in order."""
+    if size not in SIZES:
+        raise ConfigError(f"unknown size '{size}' (known: {', '.join(SIZES)})")
+    config = override(preset("cpu"), SIZES[size])
+    for change in changes:
+        config = override(config, change)
+    return config

@@ -25,6 +25,7 @@ import numpy as np
 
 from uavjax.training import checkpoint as ckpt
 from uavjax.config import ConfigError, from_dict
+from uavjax.training.rundir import RunDir
 from uavjax.env.observation import ACTION_SIZE, OBS_FIELDS, OBS_SIZE
 
 ONNX_OPSET = 17
@@ -96,8 +97,9 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
     """Writes policy.npz (+ policy.onnx) and policy.json for one actor of a run; returns {kind: path}."""
     run_dir = pathlib.Path(run_dir)
     out_dir = run_dir / "export" if out_dir is None else pathlib.Path(out_dir)
-    saved = ckpt.read_json(run_dir / "config.json")
-    pool, pool_info = ckpt.load_pool(run_dir)
+    run = RunDir(run_dir)
+    saved = run.header
+    pool, pool_info = run.pool()
     agent, how = choose_agent(run_dir, len(pool_info), agent)
     kernels, biases = actor_layers(jax.tree.map(lambda leaf: np.asarray(leaf)[agent], pool))
     metadata = export_metadata(saved["config"], run_dir, agent, how, pool_info[agent], kernels)

@@ -35,13 +35,14 @@ from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import plots
 from uavjax.reporting import video as video_module
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config, ConfigError, from_dict, override, to_dict
+from uavjax.config import Config, ConfigError, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import Trace, run_episodes
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
 from uavjax.evaluation.selection import actor_policy_for, ensure_selection
+from uavjax.training.rundir import RunDir
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle")
 PD_TUNED, PD_DEFAULT = "PD tuned", "PD default"
@@ -155,16 +156,15 @@ def error_reductions(rl: dict, pd: dict) -> dict[str, float]:
 
 def load_run_agent(run_dir: pathlib.Path, select_episodes: int | None = None) -> RunAgent:
     """A run's config, label, pool, chosen agent (running the selection if missing) and tuned PD gains."""
-    run_dir = pathlib.Path(run_dir)
-    saved = ckpt.read_json(run_dir / "config.json")
-    config = from_dict(saved["config"])
+    run = RunDir(run_dir)
+    run_dir, config = run.path, run.config
     selection = ensure_selection(run_dir, select_episodes)
-    pool, pool_info = ckpt.load_pool(run_dir)
-    chosen = int(selection["chosen"])
-    if not 0 <= chosen < len(pool_info):
-        raise ckpt.CheckpointError(f"{run_dir}/selection.json chooses agent {chosen}, the pool has {len(pool_info)}")
-    tuned = np.asarray(ckpt.read_json(run_dir / "pd.json")["tuned_gains"], np.float32)
-    return RunAgent(run_dir, saved.get("label", run_dir.name), config, chosen, pool_info[chosen],
+    pool, pool_info = run.pool()
+    chosen = selection.get("chosen")
+    if not (isinstance(chosen, int) and 0 <= chosen < len(pool_info)):
+        raise ckpt.CheckpointError(f"{run_dir}/selection.json chooses agent {chosen!r}, the pool has {len(pool_info)}")
+    tuned = run.pd_gains()
+    return RunAgent(run_dir, run.label, config, chosen, pool_info[chosen],
                     jax.tree.map(lambda x: np.asarray(x[chosen]), pool), pool, pool_info, tuned)
 
 

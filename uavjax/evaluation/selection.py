@@ -24,10 +24,11 @@ import numpy as np
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
-from uavjax.config import Config, ConfigError, from_dict
+from uavjax.config import Config, ConfigError
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
+from uavjax.training.rundir import RunDir
 
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
 
@@ -37,10 +38,19 @@ def validation_scenarios(config: Config) -> tuple[str, ...]:
     return ("fixed",) if config.curriculum.training_type == "F" else ("fixed", "square", "blinking")
 
 
+def validation_seed(config: Config) -> int:
+    """Seed of the validation episodes (apart from evaluate's test episodes)."""
+    return config.eval.seed + VALIDATION_SEED_OFFSET
+
+
+def validation_keys(seed: int, index: int, episodes: int) -> jax.Array:
+    """Episode keys (episodes,) of validation set `index`: the same for every agent and every scorer."""
+    return jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), index), episodes)
+
+
 def load_run(run_dir: pathlib.Path) -> tuple[Config, TrackingEnv]:
-    """The config and env a run was trained with."""
-    saved = ckpt.read_json(pathlib.Path(run_dir) / "config.json")
-    config = from_dict(saved["config"])
+    """The config and env a run was trained with (its format version checked)."""
+    config = RunDir(run_dir).config
     return config, TrackingEnv(config)
 
 
@@ -75,7 +85,7 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
     size = split.mesh.size
     per_scenario = []
     for index, scenario in enumerate(scenarios):
-        keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), index), episodes)
+        keys = validation_keys(seed, index, episodes)
         params = env.make_params(scenario_weights={scenario: 1.0})
         parts = []
         for start in range(0, count, chunk):
@@ -85,9 +95,22 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
             metrics = jax.device_get(evaluate(jax.device_put(padded, split), keys, params))
             parts.append({k: v[:taken] for k, v in metrics.items()})
         per_scenario.append({k: np.concatenate([p[k] for p in parts]).mean(axis=1) for k in parts[0]})
+    return combine_scenarios(per_scenario, scenarios)
+
+
+def combine_scenarios(per_scenario: list[dict], scenarios) -> dict[str, np.ndarray]:
+    """Scores averaged over scenarios (each already averaged over its episodes), plus 'scenario/metric' entries."""
     scores = {k: np.mean([s[k] for s in per_scenario], axis=0) for k in per_scenario[0]}
     scores.update({f"{scenario}/{k}": s[k] for scenario, s in zip(scenarios, per_scenario) for k in s})
     return scores
+
+
+def score_pool(env: TrackingEnv, config: Config, actors, episodes: int | None = None,
+               devices: int = 1) -> dict[str, np.ndarray]:
+    """The pool scorer: every agent of a pool (P, ...) on the run's validation scenarios, keys and episodes."""
+    episodes = config.eval.episodes if episodes is None else episodes
+    return score_agents(env, config, actors, validation_scenarios(config), episodes, validation_seed(config),
+                        devices=devices)
 
 
 def pareto_front(arrival_time: np.ndarray, hold_fraction: np.ndarray) -> np.ndarray:
@@ -133,15 +156,13 @@ def plot_selection(path: pathlib.Path, scores: dict, front: np.ndarray, chosen: 
 
 def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
     """Scores every agent of the run's pool, picks one, writes selection.json and selection.png."""
-    run_dir = pathlib.Path(run_dir)
-    config, env = load_run(run_dir)
-    actors, info = ckpt.load_pool(run_dir)
+    run = RunDir(run_dir)
+    config, env = run.config, TrackingEnv(run.config)
+    actors, info = run.pool()
     scenarios = validation_scenarios(config)
     episodes = config.eval.episodes if episodes is None else episodes
     start = time.time()
-    devices = config.train.devices if devices is None else devices
-    scores = score_agents(env, config, actors, scenarios, episodes, config.eval.seed + VALIDATION_SEED_OFFSET,
-                          devices=devices)
+    scores = score_pool(env, config, actors, episodes, config.train.devices if devices is None else devices)
     seconds = time.time() - start
     chosen, front = choose(scores)
     result = {
@@ -155,27 +176,27 @@ def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | No
         "scores": {k: v.tolist() for k, v in scores.items()},
         "info": info,
     }
-    ckpt.write_json(run_dir / "selection.json", result)
-    plot_saved_selection(run_dir)
+    ckpt.write_json(run.file("selection.json"), result)
+    plot_saved_selection(run.path)
     return result
 
 
 def ensure_selection(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
     """The run's selection.json, running the selection first where it is missing."""
-    run_dir = pathlib.Path(run_dir)
-    if not (run_dir / "selection.json").is_file():
-        print(f"{run_dir}: no selection.json, running uavjax.select first")
-        select(run_dir, episodes)
-    return ckpt.read_json(run_dir / "selection.json")
+    run = RunDir(run_dir)
+    if not run.has("selection.json"):
+        print(f"{run.path}: no selection.json, running uavjax.select first")
+        select(run.path, episodes)
+    return run.selection()
 
 
 def plot_saved_selection(run_dir: pathlib.Path) -> pathlib.Path:
     """Draws RUN_DIR/selection.png from RUN_DIR/selection.json."""
-    run_dir = pathlib.Path(run_dir)
-    result = ckpt.read_json(run_dir / "selection.json")
-    label = ckpt.read_json(run_dir / "config.json").get("label", "")
+    run = RunDir(run_dir)
+    result = run.selection()
+    label = run.label
     scores = {k: np.asarray(v) for k, v in result["scores"].items()}
-    path = run_dir / "selection.png"
+    path = run.file("selection.png")
     plot_selection(path, scores, np.asarray(result["pareto_front"], np.int64), result["chosen"],
                    f"{label}: {result['agents']} agents x {len(result['scenarios'])} scenarios x "
                    f"{result['episodes']} episodes")

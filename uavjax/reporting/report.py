@@ -23,9 +23,10 @@ import jax
 from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import plots
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import ConfigError, from_dict
+from uavjax.config import ConfigError
 from uavjax.evaluation.evaluate import evaluate, write_figures_and_report
 from uavjax.evaluation.selection import ensure_selection, plot_saved_selection
+from uavjax.training.rundir import RunDir
 
 EVALUATION_DIR = "evaluation"
 
@@ -36,12 +37,12 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 def markdown_summary(run_dir: pathlib.Path, records: list[dict], evaluation: dict) -> str:
     """report.md: training, final agent vs PD, selection and evaluation tables, with every figure."""
-    saved = ckpt.read_json(run_dir / "config.json")
-    summary = ckpt.read_json(run_dir / "summary.json") if (run_dir / "summary.json").is_file() else {}
-    selection = ckpt.read_json(run_dir / "selection.json")
+    run = RunDir(run_dir)
+    summary = run.summary() if run.has("summary.json") else {}
+    selection = run.selection()
     last = records[-1]
-    lines = [f"# Run {saved.get('label', '')}: {run_dir.name}", "",
-             f"uavjax {saved.get('uavjax_version', '?')}; {last['epoch']} epochs, {int(last['env_steps'])} env steps, "
+    lines = [f"# Run {run.label}: {run_dir.name}", "",
+             f"uavjax {run.header.get('uavjax_version', '?')}; {last['epoch']} epochs, {int(last['env_steps'])} env steps, "
              f"{int(last['updates'])} updates, {last['wall_s']:.0f} s wall.", "",
              "## Training", "", "![training curves](training_curves.png)", ""]
     lines += _table(["stage", "epochs", "last image error", "last reward", "last critic loss"],
@@ -78,10 +79,10 @@ def markdown_summary(run_dir: pathlib.Path, records: list[dict], evaluation: dic
 
 def report(run_dir, episodes: int | None = None, video: bool = True, video_renderer: str = "auto") -> list[pathlib.Path]:
     """Regenerates the run's figures and tables (running select / evaluate first where missing); returns the files."""
-    run_dir = pathlib.Path(run_dir)
-    records = ckpt.read_metrics(run_dir)
-    written = [plots.training_curves(run_dir / "training_curves.png", records,
-                                     f"{ckpt.read_json(run_dir / 'config.json').get('label', '')}: training")]
+    run = RunDir(run_dir)
+    run_dir = run.path
+    records = run.metrics()
+    written = [plots.training_curves(run_dir / "training_curves.png", records, f"{run.label}: training")]
     ensure_selection(run_dir, episodes)
     written.append(plot_saved_selection(run_dir))
     out = run_dir / EVALUATION_DIR
@@ -94,7 +95,7 @@ def report(run_dir, episodes: int | None = None, video: bool = True, video_rende
         if video:
             from uavjax.sim.model import load_quadrotor
 
-            model = load_quadrotor(from_dict(ckpt.read_json(run_dir / "config.json")["config"]).env.mjcf_path).mj_model
+            model = load_quadrotor(run.config.env.mjcf_path).mj_model
         evaluation = write_figures_and_report(out, evaluation, model, video_renderer)
     written += [out / f for f in evaluation["figures"]] + [out / "evaluation.md"]
     if evaluation.get("video"):
