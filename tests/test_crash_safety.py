@@ -1,6 +1,8 @@
 """Run directories survive Ctrl-C and kills: a real `python -m uavjax.train --preset tiny` is signalled at
 known moments (mid-epoch, inside a checkpoint write, between a checkpoint and its pool), then resumed;
-metrics and pool must equal the uninterrupted run's. Also: the run lock, and --resume of a finished run."""
+metrics and pool must equal the uninterrupted run's (slow: each starts and compiles a trainer process; the
+default suite's real-SIGINT case is tests/test_train.py's in-process one). Also: the run lock, and --resume
+of a finished run."""
 
 from __future__ import annotations
 
@@ -86,6 +88,7 @@ def _kill_and_resume(reference, tmp_path, how, marker, code):
     return run_dir
 
 
+@pytest.mark.slow  # ~1 min on an idle 2-core CPU (a fresh trainer process compiles), 5 min under load
 def test_sigkill_between_a_checkpoint_and_its_pool_loses_no_snapshot(reference, tmp_path):
     """The kill of issue 16 (pool written after the checkpoint): the checkpoint carries the pool."""
     _kill_and_resume(reference, tmp_path, signal.SIGKILL, "begin pool 2", -signal.SIGKILL)
@@ -102,11 +105,17 @@ def test_signal_then_resume_equals_the_uninterrupted_run(reference, tmp_path, ho
     _kill_and_resume(reference, tmp_path, how, marker, code)
 
 
-def test_resume_of_a_finished_run_says_so_and_changes_nothing(reference, capsys):
-    before = _snapshot(reference)
-    assert train_module.main(["--resume", str(reference), "--no-progress"]) == 0
+def test_resume_of_a_finished_run_says_so_and_changes_nothing(tmp_path, capsys):
+    run_dir = tmp_path / "finished"
+    write_run_config(run_dir, preset("tiny"), "F-exp")
+    ckpt.write_json(run_dir / "summary.json", {"env_steps": 800})
+    before = _snapshot(run_dir)
+    assert train_module.main(["--resume", str(run_dir), "--no-progress"]) == 0
     assert "finished already" in capsys.readouterr().out
-    assert _snapshot(reference) == before
+    assert _snapshot(run_dir) == before
+    with pytest.raises(ckpt.CheckpointError, match="finished already"):
+        train_module.train(preset("tiny"), run_dir, resume=True, progress=False)
+    assert _snapshot(run_dir) == before
 
 
 def _hold_lock(run_dir: pathlib.Path) -> subprocess.Popen:

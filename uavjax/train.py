@@ -115,9 +115,9 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     Holds the run directory's lock throughout; a resume of a finished run is refused.
     """
     run_dir = pathlib.Path(run_dir)
+    if resume and (run_dir / "summary.json").is_file():  # before the lock: a refused resume touches nothing
+        raise ckpt.CheckpointError(f"run {run_dir} finished already (summary.json); nothing to resume")
     with RunLock(run_dir):
-        if resume and (run_dir / "summary.json").is_file():
-            raise ckpt.CheckpointError(f"run {run_dir} finished already (summary.json); nothing to resume")
         return _train_locked(config, run_dir, resume, progress, evaluate)
 
 
