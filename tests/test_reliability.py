@@ -209,6 +209,7 @@ def _snapshot(run_dir: pathlib.Path) -> dict:
 def test_resume_refuses_a_run_from_another_format_or_config_and_loses_nothing(tiny_run, tmp_path, capsys, edit,
                                                                               needles):
     run_dir = _copy_run(tiny_run, tmp_path / "copy")
+    (run_dir / "summary.json").unlink()  # an unfinished run: --resume of a finished one stops before any check
     saved = json.loads((run_dir / "config.json").read_text())
     edit(saved)
     ckpt.write_json(run_dir / "config.json", saved)
