@@ -35,6 +35,7 @@ from uavjax.training.curriculum import run_label, stages
 from uavjax.training.learner import make_stage, make_train
 from uavjax.training.loop import (EpochRecord, LoopFns, Position, RunCheckpointer, TrainingError,  # noqa: F401
                                   check_finite, epochs_per_stage, run_loop)
+from uavjax.training.prior import prior_matrix, tune_prior
 from uavjax.training.rundir import (RunDir, RunLock, clear_run_dir, is_empty_run_dir, read_pd_gains,
                                     write_run_config)
 from uavjax.training.xla_flags import apply_xla_flags
@@ -50,6 +51,19 @@ def tuned_pd_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | Non
     gains, search = tune_pd(env, config)
     if path is not None:
         ckpt.write_json(path, {"tuned_gains": gains.tolist(), "search": search})
+    return gains
+
+
+def tuned_prior_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | None) -> np.ndarray | None:
+    """The PD+FF prior gains (kp, kd, kff) tuned on this plant (cached in run_dir/prior.json); None without a prior."""
+    if config.train.actor_prior == "none":
+        return None
+    path = None if run_dir is None else run_dir / "prior.json"
+    if path is not None and path.is_file():
+        return np.asarray(ckpt.read_json(path)["gains"], np.float32)
+    gains, search = tune_prior(env, config)
+    if path is not None:
+        ckpt.write_json(path, {"kind": config.train.actor_prior, "gains": gains.tolist(), "search": search})
     return gains
 
 
@@ -130,9 +144,11 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     if not resume:
         write_run_config(run_dir, config, run_label(config))
     pd_gains = tuned_pd_gains(env, config, run_dir)
+    prior_gains = tuned_prior_gains(env, config, run_dir)
+    actor_prior = None if prior_gains is None else prior_matrix(prior_gains)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)
-    compiled = sharding.jit_trainer(make_train(config, env, mesh), mesh, key, stage_params[0])
+    compiled = sharding.jit_trainer(make_train(config, env, mesh, actor_prior), mesh, key, stage_params[0])
     state = compiled.init(key, stage_params[0])
     checkpointer = RunCheckpointer(run_dir, config)
     position, pool = Position(), []
