@@ -240,4 +240,6 @@ def run_loop(fns: LoopFns, plan: list[Stage], stage_params: list, epochs: list[i
                 break
         if checkpointer is not None:
             save()
+            if interrupt.requested:  # Ctrl-C during the final save: stop before the caller's evaluation
+                raise KeyboardInterrupt(f"interrupted: checkpoint saved at epoch {position.epoch}")
     return LoopResult(state, position, pool, stopped)
