@@ -80,7 +80,8 @@ def preset(name: str) -> Config:
 
 
 # Experiment sizes: the one table of the experiment runner (experiments/run_experiment.py) and the
-# benchmarks (benchmarks/time_to_solve.py and those built on it), applied on top of preset cpu.
+# benchmarks (benchmarks/time_to_solve.py and those built on it), applied on top of preset cpu-method
+# (the method's learning setup: these scripts compare the method's agent types, without the residual prior).
 SIZES: dict[str, dict] = {
     "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
             "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "steps_per_epoch": 10, "updates_per_step": 8.0,
@@ -99,10 +100,10 @@ SIZES: dict[str, dict] = {
 
 
 def sized(size: str, *changes) -> Config:
-    """The experiment size's config (preset cpu + SIZES[size]), then each change (dict or --set list) in order."""
+    """The experiment size's config (preset cpu-method + SIZES[size]), then each change (dict or --set list)."""
     if size not in SIZES:
         raise ConfigError(f"unknown size '{size}' (known: {', '.join(SIZES)})")
-    config = override(preset("cpu"), SIZES[size])
+    config = override(preset("cpu-method"), SIZES[size])
     for change in changes:
         config = override(config, change)
     return config
