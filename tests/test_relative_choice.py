@@ -46,3 +46,34 @@ def test_last_snapshots_per_stage():
     stages = [1, 1, 1, 1, 2, 2, 2]
     np.testing.assert_array_equal(last_snapshots(stages, 2), [2, 3, 5, 6])
     np.testing.assert_array_equal(last_snapshots(stages, 10), np.arange(7))
+
+
+@pytest.mark.slow  # trains a tiny residual run: ~40 s on a quiet 2-core CPU, 3 min under load
+def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
+    """A tiny residual run: select halves over the last snapshots, scores them against the prior, says so."""
+    from uavjax.config import override
+    from uavjax.evaluation.selection import prior_actor, select
+    from uavjax.presets import preset
+    from uavjax.train import train
+    from uavjax.training import checkpoint as ckpt
+    from uavjax.training.rundir import RunDir
+
+    config = override(preset("tiny"), {"curriculum": {"training_type": "F"}, "train": {"total_env_steps": 480,
+                                       "actor_prior": "pd_ff"},
+                                       "eval": {"selection_episodes": 4, "selection_first_episodes": 2,
+                                                "selection_last_per_stage": 3}})
+    ckpt.write_json(tmp_path / "pd.json", {"tuned_gains": [4.0, 0.2]})
+    ckpt.write_json(tmp_path / "prior.json", {"kind": "pd_ff", "gains": [6.0, 0.4, 1.0]})
+    train(config, tmp_path, progress=False, evaluate=False)
+    result = select(tmp_path)
+    assert result["rule"] == "relative"
+    assert result["candidates"] == [3, 4, 5]  # the last 3 of the 6 snapshots of the one stage
+    assert [r["episodes"] for r in result["rounds"]] == [2, 4]
+    assert result["chosen"] in result["candidates"]
+    assert result["beats_prior_on_validation"] == (result["worst_ratio_to_prior"] < 1.0)
+    assert (tmp_path / "selection.png").is_file()
+    actors, _ = RunDir(tmp_path).pool()
+    prior = prior_actor(actors)  # the zeroed-output actor acts as tanh(obs @ prior) exactly
+    np.testing.assert_array_equal(prior["params"]["prior"][0], np.asarray(actors["params"]["prior"][0]))
+    last = max(prior["params"]["MLP_0"], key=lambda name: int(name.split("_")[1]))
+    assert not np.any(prior["params"]["MLP_0"][last]["kernel"])

@@ -20,6 +20,7 @@ SCENARIOS = ("fixed", "square", "circle", "blinking", "csv")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
 ACTOR_PRIORS = ("none", "pd_ff")
+SELECTIONS = ("auto", "pareto", "relative")
 SCHEDULES = ("multistage", "one-stage")
 
 
@@ -202,6 +203,14 @@ class EvalConfig:
 
     episodes: int = 64
     seed: int = 12345
+    # agent selection (uavjax.select): "pareto" = the method's (arrival time, hold %) front; "relative" =
+    # the best worst-scenario error ratio to the run's PD+FF prior (evaluation/relative_choice.py), by
+    # successive halving from selection_first_episodes to selection_episodes validation episodes over
+    # the last selection_last_per_stage snapshots of each stage; "auto" = relative for residual runs
+    selection: str = "auto"
+    selection_episodes: int = 128
+    selection_first_episodes: int = 16
+    selection_last_per_stage: int = 8
 
 
 @dataclass(frozen=True)
@@ -442,6 +451,12 @@ def validate(config: Config) -> None:
     if not 0 < cur.stage1_fraction <= 1:
         raise ConfigError(f"config curriculum.stage1_fraction must be in (0, 1], got {cur.stage1_fraction}")
     _positive("eval.episodes", config.eval.episodes)
+    if config.eval.selection not in SELECTIONS:
+        raise ConfigError(f"config eval.selection must be one of {', '.join(SELECTIONS)}, got '{config.eval.selection}'")
+    for name in ("selection_episodes", "selection_first_episodes", "selection_last_per_stage"):
+        _positive(f"eval.{name}", getattr(config.eval, name))
+    if config.eval.selection_first_episodes > config.eval.selection_episodes:
+        raise ConfigError("config eval.selection_first_episodes must not exceed eval.selection_episodes")
     dist = config.disturbance
     _range("disturbance.wind_force_n", dist.wind_force_n)
     _non_negative("disturbance.gust_force_std_n", dist.gust_force_std_n)

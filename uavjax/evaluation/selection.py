@@ -29,6 +29,7 @@ from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
 from uavjax.training.rundir import RunDir
+from uavjax.evaluation.relative_choice import last_snapshots, successive_halving
 
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
 
@@ -154,31 +155,115 @@ def plot_selection(path: pathlib.Path, scores: dict, front: np.ndarray, chosen: 
     plt.close(figure)
 
 
+def prior_actor(actors):
+    """The residual pool's prior alone, as one actor (1, ...): agent 0 with its MLP's output layer zeroed."""
+    first = jax.tree.map(lambda x: np.asarray(x[:1]), actors)
+    mlp = dict(first["params"]["MLP_0"])
+    last = max(mlp, key=lambda name: int(name.split("_")[1]))
+    mlp[last] = jax.tree.map(np.zeros_like, mlp[last])
+    return {"params": {**first["params"], "MLP_0": mlp}}
+
+
+def selection_rule(config: Config, actors) -> str:
+    """'relative' or 'pareto': eval.selection, with 'auto' = relative where the pool's actors carry a prior."""
+    if config.eval.selection != "auto":
+        return config.eval.selection
+    return "relative" if "prior" in actors["params"] else "pareto"
+
+
+def plot_relative_selection(path: pathlib.Path, worst_ratio: np.ndarray, chosen: int, title: str) -> None:
+    """Worst-scenario ratio to the prior of every candidate snapshot, the choice and the prior's level marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(5.5, 4.0), dpi=110)
+    scored = np.flatnonzero(np.isfinite(worst_ratio))
+    axis.plot(scored, worst_ratio[scored], "o-", ms=4, lw=1, label="candidate snapshots")
+    axis.axhline(1.0, color="k", lw=1, ls="--", label="the PD+FF prior")
+    axis.scatter([chosen], [worst_ratio[chosen]] if np.isfinite(worst_ratio[chosen]) else [1.0], marker="*", s=220,
+                 c="red", edgecolors="k", label=f"chosen: agent {chosen}", zorder=5)
+    axis.set_xlabel("agent (snapshot order)")
+    axis.set_ylabel("max over scenarios of error / prior's error")
+    axis.set_title(title, fontsize=8)
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+
+
+def select_relative(env: TrackingEnv, config: Config, actors, info: list, devices: int) -> dict:
+    """Successive halving over the last snapshots of each stage by worst validation ratio to the prior."""
+    if "prior" not in actors["params"]:
+        raise ConfigError("eval.selection=relative needs a residual run (train.actor_prior); use pareto")
+    candidates = last_snapshots([row["stage"] for row in info], config.eval.selection_last_per_stage)
+    reference_actor = prior_actor(actors)
+    scenarios = validation_scenarios(config)
+
+    def score(indices, episodes):
+        batch = jax.tree.map(lambda pool, ref: np.concatenate([np.asarray(pool)[candidates[indices]], ref]),
+                             actors, reference_actor)
+        scores = score_agents(env, config, batch, scenarios, episodes, validation_seed(config), devices=devices)
+        errors = np.stack([scores[f"{s}/mean_error"] for s in scenarios])  # (S, len + 1)
+        return errors[:, :-1], errors[:, -1]
+
+    result = successive_halving(score, len(candidates), config.eval.selection_first_episodes,
+                                config.eval.selection_episodes)
+    return {"chosen": int(candidates[result["chosen"]]), "worst_ratio_to_prior": result["worst_ratio"],
+            "beats_prior_on_validation": result["worst_ratio"] < 1.0,
+            "candidates": candidates.tolist(), "rounds": result["rounds"], "episodes": config.eval.selection_episodes,
+            "criterion": "the best worst-scenario ratio of validation mean image error to the run's PD+FF prior "
+                         "(successive halving over the last snapshots of each stage)"}
+
+
 def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
-    """Scores every agent of the run's pool, picks one, writes selection.json and selection.png."""
+    """Scores the run's pool, picks one agent (eval.selection's rule), writes selection.json and selection.png."""
     run = RunDir(run_dir)
     config, env = run.config, TrackingEnv(run.config)
     actors, info = run.pool()
     scenarios = validation_scenarios(config)
     episodes = config.eval.episodes if episodes is None else episodes
+    devices = config.train.devices if devices is None else devices
     start = time.time()
-    scores = score_pool(env, config, actors, episodes, config.train.devices if devices is None else devices)
+    rule = selection_rule(config, actors)
+    if rule == "relative":
+        relative = select_relative(env, config, actors, info, devices)
+        chosen, front, scores = relative["chosen"], np.asarray([relative["chosen"]]), _first_round_scores(relative, info)
+    else:
+        relative = {}
+        scores = score_pool(env, config, actors, episodes, devices)
+        chosen, front = choose(scores)
     seconds = time.time() - start
-    chosen, front = choose(scores)
     result = {
+        "rule": rule,
         "chosen": chosen,
         "chosen_info": info[chosen],
         "pareto_front": front.tolist(),
         "scenarios": list(scenarios),
-        "episodes": episodes,
+        "episodes": relative.get("episodes", episodes),
         "agents": len(info),
         "seconds": seconds,
-        "scores": {k: v.tolist() for k, v in scores.items()},
+        "scores": {k: np.asarray(v).tolist() for k, v in scores.items()},
         "info": info,
+        **relative,
     }
     ckpt.write_json(run.file("selection.json"), result)
     plot_saved_selection(run.path)
     return result
+
+
+def _first_round_scores(relative: dict, info: list) -> dict:
+    """Pool-indexed arrays (NaN where not scored) of the first halving round, for the selection plot and tables."""
+    first = relative["rounds"][0]
+    count = len(info)
+    out = {"worst_ratio_to_prior": np.full(count, np.nan)}
+    candidates = np.asarray(relative["candidates"])[np.asarray(first["candidates"])]
+    out["worst_ratio_to_prior"][candidates] = first["worst_ratio"]
+    errors = np.asarray(first["errors"])  # (S, len)
+    out["mean_error"] = np.full(count, np.nan)
+    out["mean_error"][candidates] = errors.mean(axis=0)
+    return out
 
 
 def ensure_selection(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
@@ -195,8 +280,13 @@ def plot_saved_selection(run_dir: pathlib.Path) -> pathlib.Path:
     run = RunDir(run_dir)
     result = run.selection()
     label = run.label
-    scores = {k: np.asarray(v) for k, v in result["scores"].items()}
+    scores = {k: np.asarray(v, np.float64) for k, v in result["scores"].items()}
     path = run.file("selection.png")
+    if result.get("rule") == "relative":
+        plot_relative_selection(path, scores["worst_ratio_to_prior"], result["chosen"],
+                                f"{label}: worst-scenario error ratio to the PD+FF prior, "
+                                f"{result['rounds'][0]['episodes']} episodes (first round)")
+        return path
     plot_selection(path, scores, np.asarray(result["pareto_front"], np.int64), result["chosen"],
                    f"{label}: {result['agents']} agents x {len(result['scenarios'])} scenarios x "
                    f"{result['episodes']} episodes")
@@ -222,9 +312,14 @@ def main(argv=None) -> int:
     c = result["chosen"]
     print(f"{result['agents']} agents x {len(result['scenarios'])} scenarios x {result['episodes']} episodes "
           f"scored in {result['seconds']:.1f} s; Pareto front: {len(result['pareto_front'])} agents")
-    print(f"chosen agent {c} (stage {result['chosen_info']['stage']}, epoch {result['chosen_info']['epoch']}): "
-          f"arrival {s['arrival_time_s'][c]:.2f} s, hold {100 * s['hold_fraction'][c]:.1f} %, "
-          f"mean error {s['mean_error'][c]:.4f}")
+    where = f"chosen agent {c} (stage {result['chosen_info']['stage']}, epoch {result['chosen_info']['epoch']})"
+    if result.get("rule") == "relative":
+        verdict = "beats" if result["beats_prior_on_validation"] else "does not beat"
+        print(f"{where}: worst-scenario error ratio to the PD+FF prior {result['worst_ratio_to_prior']:.3f} on "
+              f"{result['episodes']} validation episodes ({verdict} the prior on every validation scenario)")
+    else:
+        print(f"{where}: arrival {s['arrival_time_s'][c]:.2f} s, hold {100 * s['hold_fraction'][c]:.1f} %, "
+              f"mean error {s['mean_error'][c]:.4f}")
     print(f"wrote {args.run_dir}/selection.json and selection.png")
     return 0
 
