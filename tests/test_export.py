@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 
 from _tiny_run import POOL_SIZE, tiny_run_dir
-from uavjax.config import SCENARIOS, from_dict, override
+from uavjax.config import SCENARIOS, override
 from uavjax.deploy import export
+from uavjax.training.rundir import RunDir, read_metrics
 from uavjax.deploy.fly_c_engine import fly
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.env.observation import OBS_SIZE
@@ -43,7 +44,7 @@ CSV_TEXT = "t,y,z\n0,0.0,0.0\n1,0.3,0.1\n2,-0.2,0.25\n3,-0.3,-0.2\n"
 @pytest.fixture(scope="module")
 def micro_run(tmp_path_factory):
     run_dir = tiny_run_dir(tmp_path_factory, MICRO)
-    config = from_dict(ckpt.read_json(run_dir / "config.json")["config"])
+    config = RunDir(run_dir).config
     pool, info = ckpt.load_pool(run_dir)
     written = export.export_run(run_dir, tmp_path_factory.mktemp("export"), onnx=False)
     return run_dir, config, pool, info, written
@@ -53,7 +54,7 @@ def test_micro_run_trained_on_the_micro_plant(micro_run):
     run_dir, config, pool, info, written = micro_run
     assert config.env.mjcf_path == MICRO
     assert len(info) == POOL_SIZE
-    records = ckpt.read_metrics(run_dir)
+    records = read_metrics(run_dir)
     assert records and all(np.isfinite(r["image_error"]) and np.isfinite(r["td3/critic_loss"]) for r in records)
     assert TrackingEnv(config).quad.layout == "wrench"
 

@@ -21,6 +21,7 @@ SCENARIOS = ("fixed", "square", "circle", "blinking", "csv")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
 ACTOR_PRIORS = ("none", "pd_ff")
+SELECTIONS = ("auto", "pareto", "relative")
 SCHEDULES = ("multistage", "one-stage")
 
 
@@ -203,6 +204,14 @@ class EvalConfig:
 
     episodes: int = 64
     seed: int = 12345
+    # agent selection (uavjax.select): "pareto" = the method's (arrival time, hold %) front; "relative" =
+    # the best worst-scenario error ratio to the run's PD+FF prior (evaluation/relative_choice.py), by
+    # successive halving from selection_first_episodes to selection_episodes validation episodes over
+    # the last selection_last_per_stage snapshots of each stage; "auto" = relative for residual runs
+    selection: str = "auto"
+    selection_episodes: int = 128
+    selection_first_episodes: int = 16
+    selection_last_per_stage: int = 8
 
 
 @dataclass(frozen=True)
@@ -554,6 +563,10 @@ RULES: dict[str, Rule] = {
     "train.deterministic": Rule(),
     "eval.episodes": Rule(1, MAX_BATCH_ENVS, "episodes per scenario, run at once, ~3.4 kB of env state each"),
     "eval.seed": Rule(0, MAX_SEED, "a 32-bit PRNG seed"),
+    "eval.selection": Rule(choices=SELECTIONS),
+    "eval.selection_episodes": Rule(1, MAX_BATCH_ENVS, "validation episodes per snapshot in the last halving round"),
+    "eval.selection_first_episodes": Rule(1, MAX_BATCH_ENVS, "validation episodes per snapshot in the first round"),
+    "eval.selection_last_per_stage": Rule(1, 1e6, "snapshots of each stage that enter the halving"),
     "disturbance.wind_force_n": _at_least_zero(1000.0, "N, a (low, high) range", ordered=True),
     "disturbance.gust_force_std_n": _at_least_zero(1000.0, "N"),
     "disturbance.gust_time_constant_s": _positive(HOUR_S, "s"),
@@ -702,3 +715,5 @@ def validate(config: Config) -> None:
         check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env,
                             len(pd.tune_kp) * len(pd.tune_kd) * len(pd.tune_kff), "gains (pd.tune_kp x kd x kff)")
     check_episode_batch("config eval.episodes", config.eval.episodes, env)
+    if config.eval.selection_first_episodes > config.eval.selection_episodes:
+        raise ConfigError("config eval.selection_first_episodes must not exceed eval.selection_episodes")

@@ -36,6 +36,7 @@ from uavjax.env.observation import (ACCEL_SCALE_M_S2, ACTION_SIZE, MIN_DEPTH_M, 
 from uavjax.evaluation.selection import ensure_selection
 from uavjax.sim.model import CAMERA_SITE, load_quadrotor
 from uavjax.training import checkpoint as ckpt
+from uavjax.training.rundir import RunDir
 
 ONNX_OPSET = 17
 
@@ -230,8 +231,9 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
     """Writes policy.npz (+ policy.onnx) and policy.json for one actor of a run; returns {kind: path}."""
     run_dir = pathlib.Path(run_dir)
     out_dir = run_dir / "export" if out_dir is None else pathlib.Path(out_dir)
-    saved = ckpt.read_json(run_dir / "config.json")
-    pool, pool_info = ckpt.load_pool(run_dir)
+    run = RunDir(run_dir)
+    saved = run.header
+    pool, pool_info = run.pool()
     agent, how, selection = choose_agent(run_dir, len(pool_info), agent)
     actor = jax.tree.map(lambda leaf: np.asarray(leaf)[agent], pool)
     (kernels, biases), prior = actor_layers(actor), actor_prior(actor)
