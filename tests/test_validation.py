@@ -101,12 +101,13 @@ def test_renamed_keys_name_their_replacement_everywhere(old, tmp_path):
     section, field = old.split(".")
     _one_line(ConfigError, lambda: override(Config(), [f"{old}=3"]), old, new)  # --set
     _one_line(ConfigError, lambda: override(Config(), {section: {field: 3}}), old, new)  # a config file
-    from uavjax.training import checkpoint as ckpt
+    from uavjax.training.checkpoint import CheckpointError, write_json
+    from uavjax.training.rundir import RunDir, run_header
 
     saved = to_dict(Config())
     saved[section][field] = saved[section].pop(new.split(".")[1])
-    ckpt.write_json(tmp_path / "config.json", {**ckpt.run_header(), "label": "x", "config": saved})
-    _one_line(ckpt.CheckpointError, lambda: ckpt.load_run_config(tmp_path), "config.json", old, new)
+    write_json(tmp_path / "config.json", {**run_header(), "label": "x", "config": saved})  # a saved run config
+    _one_line(CheckpointError, lambda: RunDir(tmp_path), "config.json", old, new)
 
 
 # ----------------------------------------------------------------------------- fuzz
