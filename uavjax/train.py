@@ -35,6 +35,7 @@ from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import TrainState, make_stage, make_train
 from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd
 from uavjax.presets import PRESETS, preset
+from uavjax.sim.model import copy_mjcf_into
 from uavjax.evaluation.selection import actor_evaluator
 from uavjax.training.xla_flags import apply_xla_flags
 
@@ -140,6 +141,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     if not resume:
         ckpt.write_json(run_dir / "config.json", {**ckpt.run_header(), "label": run_label(config),
                                                   "config": to_dict(config)})
+        copy_mjcf_into(run_dir, config.env.mjcf_path)
     pd_gains = tuned_pd_gains(env, config, run_dir)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)

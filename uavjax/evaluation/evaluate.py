@@ -35,13 +35,14 @@ from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import plots
 from uavjax.reporting import video as video_module
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config, ConfigError, from_dict, override, to_dict
+from uavjax.config import Config, ConfigError, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import Trace, run_episodes
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
 from uavjax.evaluation.selection import actor_policy_for, ensure_selection
+from uavjax.sim.model import resolve_mjcf
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle")
 PD_TUNED, PD_DEFAULT = "PD tuned", "PD default"
@@ -157,7 +158,7 @@ def load_run_agent(run_dir: pathlib.Path, select_episodes: int | None = None) ->
     """A run's config, label, pool, chosen agent (running the selection if missing) and tuned PD gains."""
     run_dir = pathlib.Path(run_dir)
     saved = ckpt.read_json(run_dir / "config.json")
-    config = from_dict(saved["config"])
+    config = ckpt.load_run_config(run_dir)
     selection = ensure_selection(run_dir, select_episodes)
     pool, pool_info = ckpt.load_pool(run_dir)
     chosen = int(selection["chosen"])
@@ -180,12 +181,21 @@ def file_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9.+=-]+", "_", label).strip("_")
 
 
+def _plant_section(config: Config, section: str) -> dict:
+    """A config section to compare across runs, the MJCF by its content (each run loads its own copy)."""
+    values = to_dict(config)[section]
+    if "mjcf_path" in values:
+        path = resolve_mjcf(values["mjcf_path"])
+        values["mjcf_path"] = path.read_bytes() if path.is_file() else str(path)
+    return values
+
+
 def evaluation_config(runs: list[RunAgent], trajectory_csv: str | None) -> Config:
     """The first run's config (with the trajectory CSV); every run must share its plant and episodes."""
     config = runs[0].config
     for run in runs[1:]:
         for section in ("env", "flight"):
-            if to_dict(run.config)[section] != to_dict(config)[section]:
+            if _plant_section(run.config, section) != _plant_section(config, section):
                 raise ConfigError(f"runs {runs[0].run_dir} and {run.run_dir} differ in config section '{section}'; "
                                   "evaluate them separately")
     if trajectory_csv:

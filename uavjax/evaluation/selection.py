@@ -24,7 +24,7 @@ import numpy as np
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
-from uavjax.config import Config, ConfigError, from_dict
+from uavjax.config import Config, ConfigError
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
@@ -39,8 +39,7 @@ def validation_scenarios(config: Config) -> tuple[str, ...]:
 
 def load_run(run_dir: pathlib.Path) -> tuple[Config, TrackingEnv]:
     """The config and env a run was trained with."""
-    saved = ckpt.read_json(pathlib.Path(run_dir) / "config.json")
-    config = from_dict(saved["config"])
+    config = ckpt.load_run_config(run_dir)
     return config, TrackingEnv(config)
 
 

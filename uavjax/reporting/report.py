@@ -23,7 +23,7 @@ import jax
 from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import plots
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import ConfigError, from_dict
+from uavjax.config import ConfigError
 from uavjax.evaluation.evaluate import evaluate, write_figures_and_report
 from uavjax.evaluation.selection import ensure_selection, plot_saved_selection
 
@@ -94,7 +94,7 @@ def report(run_dir, episodes: int | None = None, video: bool = True, video_rende
         if video:
             from uavjax.sim.model import load_quadrotor
 
-            model = load_quadrotor(from_dict(ckpt.read_json(run_dir / "config.json")["config"]).env.mjcf_path).mj_model
+            model = load_quadrotor(ckpt.load_run_config(run_dir).env.mjcf_path).mj_model
         evaluation = write_figures_and_report(out, evaluation, model, video_renderer)
     written += [out / f for f in evaluation["figures"]] + [out / "evaluation.md"]
     if evaluation.get("video"):

@@ -18,7 +18,9 @@ Imports no JAX (the C-engine reference loop uses it too).
 from __future__ import annotations
 
 import dataclasses
+import importlib.resources
 import pathlib
+import shutil
 
 import mujoco
 import numpy as np
@@ -82,15 +84,51 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str, path: str, what: 
     return index
 
 
-PROJECT_ROOT = pathlib.Path(__file__).resolve().parents[2]
+PACKAGE_MJCF = "mjcf"  # the MJCF files ship as package data uavjax/mjcf/ (pyproject maps it to the top-level mjcf/)
+CHECKOUT_ROOT = pathlib.Path(__file__).resolve().parents[2]  # a source checkout, where uavjax/mjcf/ is not built
+RUN_MJCF = "model.xml"  # a run directory's copy of the MJCF it was trained on
 
 
-def resolve_mjcf_path(path: str | pathlib.Path) -> pathlib.Path:
-    """A relative path is looked up in the working directory, then in the uavjax project root."""
+def packaged_mjcf_dir() -> pathlib.Path:
+    """The folder of the MJCF files that ship with uavjax (installed package data, else the checkout's mjcf/)."""
+    installed = pathlib.Path(str(importlib.resources.files("uavjax").joinpath(PACKAGE_MJCF)))
+    return installed if installed.is_dir() else CHECKOUT_ROOT / "mjcf"
+
+
+def resolve_mjcf(path: str | pathlib.Path) -> pathlib.Path:
+    """An MJCF path: absolute as given; relative in the working directory, else among the packaged files."""
     path = pathlib.Path(path)
     if path.is_absolute() or path.is_file():
         return path
-    return PROJECT_ROOT / path if (PROJECT_ROOT / path).is_file() else path
+    parts = path.parts[1:] if path.parts and path.parts[0] == "mjcf" else path.parts  # "mjcf/quadrotor.xml"
+    packaged = packaged_mjcf_dir().joinpath(*parts) if parts else path
+    return packaged if packaged.is_file() else path
+
+
+def copy_mjcf_into(run_dir: str | pathlib.Path, path: str | pathlib.Path) -> pathlib.Path | None:
+    """Copies the MJCF to run_dir/model.xml so the run is self-contained; None if the copy cannot stand alone.
+
+    An MJCF that loads other files by relative path (meshes, <include>) does not load from the copy;
+    such a run keeps referring to the original path.
+    """
+    source, target = resolve_mjcf(path), pathlib.Path(run_dir) / RUN_MJCF
+    if not source.is_file():
+        raise ModelError(f"MJCF file not found: {source}")
+    staged = target.with_name(f".{RUN_MJCF}.partial")
+    shutil.copyfile(source, staged)
+    try:
+        mujoco.MjModel.from_xml_path(str(staged))
+    except ValueError:
+        staged.unlink()
+        return None
+    staged.replace(target)
+    return target
+
+
+def run_mjcf(run_dir: str | pathlib.Path, path: str | pathlib.Path) -> str:
+    """The MJCF a run's consumers load: its copy run_dir/model.xml (absolute), else the saved path (older runs)."""
+    copy = pathlib.Path(run_dir) / RUN_MJCF
+    return str(copy.resolve()) if copy.is_file() else str(path)
 
 
 def _quat_matrix(quat: np.ndarray) -> np.ndarray:
@@ -157,7 +195,7 @@ def _layout(model: mujoco.MjModel, body_id: int, name: str) -> tuple[str, np.nda
 
 def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) -> QuadrotorModel:
     """Loads and checks a quadrotor MJCF; timestep_s overrides the file's physics step."""
-    path = resolve_mjcf_path(path)
+    path = resolve_mjcf(path)
     if not path.is_file():
         raise ModelError(f"MJCF file not found: {path}")
     try:

@@ -3,6 +3,7 @@
 Layout of a run directory (also in the README):
 
     config.json            the full Config, the uavjax version and run-directory format that wrote it
+    model.xml              a copy of the MJCF the run was trained on (what its consumers load)
     metrics.jsonl          one line per epoch
     checkpoints/<epoch>/   full training state (orbax), the newest few kept
     pool/stage<k>/         stacked actor snapshots of stage k (orbax) + pool.json (their epochs)
@@ -23,7 +24,8 @@ import numpy as np
 import orbax.checkpoint as ocp
 
 import uavjax
-from uavjax.config import Config, ConfigError, from_dict
+from uavjax.config import Config, ConfigError, from_dict, override
+from uavjax.sim.model import run_mjcf
 
 
 class CheckpointError(ValueError):
@@ -159,7 +161,7 @@ def run_header() -> dict:
 
 
 def load_run_config(run_dir: pathlib.Path) -> Config:
-    """The Config saved in run_dir/config.json, refused (one line) if another version or format wrote it."""
+    """The Config saved in run_dir/config.json (env.mjcf_path: the run's MJCF copy), refused if another format wrote it."""
     path = pathlib.Path(run_dir) / "config.json"
     saved = read_json(path)
     if not isinstance(saved, dict) or not isinstance(saved.get("config"), dict):
@@ -171,6 +173,7 @@ def load_run_config(run_dir: pathlib.Path) -> Config:
         raise CheckpointError(f"run {run_dir} has run-directory format {saved.get('format_version')}, "
                               f"this uavjax reads format {FORMAT_VERSION}")
     try:
-        return from_dict(saved["config"])
+        config = from_dict(saved["config"])
     except ConfigError as error:
         raise CheckpointError(f"{path} is not a config this uavjax accepts: {error}") from None
+    return override(config, {"env": {"mjcf_path": run_mjcf(run_dir, config.env.mjcf_path)}})  # the run's own MJCF copy
