@@ -1,11 +1,16 @@
 """One tiny trained run per test session and MJCF, shared by test_select.py, test_evaluate.py, test_export.py.
 
+`elsewhere` runs a consumer from another working directory, where the MJCF the run was trained on has
+changed: select and evaluate are tested that way (a run directory is self-contained).
+
 Preset tiny, fixed-target training (F), 480 env steps = 12 epochs -> 6 pool snapshots, PD gains
 prewritten to pd.json (skips the PD search), no final evaluation. Built on first use and reused.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
 import pathlib
 
 from uavjax.training import checkpoint as ckpt
@@ -34,3 +39,18 @@ def tiny_run_dir(tmp_path_factory, mjcf: str | None = None) -> pathlib.Path:
         train(tiny_config(mjcf), run_dir, progress=False, evaluate=False)
         _BUILT[mjcf] = run_dir
     return _BUILT[mjcf]
+
+
+@contextlib.contextmanager
+def elsewhere(folder: pathlib.Path, run_dir: pathlib.Path):
+    """Works in another folder whose mjcf/quadrotor.xml is broken (as if the source had changed); yields the
+    run directory relative to it. A consumer that loads anything but the run's MJCF copy fails there."""
+    decoy = pathlib.Path(folder) / "mjcf" / "quadrotor.xml"
+    decoy.parent.mkdir(parents=True, exist_ok=True)
+    decoy.write_text("<mujoco><worldbody/></mujoco>\n")  # no quadrotor body: load_quadrotor would refuse it
+    previous = os.getcwd()
+    os.chdir(folder)
+    try:
+        yield pathlib.Path(os.path.relpath(run_dir, folder))
+    finally:
+        os.chdir(previous)

@@ -3,11 +3,16 @@
 from __future__ import annotations
 
 import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from PIL import Image
-from _tiny_run import TUNED_GAINS, tiny_run_dir
+from _tiny_run import TUNED_GAINS, elsewhere, tiny_run_dir
 
 from uavjax.evaluation import evaluate as ev
 from uavjax.reporting import video
@@ -24,8 +29,21 @@ def evaluated(tmp_path_factory):
     csv_path = folder / "trajectory.csv"
     csv_path.write_text("t,y,z\n" + "".join(f"{t},{y},{z}\n" for t, y, z in WAYPOINTS))
     out = folder / "out"
-    evaluation = ev.evaluate([run_dir], out, episodes=EPISODES, scenarios=SCENARIOS, trajectory_csv=str(csv_path))
+    with elsewhere(folder / "elsewhere", run_dir) as relative_run_dir:  # another cwd, the source MJCF changed
+        evaluation = ev.evaluate([relative_run_dir], pathlib.Path("out"), episodes=EPISODES, scenarios=SCENARIOS,
+                                 trajectory_csv=str(csv_path))
+    shutil.move(folder / "elsewhere" / "out", out)
     return out, evaluation
+
+
+def _mujoco_renders() -> bool:
+    """Whether MuJoCo's offscreen renderer works here on one of the GL backends the video tries."""
+    code = "import mujoco; mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 8, 8).close()"
+    for backend in video.GL_BACKENDS:
+        env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+        if subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=120).returncode == 0:
+            return True
+    return False
 
 
 def test_every_figure_is_written(evaluated):
@@ -88,7 +106,7 @@ def test_episode_video_is_written(evaluated):
     out, evaluation = evaluated
     assert evaluation["video"]["scenario"] == "square"
     renderer = evaluation["video"]["renderer"]
-    assert renderer == "matplotlib" or renderer.startswith("mujoco-")  # EGL/OSMesa where they work
+    assert renderer.startswith("mujoco-" if _mujoco_renders() else "matplotlib")  # EGL/OSMesa where they work
     assert (out / evaluation["video"]["file"]).stat().st_size > 1000
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
-from _tiny_run import POOL_SIZE, tiny_run_dir
+from _tiny_run import POOL_SIZE, elsewhere, tiny_run_dir
 
 from uavjax.training import checkpoint as ckpt
 from uavjax.evaluation import selection as select
@@ -74,10 +74,11 @@ def test_choose_picks_a_pareto_optimal_agent():
     assert select.choose(scores)[0] == 0
 
 
-def test_select_cli_writes_selection_json_and_png(run_dir, capsys):
+def test_select_cli_writes_selection_json_and_png(run_dir, tmp_path, capsys):
     for name in ("selection.json", "selection.png"):
         (run_dir / name).unlink(missing_ok=True)
-    assert select.main([str(run_dir)]) == 0
+    with elsewhere(tmp_path, run_dir) as relative_run_dir:  # another cwd, the source MJCF changed
+        assert select.main([str(relative_run_dir)]) == 0
     assert "chosen agent" in capsys.readouterr().out
     selection = ckpt.read_json(run_dir / "selection.json")
     assert 0 <= selection["chosen"] < POOL_SIZE and selection["agents"] == POOL_SIZE

@@ -97,13 +97,13 @@ def render_mujoco(path, arrays: dict, names, standoff_m: float, dt_s: float, mod
         mujoco.mj_saveModel(model, model_file, None)
         np.savez(frames_file, qpos=qpos, mocap_pos=mocap, labels=np.asarray(names), dt_s=dt_s)
         for backend in backends:
-            importable = str(pathlib.Path(__file__).resolve().parents[2])  # the folder that holds the uavjax package
+            importable = str(pathlib.Path(__file__).resolve().parents[2])  # the folder holding the uavjax package
             env = {**os.environ, "MUJOCO_GL": backend,
                    "PYTHONPATH": os.pathsep.join(filter(None, [importable, os.environ.get("PYTHONPATH")]))}
             if backend in GL_BACKENDS:
                 env["PYOPENGL_PLATFORM"] = backend
             command = [sys.executable, "-c", "import sys; from uavjax.reporting.video import _render_worker; "
-                                             "_render_worker(*sys.argv[1:])", model_file, frames_file, str(path)]
+                       "_render_worker(*sys.argv[1:])", model_file, frames_file, str(path.resolve())]
             try:
                 done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=120 + len(target),
                                       cwd=folder)
