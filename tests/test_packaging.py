@@ -85,3 +85,29 @@ def test_a_file_of_uavjax_runs_as_a_script(tmp_path):
     done = _python([str(ROOT / "uavjax" / "evaluate.py"), "--help"], tmp_path)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "usage: python -m uavjax.evaluate" in done.stdout and "warp" not in done.stdout
+
+
+def test_every_cli_answers_bad_input_with_one_line_and_exit_code_2(tmp_path, capsys):
+    from uavjax import train
+    from uavjax.deploy import export, fly_c_engine
+    from uavjax.evaluation import evaluate, pd_tuning, selection
+    from uavjax.reporting import report
+    from uavjax.sim import wrap
+
+    missing = str(tmp_path / "missing")
+    calls = {
+        "train --set": (train.main, ["--set", "nope.x=1"]),
+        "train --resume --devices": (train.main, ["--resume", missing, "--devices", "2"]),
+        "select": (selection.main, [missing]),
+        "evaluate": (evaluate.main, [missing]),
+        "report": (report.main, [missing]),
+        "export": (export.main, [missing]),
+        "fly_c_engine": (fly_c_engine.main, [missing + ".npz"]),
+        "pd_baseline": (pd_tuning.main, ["--set", "nope.x=1"]),
+        "wrap": (wrap.main, [missing + ".xml", str(tmp_path / "out.xml")]),
+    }
+    for name, (main, argv) in calls.items():
+        assert main(argv) == 2, name
+        captured = capsys.readouterr()
+        lines = captured.err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: "), (name, captured.err)

@@ -262,19 +262,21 @@ def _progress_bar(total: int, initial: int, enabled: bool):
 
 
 def build_config(args) -> Config:
-    """Preset, then config file, then --set overrides (the one override mechanism).
+    """Preset, then config file, then --set overrides (the one override mechanism; --devices is one of them).
 
     A config file may name its base preset (top-level `preset = "method"`); --preset takes precedence.
     """
     values = load_file(args.config) if args.config else {}
     named = values.pop("preset", None)
     config = preset(args.preset or named or DEFAULT_PRESET)
-    return override(override(config, values), args.set)
+    devices = [] if getattr(args, "devices", None) is None else [f"train.devices={args.devices}"]
+    return override(override(config, values), [*args.set, *devices])
 
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    enable_compilation_cache()
+    if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
+        enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.train", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--preset", help=f"one of {', '.join(PRESETS)} (default: the config file's preset, else "
@@ -282,6 +284,7 @@ def main(argv=None) -> int:
     parser.add_argument("--config", help="TOML or JSON file of overrides (and its `preset`), applied after the preset")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="overrides, applied last")
     parser.add_argument("--run-dir", help="run directory (default runs/<label>-<time>)")
+    parser.add_argument("--devices", type=int, help="devices to split the envs over (0 = all): --set train.devices=N")
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its newest checkpoint")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -290,8 +293,8 @@ def main(argv=None) -> int:
         if args.resume:
             run_dir = pathlib.Path(args.resume)
             config = ckpt.load_run_config(run_dir)
-            if args.set or args.config:
-                raise ConfigError("--resume continues the saved config; drop --set / --config")
+            if args.set or args.config or args.devices is not None:
+                raise ConfigError("--resume continues the saved config; drop --set / --config / --devices")
             if ckpt.latest_step(run_dir / "checkpoints") is None:
                 raise ConfigError(f"run {run_dir} has no checkpoint to resume from")
         else:

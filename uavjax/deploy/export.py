@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     """CLI entry point."""
     parser = argparse.ArgumentParser(prog="python -m uavjax.export", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dir")
+    parser.add_argument("run_dir", metavar="RUN_DIR")
     parser.add_argument("--out", help="output folder (default RUN_DIR/export)")
     parser.add_argument("--agent", type=int, help="pool index to export (default: selection.json's choice, else the last)")
     parser.add_argument("--no-onnx", action="store_true", help="skip policy.onnx (no onnx package needed)")

@@ -32,6 +32,8 @@ from uavjax.deploy.numpy_policy import load_policy
 from uavjax.sim.model import ModelError, load_quadrotor
 from uavjax.evaluation.tracking_metrics import episode_metrics
 
+EPISODE_METRICS = ("mean_error", "rms_error_y", "rms_error_z", "arrival_time_s", "hold_fraction", "failed")  # printed
+
 
 def fixed_episode_starts(config: Config, episodes: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     """(start_yz (N, 2), target_yz (N, 2)) world metres, drawn as the env's fixed scenario draws them."""
@@ -120,24 +122,27 @@ def main(argv=None) -> int:
     parser.add_argument("--episodes", type=int, default=8, help="random fixed-target episodes (default 8)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--targets", help="explicit targets 'y,z;y,z' in metres from the centre (UAV starts at the centre)")
-    parser.add_argument("--mjcf", help="fly another MJCF than the one the policy was trained on")
+    parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
+                        help="overrides of the policy's config, e.g. env.mjcf_path=OTHER.xml to fly another plant")
     parser.add_argument("--json", help="write the per-episode metrics to this file")
     args = parser.parse_args(argv)
     try:
         policy = load_policy(args.policy)
         config = from_dict(policy.metadata["config"])
-        if args.mjcf:
-            config = override(config, [f"env.mjcf_path={args.mjcf}"])
+        config = override(config, args.set)
         if args.targets:
             target = np.array([0.0, config.env.hover_height_m]) + _parse_targets(args.targets)
             start = np.broadcast_to(np.array([0.0, config.env.hover_height_m]), target.shape)
         else:
             start, target = fixed_episode_starts(config, args.episodes, args.seed)
         metrics, _ = fly(policy, config, start, target)
+        bad = [n for n in EPISODE_METRICS if not math.isfinite(float(np.mean(metrics[n])))]
+        if bad:
+            raise ValueError(f"non-finite {', '.join(bad)}: the policy or the MJCF does not fly")
     except (ConfigError, ModelError, OSError, KeyError, ValueError) as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    names = ("mean_error", "rms_error_y", "rms_error_z", "arrival_time_s", "hold_fraction", "failed")
+    names = EPISODE_METRICS
     print(f"{len(start)} fixed-target episodes on the MuJoCo C engine ({config.env.mjcf_path}, "
           f"agent {policy.metadata['source']['agent']}, {policy.metadata['source']['how']}):")
     print(" ".join(f"{n:>14s}" for n in names))
@@ -146,7 +151,7 @@ def main(argv=None) -> int:
         with open(args.json, "w") as handle:
             json.dump({"start_yz_m": np.asarray(start).tolist(), "target_yz_m": np.asarray(target).tolist(),
                        **{k: np.asarray(v).tolist() for k, v in metrics.items()}}, handle, indent=2)
-    return 0 if all(math.isfinite(float(np.mean(metrics[n]))) for n in names) else 1
+    return 0
 
 
 if __name__ == "__main__":

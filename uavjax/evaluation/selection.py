@@ -187,7 +187,7 @@ def main(argv=None) -> int:
         enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.select", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dir")
+    parser.add_argument("run_dir", metavar="RUN_DIR")
     parser.add_argument("--episodes", type=int, help="validation episodes per scenario (default eval.episodes)")
     parser.add_argument("--devices", type=int, help="devices to split the pool over (0 = all; default train.devices)")
     args = parser.parse_args(argv)
