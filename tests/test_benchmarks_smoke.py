@@ -2,8 +2,8 @@
 
 Each test checks that the script exits 0, prints its markdown table(s) with their columns and
 writes a JSON with the expected rows: no timing assertions (the CI machine's speed is not what
-these tests are about). crazyflow's runs only where its venv exists; the profile and the brax
-head-to-head (minutes of compiling on 2 cores) are marked slow.
+these tests are about). crazyflow's smoke builds its own venv over this one (tests/_venv.py); it,
+the profile and the brax head-to-head (minutes of compiling on 2 cores) are marked slow.
 """
 
 import json
@@ -13,6 +13,7 @@ import subprocess
 import sys
 
 import pytest
+from _venv import overlay_venv, pip_install
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "env_throughput.py"
@@ -82,13 +83,20 @@ def test_scaling_smoke(tmp_path):
     assert all(r["buffer_bytes"] > 0 for r in result["rows"]["buffer"])
 
 
-CRAZYFLOW_PYTHON = pathlib.Path(os.environ.get("CRAZYFLOW_PYTHON", "/work/venv-crazyflow/bin/python"))
+# crazyflow 0.4.0 and the dependencies the shared environment lacks; --no-deps because it declares jax != 0.10.2
+# (it runs on 0.10.2: 5.9e3 physics steps/s at batch 4 here) and casadi (a 91 MB wheel) is stubbed
+CRAZYFLOW_PACKAGES = ("crazyflow==0.4.0", "einops", "ml_collections", "array-api-compat", "array-api-extra", "imageio")
 
 
-@pytest.mark.skipif(not CRAZYFLOW_PYTHON.exists(), reason="crazyflow's venv (see benchmarks/RESULTS.md) not here")
+@pytest.mark.slow  # builds its own venv over this one (pip, ~10 s with a reachable registry) and compiles crazyflow
 def test_crazyflow_smoke(tmp_path):
+    python = os.environ.get("CRAZYFLOW_PYTHON")  # a ready venv, else one built here
+    if not python:
+        python = overlay_venv(tmp_path / "venv")
+        installed = pip_install(python, *CRAZYFLOW_PACKAGES)
+        assert installed.returncode == 0, installed.stdout[-2000:] + installed.stderr[-2000:]
     out = tmp_path / "cf.json"
-    stdout = _run_script("crazyflow_throughput.py", "--casadi", "stub", "--json", str(out), python=str(CRAZYFLOW_PYTHON))
+    stdout = _run_script("crazyflow_throughput.py", "--casadi", "stub", "--json", str(out), python=str(python))
     assert "crazyflow physics steps/s" in _table_header(stdout, "batch")
     result = json.loads(out.read_text())
     assert [r["batch"] for r in result["rows"]] == [1, 4] and all(r["finite"] for r in result["rows"])

@@ -255,8 +255,10 @@ def test_rollout_compiles_once_for_all_scenarios_and_reward_kinds():
     signature = (h.EPISODES, STEPS)
     outputs = [h.run("mixed")] + [h.run("mixed", *combo) for combo in h.COMBOS]
     assert h.TRACES[signature] == 1, dict(h.TRACES)
-    if hasattr(h.rollout_fn(), "_cache_size"):
-        assert h.rollout_fn()._cache_size() == len([s for s in h.TRACES if h.TRACES[s]])
+    # compiles too, not only traces: jit's executable cache (private, used by JAX's own tests; fail, not skip,
+    # if a JAX release drops it, so the check is moved to another counter rather than lost)
+    assert hasattr(h.rollout_fn(), "_cache_size"), "jax.jit functions lost _cache_size(): count compiles another way"
+    assert h.rollout_fn()._cache_size() == len([s for s in h.TRACES if h.TRACES[s]])
     # ...and the parameters really reached the traced code
     zero = h.GROUPS["zero"]
     scenarios = ["fixed"] + [combo[0][0][0] for combo in h.COMBOS]

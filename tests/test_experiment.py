@@ -19,7 +19,8 @@ def test_experiment_smoke_writes_report_tables_claims_and_figures(tmp_path):
         assert len(per_seed) == 2 and len(per_seed[0]) == 3  # seeds x episodes
     # the reward kind reaches training: the linear reward is never positive, exp+ach is not linear
     assert results["agents"]["F-lin"]["last_train_reward"] < 0
-    assert results["agents"]["F-lin"]["last_train_reward"] != results["agents"]["F-exp+ach"]["last_train_reward"]
+    linear, exp_ach = (results["agents"][a]["last_train_reward"] for a in ("F-lin", "F-exp+ach"))
+    assert linear != pytest.approx(exp_ach, abs=1e-3), (linear, exp_ach)  # not just float noise apart
     saved = json.loads((tmp_path / "results.json").read_text())
     assert set(saved["agents"]) == labels
     report = (tmp_path / "report.md").read_text()

@@ -100,7 +100,7 @@ def test_single_env_passes_gymnasium_env_checker(env):
 
 
 def test_sb3_td3_trains_a_few_hundred_steps_on_the_vector_env(venv):
-    sb3 = pytest.importorskip("stable_baselines3")
+    sb3 = pytest.importorskip("stable_baselines3", reason="needs the sb3 extra (torch), not installed in CI")
     from stable_baselines3.common.vec_env import VecMonitor
 
     vec = VecMonitor(sb3_vec_env(venv))

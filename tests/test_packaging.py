@@ -11,6 +11,7 @@ import sys
 import tomllib
 
 import pytest
+from _venv import outside_env, overlay_venv, pip_install
 
 from uavjax.sim import model as sim_model
 
@@ -111,3 +112,38 @@ def test_every_cli_answers_bad_input_with_one_line_and_exit_code_2(tmp_path, cap
         captured = capsys.readouterr()
         lines = captured.err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: "), (name, captured.err)
+
+
+@pytest.mark.slow  # pip builds the wheel (~10 s), then train (PD tuning included), select, evaluate, export, fly
+def test_non_editable_install_works_outside_the_checkout(tmp_path):
+    source = tmp_path / "source"  # a copy, so the build writes nothing into the checkout; removed after installing
+    source.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(ROOT / name, source / name)
+    for name in ("uavjax", "mjcf"):
+        shutil.copytree(ROOT / name, source / name, ignore=shutil.ignore_patterns("__pycache__"))
+    python = overlay_venv(tmp_path / "venv")
+    installed = pip_install(python, str(source))
+    assert installed.returncode == 0, installed.stdout[-2000:] + installed.stderr[-2000:]
+    shutil.rmtree(source)
+    work = tmp_path / "elsewhere"
+    work.mkdir()
+    env = outside_env(UAVJAX_COMPILATION_CACHE=str(ROOT / ".pytest_cache" / "xla"))
+
+    def command(*argv: str) -> str:
+        done = subprocess.run([str(python.parent / argv[0]), *argv[1:]], cwd=work, env=env, capture_output=True,
+                              text=True, timeout=1200)
+        assert done.returncode == 0, (argv, done.stdout[-2000:], done.stderr[-2000:])
+        assert "warp" not in done.stdout, argv
+        return done.stdout
+
+    where = command("python", "-c", "import uavjax.sim.model as m; print(m.__file__, m.packaged_mjcf_dir())").split()
+    assert all(pathlib.Path(p).is_relative_to(tmp_path / "venv") for p in where), where
+    command("uavjax-train", "--preset", "tiny", "--set", "curriculum.training_type=F", "train.total_env_steps=480",
+            "--run-dir", "run", "--no-progress")
+    assert (work / "run" / "model.xml").read_bytes() == (ROOT / "mjcf" / "quadrotor.xml").read_bytes()
+    assert "chosen agent" in command("uavjax-select", "run", "--episodes", "2")
+    command("uavjax-evaluate", "run", "--episodes", "2", "--scenarios", "fixed", "--no-video")
+    assert (work / "run" / "evaluation" / "evaluation.json").is_file()
+    command("uavjax-export", "run", "--no-onnx")
+    assert "fixed-target episodes" in command("uavjax-fly-c-engine", "run/export/policy.npz", "--episodes", "2")

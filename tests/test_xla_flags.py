@@ -9,11 +9,22 @@ import pytest
 
 from uavjax.config import ConfigError, override
 from uavjax.presets import preset
-from uavjax.training.xla_flags import DETERMINISTIC_OPS, apply_xla_flags
+from uavjax.training.xla_flags import DETERMINISTIC_OPS, _backend_started, apply_xla_flags
 
 
 def deterministic_config():
     return override(preset("tiny"), {"train": {"deterministic": True}})
+
+
+def test_backend_check_reads_jax_and_falls_back_to_too_late(monkeypatch):
+    from jax._src import xla_bridge
+
+    # the check must come from JAX, not from the fallback (which says "too late" whatever the state)
+    assert callable(getattr(xla_bridge, "backends_are_initialized", None)), "JAX dropped its private backend check"
+    jax.devices()
+    assert xla_bridge.backends_are_initialized() and _backend_started()
+    monkeypatch.delattr(xla_bridge, "backends_are_initialized")
+    assert _backend_started()  # unknown: too late
 
 
 def test_too_late_is_a_clear_error(monkeypatch):
@@ -34,8 +45,10 @@ def test_fresh_process_gets_the_flag_and_still_computes():
     program = ("import os, jax.numpy as jnp\n"
                "from uavjax.config import override\nfrom uavjax.presets import preset\n"
                "from uavjax.training.xla_flags import apply_xla_flags\n"
+               "from uavjax.training.xla_flags import _backend_started\n"
+               "before = _backend_started()\n"
                "apply_xla_flags(override(preset('tiny'), {'train': {'deterministic': True}}))\n"
-               "print(os.environ['XLA_FLAGS'], float(jnp.ones(3).sum()))\n")
+               "print(os.environ['XLA_FLAGS'], float(jnp.ones(3).sum()), before, _backend_started())\n")
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, env=env, check=True)
-    assert out.stdout.split() == [DETERMINISTIC_OPS, "3.0"]
+    assert out.stdout.split() == [DETERMINISTIC_OPS, "3.0", "False", "True"]  # JAX's check, both ways
