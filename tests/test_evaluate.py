@@ -17,6 +17,8 @@ from _tiny_run import TUNED_GAINS, elsewhere, tiny_run_dir
 from uavjax.evaluation import evaluate as ev
 from uavjax.reporting import video
 
+pytestmark = pytest.mark.xdist_group("tiny_run")  # one worker trains the shared tiny run (pytest -n 2)
+
 EPISODES = 3
 SCENARIOS = ("fixed", "square")
 WAYPOINTS = np.array([[0.0, -0.3, 0.1], [1.0, 0.2, -0.1], [2.0, 0.3, 0.2]])  # t, y, z

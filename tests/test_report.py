@@ -10,6 +10,7 @@ from _tiny_run import tiny_run_dir
 from uavjax.reporting import report
 from uavjax.evaluation.evaluate import TEST_SCENARIOS
 
+pytestmark = pytest.mark.xdist_group("tiny_run")  # one worker trains the shared tiny run (pytest -n 2)
 
 
 def expected_files(label_stem: str = "F-exp+ach") -> set[str]:

@@ -8,6 +8,8 @@ from _tiny_run import tiny_run_dir
 from experiments import robustness
 from uavjax.evaluation.selection import select
 
+pytestmark = pytest.mark.xdist_group("tiny_run")  # one worker trains the shared tiny run (pytest -n 2)
+
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):

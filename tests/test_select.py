@@ -12,6 +12,8 @@ from uavjax.evaluation import selection as select
 from uavjax.evaluation.rollout import run_episodes
 from uavjax.evaluation.tracking_metrics import episode_metrics
 
+pytestmark = pytest.mark.xdist_group("tiny_run")  # one worker trains the shared tiny run (pytest -n 2)
+
 
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
