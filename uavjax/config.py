@@ -20,6 +20,7 @@ SCENARIOS = ("fixed", "square", "circle", "blinking", "csv")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
 ACTOR_PRIORS = ("none", "pd_ff")
+SELECTIONS = ("auto", "pareto", "relative")
 SCHEDULES = ("multistage", "one-stage")
 
 
@@ -57,7 +58,10 @@ class EnvConfig:
     tolerance: float = 0.05  # image-plane tolerance band (normalized offset) for "held"
     hold_seconds: float = 1.0  # time inside the band that counts as target held
     end_on_hold: bool = False  # terminate (success) once held
-    lost_seconds: float = 1.0  # out of view this long -> target lost (termination)
+    lost_seconds: float = 1.0  # out of view this long -> target lost (termination where lost_terminates)
+    # False: a lost target does not end the episode (no termination penalty either): the policy
+    # learns to search / recover or hold still; only leaving the volume or flipping ends it
+    lost_terminates: bool = True
     flight_half_extent_m: tuple[float, float] = (2.5, 1.4)  # |y|, |z - hover_height| limits
     max_tilt_deg: float = 80.0  # beyond this the vehicle counts as flipped
 
@@ -199,6 +203,14 @@ class EvalConfig:
 
     episodes: int = 64
     seed: int = 12345
+    # agent selection (uavjax.select): "pareto" = the method's (arrival time, hold %) front; "relative" =
+    # the best worst-scenario error ratio to the run's PD+FF prior (evaluation/relative_choice.py), by
+    # successive halving from selection_first_episodes to selection_episodes validation episodes over
+    # the last selection_last_per_stage snapshots of each stage; "auto" = relative for residual runs
+    selection: str = "auto"
+    selection_episodes: int = 128
+    selection_first_episodes: int = 16
+    selection_last_per_stage: int = 8
 
 
 @dataclass(frozen=True)
@@ -439,6 +451,12 @@ def validate(config: Config) -> None:
     if not 0 < cur.stage1_fraction <= 1:
         raise ConfigError(f"config curriculum.stage1_fraction must be in (0, 1], got {cur.stage1_fraction}")
     _positive("eval.episodes", config.eval.episodes)
+    if config.eval.selection not in SELECTIONS:
+        raise ConfigError(f"config eval.selection must be one of {', '.join(SELECTIONS)}, got '{config.eval.selection}'")
+    for name in ("selection_episodes", "selection_first_episodes", "selection_last_per_stage"):
+        _positive(f"eval.{name}", getattr(config.eval, name))
+    if config.eval.selection_first_episodes > config.eval.selection_episodes:
+        raise ConfigError("config eval.selection_first_episodes must not exceed eval.selection_episodes")
     dist = config.disturbance
     _range("disturbance.wind_force_n", dist.wind_force_n)
     _non_negative("disturbance.gust_force_std_n", dist.gust_force_std_n)
