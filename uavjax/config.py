@@ -191,6 +191,19 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class BoundConfig:
+    """The optimal-control bound (uavjax/evaluation/bound.py): Adam on pre-tanh actions through the env."""
+
+    iterations: int = 300  # most Adam steps per episode
+    learning_rate: float = 0.1  # Adam step on the pre-tanh actions, cosine-decayed
+    final_lr_fraction: float = 0.05  # the learning rate at the last iteration, as a fraction of the first
+    check_every: int = 20  # iterations per compiled chunk; convergence is judged over the last chunk
+    tolerance: float = 2e-3  # converged: best error improved by less than this fraction over the last chunk
+    episodes: int = 0  # test episodes per scenario; 0 = eval.episodes
+    store_dir: str = ""  # where bounds are stored; "" = ~/.cache/uavjax/bounds
+
+
+@dataclass(frozen=True)
 class Config:
     env: EnvConfig = EnvConfig()
     flight: FlightStackConfig = FlightStackConfig()
@@ -202,6 +215,7 @@ class Config:
     eval: EvalConfig = EvalConfig()
     disturbance: DisturbanceConfig = DisturbanceConfig()
     randomization: RandomizationConfig = RandomizationConfig()
+    bound: BoundConfig = BoundConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -433,6 +447,13 @@ def validate(config: Config) -> None:
     _positive("disturbance.gust_time_constant_s", dist.gust_time_constant_s)
     if not 0 <= dist.dropout_probability <= 1:
         raise ConfigError(f"config disturbance.dropout_probability must be in [0, 1], got {dist.dropout_probability}")
+    bound = config.bound
+    for name in ("iterations", "learning_rate", "check_every", "tolerance"):
+        _positive(f"bound.{name}", getattr(bound, name))
+    if not 0 < bound.final_lr_fraction <= 1:
+        raise ConfigError(f"config bound.final_lr_fraction must be in (0, 1], got {bound.final_lr_fraction}")
+    if bound.episodes < 0:
+        raise ConfigError(f"config bound.episodes must be >= 0 (0 = eval.episodes), got {bound.episodes}")
     rand = config.randomization
     for name in ("mass_scale", "inertia_scale", "motor_time_constant_scale", "thrust_scale"):
         _range(f"randomization.{name}", getattr(rand, name))

@@ -29,18 +29,24 @@ class Trace:
     scenario_id: jnp.ndarray  # (N,)
 
 
-def run_episodes(env, policy: Callable, policy_params, keys: jax.Array, env_params=None,
-                 num_steps: int | None = None) -> Trace:
-    """Runs len(keys) episodes of num_steps (default: the env's episode length) without reset."""
+def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, env_params=None,
+                 num_steps: int | None = None, actions: jax.Array | None = None, remat: bool = False) -> Trace:
+    """Runs len(keys) episodes of num_steps (default: the env's episode length) without reset.
+
+    With `actions` (N, T, 2) the episodes replay those actions open loop (policy is ignored);
+    remat=True rematerialises each env step in the backward pass (for gradients through the episode).
+    """
     num_steps = env.episode_steps if num_steps is None else num_steps
     params = env.params if env_params is None else env_params
+    if actions is None:
+        actions = jnp.zeros((keys.shape[0], num_steps, 0), jnp.float32)  # no open-loop actions: the policy acts
 
-    def one_episode(key):
+    def one_episode(key, planned):
         state = env.reset(key, params)
 
-        def body(carry, _):
+        def body(carry, planned_action):
             state, alive = carry
-            action = policy(policy_params, state.obs)
+            action = planned_action if planned_action.shape[-1] else policy(policy_params, state.obs)
             state = env.step(state, action, params)
             failed = (state.metrics["lost"] + state.metrics["out_of_bounds"] + state.metrics["flipped"]
                       + state.metrics["diverged"]) > 0
@@ -49,11 +55,12 @@ def run_episodes(env, policy: Callable, policy_params, keys: jax.Array, env_para
             alive = alive * (1.0 - state.info["terminated"])
             return (state, alive), record
 
-        (_, _), records = jax.lax.scan(body, (state, jnp.ones(())), None, length=num_steps)
+        step = jax.checkpoint(body, prevent_cse=False) if remat else body
+        (_, _), records = jax.lax.scan(step, (state, jnp.ones(())), planned, length=num_steps)
         offset, uav, target, action, alive, failed = records
         return offset, uav, target, action, alive, jnp.any(failed), state.info["target"].scenario_id
 
-    offset, uav, target, action, alive, failed, scenario = jax.vmap(one_episode)(keys)
+    offset, uav, target, action, alive, failed, scenario = jax.vmap(one_episode)(keys, actions)
     swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
     return Trace(swap(offset), swap(uav), swap(target), swap(action), swap(alive), failed.astype(jnp.float32),
                  scenario)

@@ -1,0 +1,96 @@
+"""The optimal-control bound (uavjax/evaluation/bound.py): feasibility, never above the PD, storage, bad input."""
+
+import pathlib
+
+import numpy as np
+import pytest
+
+from uavjax.config import Config, override
+from uavjax.evaluation import bound
+from uavjax.evaluation.pd_tuning import scenario_keys
+
+TINY = ["env.episode_seconds=0.4", "bound.iterations=4", "bound.check_every=2"]
+
+
+def _config(tmp_path, *changes):
+    return override(Config(), TINY + [f"bound.store_dir={tmp_path / 'store'}", *changes])
+
+
+def _fake_result(scenario="fixed", errors=(0.1, 0.2), converged=(True, True), steps=10):
+    n = len(errors)
+    return {"scenario": scenario, "episodes": n, "bound": np.asarray(errors, np.float64),
+            "actions": np.full((n, steps, 2), 0.5, np.float32), "pd_errors": np.asarray([errors]) + 0.05,
+            "warm_gains": np.asarray([[12.0, 1.2]], np.float32), "warm_gain_index": np.zeros(n, int),
+            "pd_kept": np.zeros(n, bool), "iterations": 4, "relative_improvement": np.full(n, 1e-4),
+            "converged": np.asarray(converged), "compile_s": 0.0, "optimise_s": 0.0, "settings": {}}
+
+
+def test_storage_round_trip_and_key_sensitivity(tmp_path):
+    config = _config(tmp_path)
+    keys = scenario_keys(config.eval.seed, "fixed", 2)
+    assert bound.load_stored_bound(config, "fixed", keys) is None
+    bound.store_bound(config, _fake_result(), keys)
+    np.testing.assert_array_equal(bound.load_stored_bound(config, "fixed", keys), [0.1, 0.2])
+    # anything the bound depends on changes the key: keys, scenario, env, flight, disturbance, randomization
+    assert bound.load_stored_bound(config, "fixed", scenario_keys(config.eval.seed + 1, "fixed", 2)) is None
+    assert bound.load_stored_bound(config, "square", keys) is None
+    for change in ("env.max_speed_m_s=0.8", "flight.velocity_gain=4.0", "disturbance.gust_force_std_n=0.1",
+                   "randomization.mass_scale=0.9,1.1", "env.episode_seconds=0.6"):
+        assert bound.load_stored_bound(override(config, [change]), "fixed", keys) is None, change
+    # ... but not the learner, the reward or the optimiser settings
+    for change in ("td3.actor_lr=1e-3", "reward.kind=linear", "bound.iterations=9"):
+        assert bound.load_stored_bound(override(config, [change]), "fixed", keys) is not None, change
+
+
+def test_mjcf_contents_change_the_key(tmp_path):
+    source = pathlib.Path(bound.resolve_mjcf_path(Config().env.mjcf_path))
+    copy = tmp_path / "quad.xml"
+    copy.write_text(source.read_text())
+    config = _config(tmp_path, f"env.mjcf_path={copy}")
+    keys = scenario_keys(config.eval.seed, "fixed", 2)
+    before = bound.bound_hash(config, "fixed", keys)
+    assert before == bound.bound_hash(_config(tmp_path), "fixed", keys)  # same contents, other path: same key
+    copy.write_text(source.read_text().replace('mass="0.5"', 'mass="0.55"'))
+    assert bound.bound_hash(config, "fixed", keys) != before
+
+
+def test_store_keeps_the_lower_bound_per_episode(tmp_path):
+    config = _config(tmp_path)
+    keys = scenario_keys(config.eval.seed, "fixed", 2)
+    bound.store_bound(config, _fake_result(errors=(0.1, 0.2)), keys)
+    bound.store_bound(config, _fake_result(errors=(0.15, 0.12)), keys)
+    np.testing.assert_allclose(bound.load_stored_bound(config, "fixed", keys), [0.1, 0.12])
+
+
+def test_non_convergence_is_flagged():
+    assert bound.summary_row(_fake_result())["flag"] == "ok"
+    assert bound.summary_row(_fake_result(converged=(True, False)))["flag"] == "NOT CONVERGED (1 of 2)"
+
+
+def test_unknown_scenario_is_a_one_line_error(tmp_path, capsys):
+    assert bound.main(["--scenarios", "fixed,nowhere", "--episodes", "2", "--gains", "12,1.2",
+                       "--store", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: unknown scenario 'nowhere'") and "\n" not in err
+    assert not any(tmp_path.iterdir())  # failed before any work
+
+
+@pytest.mark.slow
+def test_bound_is_feasible_and_never_above_the_pd(tmp_path):
+    from uavjax.env.tracking import TrackingEnv
+
+    config = _config(tmp_path)
+    env = TrackingEnv(config)
+    keys = scenario_keys(config.eval.seed, "fixed", 2)
+    gains = np.array([[12.0, 1.2], [1.0, 0.05]], np.float32)
+    result = bound.compute_bound(env, config, "fixed", keys, gains)
+    best_pd = result["pd_errors"].min(axis=0)
+    assert np.all(result["bound"] <= best_pd)  # exact: the PD's own actions are the fallback
+    assert np.mean(result["bound"]) < np.mean(best_pd)  # the optimiser improves on the PD somewhere
+    # the reported bound is the error of the actions replayed through env.step, by evaluation's metric
+    replayed = bound.replay_error(env, "fixed", result["actions"], keys)
+    np.testing.assert_allclose(replayed, result["bound"], atol=1e-5)
+    assert result["iterations"] == 4 and result["relative_improvement"].shape == (2,)
+    path = bound.store_bound(config, result, keys)
+    assert path.is_file()
+    np.testing.assert_allclose(bound.load_stored_bound(config, "fixed", keys), result["bound"])

@@ -1,0 +1,407 @@
+"""The optimal-control bound: per test episode, the lowest mean image error of any action sequence found.
+
+    python -m uavjax.bound --scenarios fixed,square --episodes 8 --gains 12,1.2
+    python -m uavjax.bound --run runs/F-exp+ach-20261213-031500      # warm start from the run's pd.json
+
+For each test episode of a scenario (the same keys as evaluation: pd_tuning.scenario_keys) the
+action sequence is optimised through the differentiable MJX env with the whole target path known:
+Adam on pre-tanh actions u (action = tanh u), warm-started from the best PD's actions, every
+episode of the batch at once (the loss is a sum over episodes, and Adam is per coordinate, so the
+episodes are independent problems). One compiled program: a lax.scan of `check_every` optimiser
+steps, each the value_and_grad of evaluation's own rollout (rollout.run_episodes, open loop, with
+jax.checkpoint on each env step), reused by a host loop that judges convergence after every chunk.
+
+The reported bound of an episode is the error of the actions actually replayed through env.step
+and scored by evaluation's episode_metrics (failed steps count 2), and the lower of that and the
+warm-start PD's replayed actions, so it is never above the PD. It is a feasible trajectory: an
+upper bound on the optimum, which a causal controller may not reach (the bound knows the future).
+
+Stored once per plant, scenario and key set under bound.store_dir (default ~/.cache/uavjax/bounds)
+as <hash>.json (+ <hash>.npz, the actions); `load_stored_bound(config, scenario, keys)` reads it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import hashlib
+import json
+import math
+import pathlib
+import sys
+import time
+import weakref
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
+from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
+from uavjax.evaluation.rollout import run_episodes
+from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics
+from uavjax.sim.model import resolve_mjcf_path
+from uavjax.training import checkpoint as ckpt
+from uavjax.training.compile_cache import enable_compilation_cache
+
+BOUND_FORMAT = 1  # bump when the env or the metric changes what a stored bound means
+DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "bounds"
+WARM_START_LIMIT = 0.995  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
+SMOOTH_ERROR = 1e-4  # the loss uses sqrt(|offset|^2 + SMOOTH_ERROR^2): finite gradient at offset 0
+
+
+# ----------------------------------------------------------------------------- compiled pieces
+
+
+def _scenario_params(env: TrackingEnv, scenario: str):
+    """EnvParams of one scenario; unknown scenario -> ConfigError."""
+    from uavjax.config import SCENARIOS
+
+    if scenario not in SCENARIOS:
+        raise ConfigError(f"unknown scenario '{scenario}' (known: {', '.join(SCENARIOS)})")
+    return env.make_params(scenario_weights={scenario: 1.0})
+
+
+def make_pd_warm_start(env: TrackingEnv):
+    """jit(fn(gains (G, 2), keys (N,), params) -> (actions (G, N, T, 2), mean_error (G, N))): the PDs' episodes."""
+
+    def warm_start(gains, keys, params):
+        def one(g):
+            trace = run_episodes(env, pd_policy, g, keys, params)
+            metrics = episode_metrics(trace, env.config.env.tolerance, env.dt)
+            return jnp.swapaxes(trace.action, 0, 1), metrics["mean_error"]
+
+        return jax.vmap(one)(gains)
+
+    return jax.jit(warm_start)
+
+
+def make_replay(env: TrackingEnv):
+    """jit(fn(actions (N, T, 2), keys (N,), params) -> mean_error (N,)): evaluation's metric of open-loop actions."""
+
+    def replay(actions, keys, params):
+        trace = run_episodes(env, None, None, keys, params, actions=actions)
+        return episode_metrics(trace, env.config.env.tolerance, env.dt)["mean_error"]
+
+    return jax.jit(replay)
+
+
+def episode_loss(env: TrackingEnv, pre_tanh, keys, params):
+    """(sum over episodes of the smoothed mean image error, exact per-episode mean error (N,)) of tanh(pre_tanh)."""
+    trace = run_episodes(env, None, None, keys, params, actions=jnp.tanh(pre_tanh), remat=True)
+    smooth = jnp.sqrt(jnp.sum(jnp.square(trace.image_offset), axis=-1) + SMOOTH_ERROR ** 2)
+    smooth = jnp.where(trace.alive > 0, smooth, FAILED_ERROR)  # (T, N), as tracking_metrics.step_errors
+    exact = episode_metrics(trace, env.config.env.tolerance, env.dt)["mean_error"]
+    return smooth.mean(axis=0).sum(), jax.lax.stop_gradient(exact)
+
+
+def make_optimizer(env: TrackingEnv, bound_config, total_iterations: int):
+    """(init(pre_tanh) -> carry, jit(chunk(carry, keys, params) -> carry)): check_every Adam steps per call.
+
+    carry = (pre_tanh, opt_state, best_pre_tanh, best_error (N,)); the best iterate is judged by the
+    exact metric of the actions tried, so best_error is a replayed error, never a surrogate.
+    """
+    schedule = optax.cosine_decay_schedule(bound_config.learning_rate, max(total_iterations, 1),
+                                           alpha=bound_config.final_lr_fraction)
+    optimizer = optax.chain(optax.zero_nans(), optax.adam(schedule))
+    value_and_grad = jax.value_and_grad(lambda u, keys, params: episode_loss(env, u, keys, params), has_aux=True)
+
+    def init(pre_tanh):
+        return pre_tanh, optimizer.init(pre_tanh), jnp.copy(pre_tanh), jnp.full(pre_tanh.shape[:1], jnp.inf, jnp.float32)
+
+    def chunk(carry, keys, params):
+        def one_step(carry, _):
+            u, opt_state, best_u, best_error = carry
+            (_, error), grad = value_and_grad(u, keys, params)
+            better = error < best_error
+            best_u = jnp.where(better[:, None, None], u, best_u)
+            best_error = jnp.where(better, error, best_error)
+            updates, opt_state = optimizer.update(grad, opt_state, u)
+            return (optax.apply_updates(u, updates), opt_state, best_u, best_error), None
+
+        return jax.lax.scan(one_step, carry, None, length=bound_config.check_every)[0]
+
+    return init, jax.jit(chunk, donate_argnums=0)
+
+
+# ----------------------------------------------------------------------------- the bound
+
+
+_COMPILED: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDictionary()
+
+
+def compiled_optimizer(env: TrackingEnv, bound_config, total_iterations: int, carry, keys, params):
+    """(init, compiled chunk, compile seconds): compiled once per env, settings and shapes, reused by every scenario."""
+    init, chunk = make_optimizer(env, bound_config, total_iterations)
+    signature = (dataclasses.astuple(bound_config), total_iterations,
+                 tuple((x.shape, str(x.dtype)) for x in jax.tree.leaves((carry, keys, params))))
+    cache = _COMPILED.setdefault(env, {})
+    if signature in cache:
+        return init, cache[signature], 0.0
+    start = time.perf_counter()
+    cache[signature] = chunk.lower(carry, keys, params).compile()
+    return init, cache[signature], time.perf_counter() - start
+
+
+def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params, log=None) -> dict:
+    """Adam from warm_actions (N, T, 2): best actions, their error, iterations, last relative improvement, timing."""
+    chunks = max(1, math.ceil(bound_config.iterations / bound_config.check_every))
+    init, _ = make_optimizer(env, bound_config, chunks * bound_config.check_every)
+    warm = jnp.arctanh(jnp.clip(jnp.asarray(warm_actions, jnp.float32), -WARM_START_LIMIT, WARM_START_LIMIT))
+    carry = init(warm)
+    _, compiled, compile_s = compiled_optimizer(env, bound_config, chunks * bound_config.check_every, carry, keys,
+                                                params)
+    start = time.perf_counter()
+    previous = None
+    relative = np.full(len(warm), np.inf)
+    iterations = 0
+    for index in range(chunks):
+        carry = compiled(carry, keys, params)
+        best = np.asarray(jax.device_get(carry[3]), np.float64)
+        iterations += bound_config.check_every
+        if previous is not None:
+            relative = np.where(np.isfinite(previous), (previous - best) / np.maximum(previous, 1e-12), np.inf)
+        previous = best
+        if log is not None:
+            log(f"  iteration {iterations:4d}: mean best error {best.mean():.5f}, "
+                f"largest last relative improvement {np.max(relative):.2e}")
+        if index > 0 and np.all(relative < bound_config.tolerance):
+            break
+    return {
+        "actions": np.tanh(np.asarray(jax.device_get(carry[2]))),
+        "optimiser_error": previous,
+        "iterations": iterations,
+        "relative_improvement": relative,
+        "converged": relative < bound_config.tolerance,
+        "compile_s": compile_s,
+        "optimise_s": time.perf_counter() - start,
+    }
+
+
+def compute_bound(env: TrackingEnv, config: Config, scenario: str, keys, warm_gains, log=None) -> dict:
+    """The bound of each episode (keys (N,)) of a scenario, warm-started from the best of warm_gains (G, 2).
+
+    Per episode: the lower of the optimised actions' error (evaluation's metric of those actions run
+    through env.step, in the optimiser's program) and the best warm-start PD's closed-loop error.
+    """
+    params = _scenario_params(env, scenario)
+    gains = np.asarray(warm_gains, np.float32).reshape(-1, 2)
+    pd_actions, pd_errors = jax.device_get(make_pd_warm_start(env)(jnp.asarray(gains), keys, params))
+    pd_errors = np.asarray(pd_errors, np.float64)
+    best_gain = np.argmin(pd_errors, axis=0)  # (N,)
+    episodes = np.arange(len(best_gain))
+    warm = pd_actions[best_gain, episodes]  # (N, T, 2)
+    found = optimise_actions(env, config.bound, warm, keys, params, log)
+    pd_best = pd_errors[best_gain, episodes]
+    keep_pd = pd_best <= found["optimiser_error"]
+    return {
+        "scenario": scenario,
+        "episodes": int(len(best_gain)),
+        "bound": np.where(keep_pd, pd_best, found["optimiser_error"]),
+        "actions": np.where(keep_pd[:, None, None], warm, found["actions"]).astype(np.float32),
+        "pd_errors": pd_errors,  # (G, N) closed-loop PD errors
+        "warm_gains": gains,
+        "warm_gain_index": best_gain,
+        "pd_kept": keep_pd,
+        "iterations": found["iterations"],
+        "relative_improvement": found["relative_improvement"],
+        "converged": found["converged"],
+        "compile_s": found["compile_s"],
+        "optimise_s": found["optimise_s"],
+        "settings": to_dict(config)["bound"],
+    }
+
+
+def replay_error(env: TrackingEnv, scenario: str, actions, keys) -> np.ndarray:
+    """(N,) evaluation's mean image error of actions (N, T, 2) replayed open loop through env.step."""
+    return np.asarray(jax.device_get(make_replay(env)(jnp.asarray(actions), keys, _scenario_params(env, scenario))))
+
+
+# ----------------------------------------------------------------------------- storage
+
+
+def _file_digest(path: str) -> str:
+    return hashlib.sha256(resolve_mjcf_path(path).read_bytes()).hexdigest()
+
+
+def _key_bytes(keys) -> bytes:
+    keys = jax.random.key_data(keys) if jax.dtypes.issubdtype(keys.dtype, jax.dtypes.prng_key) else keys
+    return np.ascontiguousarray(np.asarray(jax.device_get(keys), np.uint32)).tobytes()
+
+
+def bound_identity(config: Config, scenario: str, keys) -> dict:
+    """What a stored bound depends on: the MJCF's contents, the env/flight/disturbance/randomization config, scenario, keys."""
+    sections = to_dict(config)
+    env = {k: v for k, v in sections["env"].items() if k not in ("mjcf_path", "trajectory_csv", "scenario_weights")}
+    identity = {"format": BOUND_FORMAT, "scenario": scenario, "mjcf_sha256": _file_digest(config.env.mjcf_path),
+                "env": env, "flight": sections["flight"], "disturbance": sections["disturbance"],
+                "randomization": sections["randomization"],
+                "keys_sha256": hashlib.sha256(_key_bytes(keys)).hexdigest()}
+    if scenario == "csv":
+        identity["trajectory_sha256"] = _file_digest(config.env.trajectory_csv) if config.env.trajectory_csv else ""
+    return identity
+
+
+def bound_hash(config: Config, scenario: str, keys) -> str:
+    """The store key of a bound: sha256 of bound_identity (first 24 hex digits)."""
+    text = json.dumps(bound_identity(config, scenario, keys), sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def store_directory(config: Config) -> pathlib.Path:
+    """bound.store_dir, or ~/.cache/uavjax/bounds."""
+    return pathlib.Path(config.bound.store_dir).expanduser() if config.bound.store_dir else DEFAULT_STORE
+
+
+PER_EPISODE = ("bound", "pd_kept", "relative_improvement", "converged", "warm_gain_index")
+
+
+def load_stored_result(config: Config, scenario: str, keys) -> dict | None:
+    """The stored bound record of (plant, scenario, keys) with its actions, or None."""
+    stem = store_directory(config) / bound_hash(config, scenario, keys)
+    if not (stem.with_suffix(".json").is_file() and stem.with_suffix(".npz").is_file()):
+        return None
+    record = ckpt.read_json(stem.with_suffix(".json"))
+    with np.load(stem.with_suffix(".npz")) as data:
+        record["actions"] = data["actions"]
+    for name in PER_EPISODE:
+        record[name] = np.asarray(record[name])
+    return record
+
+
+def load_stored_bound(config: Config, scenario: str, keys) -> np.ndarray | None:
+    """Per-episode bound (N,) mean image errors stored for (plant, scenario, keys), or None if not computed.
+
+    Episodes whose optimisation did not converge are still feasible (upper bounds on the optimum);
+    load_stored_result(...)["converged"] says which, for the tables' flag.
+    """
+    record = load_stored_result(config, scenario, keys)
+    return None if record is None else np.asarray(record["bound"], np.float64)
+
+
+def store_bound(config: Config, result: dict, keys) -> pathlib.Path:
+    """Writes result (compute_bound's) to the store, keeping per episode the lower of it and any stored bound."""
+    old = load_stored_result(config, result["scenario"], keys)
+    result = dict(result)
+    if old is not None and len(old["bound"]) == len(result["bound"]):
+        older = old["bound"] < result["bound"]
+        for name in PER_EPISODE:
+            result[name] = np.where(older, old[name], result[name])
+        result["actions"] = np.where(older[:, None, None], old["actions"], result["actions"])
+    stem = store_directory(config) / bound_hash(config, result["scenario"], keys)
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(stem.with_suffix(".npz"), actions=result["actions"])
+    record = {"identity": bound_identity(config, result["scenario"], keys),
+              **{k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in result.items() if k != "actions"}}
+    ckpt.write_json(stem.with_suffix(".json"), record)
+    return stem.with_suffix(".json")
+
+
+# ----------------------------------------------------------------------------- CLI
+
+
+def summary_row(result: dict) -> dict:
+    """Means over episodes and the convergence flag of one scenario's bound."""
+    pd_first = float(np.mean(result["pd_errors"][0]))
+    bound = float(np.mean(result["bound"]))
+    converged = np.asarray(result["converged"], bool)
+    return {"scenario": result["scenario"], "episodes": int(result["episodes"]), "pd": pd_first, "bound": bound,
+            "reduction_percent": 100 * (pd_first - bound) / pd_first if pd_first > 0 else float("nan"),
+            "iterations": int(result["iterations"]),
+            "last_relative_improvement": float(np.max(result["relative_improvement"])),
+            "converged_episodes": int(converged.sum()), "pd_kept_episodes": int(np.sum(result["pd_kept"])),
+            "flag": "ok" if converged.all() else f"NOT CONVERGED ({int((~converged).sum())} of {len(converged)})"}
+
+
+def print_table(rows: list[dict]) -> None:
+    """The bound table: an upper bound on the optimum (a feasible trajectory), non-causal."""
+    print("bound = lowest mean image error found with the target path known (a feasible trajectory: an upper "
+          "bound on the optimum; non-causal)")
+    print(f"{'scenario':9s} {'N':>4s} {'PD':>8s} {'bound':>8s} {'red. %':>7s} {'iters':>6s} {'last rel':>9s} "
+          f"{'conv.':>6s} {'PD kept':>7s}  flag")
+    for r in rows:
+        print(f"{r['scenario']:9s} {r['episodes']:4d} {r['pd']:8.4f} {r['bound']:8.4f} {r['reduction_percent']:7.1f} "
+              f"{r['iterations']:6d} {r['last_relative_improvement']:9.2e} {r['converged_episodes']:3d}/{r['episodes']:<2d} "
+              f"{r['pd_kept_episodes']:7d}  {r['flag']}")
+
+
+def warm_start_gains(args, env: TrackingEnv, config: Config) -> np.ndarray:
+    """--gains pairs, else the run's pd.json, else pd_tuning.tune_pd; the default PD is always added."""
+    pairs = []
+    for text in args.gains or []:
+        try:
+            kp, kd = (float(v) for v in text.split(","))
+        except ValueError:
+            raise ConfigError(f"--gains takes kp,kd, got {text!r}") from None
+        pairs.append((kp, kd))
+    if args.run:
+        pairs.append(tuple(ckpt.read_json(pathlib.Path(args.run) / "pd.json")["tuned_gains"]))
+    if not pairs:
+        from uavjax.evaluation.pd_tuning import tune_pd
+
+        pairs.append(tuple(float(g) for g in tune_pd(env, config)[0]))
+    pairs.append((config.pd.kp, config.pd.kd))
+    return np.asarray(pairs, np.float32)
+
+
+def main(argv=None) -> int:
+    """CLI: compute (or read from the store) the bound of each scenario and print the table."""
+    if not jax.config.jax_compilation_cache_dir:
+        enable_compilation_cache()
+    parser = argparse.ArgumentParser(prog="python -m uavjax.bound", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--config", help="TOML or JSON file of overrides")
+    parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
+    parser.add_argument("--run", help="run directory: its config.json and pd.json (warm-start gains)")
+    parser.add_argument("--scenarios", default="fixed,square,blinking,circle", help="comma-separated scenarios")
+    parser.add_argument("--episodes", type=int, help="episodes per scenario (default bound.episodes or eval.episodes)")
+    parser.add_argument("--gains", action="append", metavar="KP,KD", help="warm-start PD gains (repeatable)")
+    parser.add_argument("--store", help="store directory (default bound.store_dir or ~/.cache/uavjax/bounds)")
+    parser.add_argument("--recompute", action="store_true", help="optimise even where a bound is stored")
+    parser.add_argument("--verify", action="store_true",
+                        help="replay the stored actions through env.step and print the largest difference to the bound")
+    parser.add_argument("--json", help="write the table rows to this JSON file")
+    args = parser.parse_args(argv)
+    try:
+        config = Config()
+        if args.run:
+            config = from_dict(ckpt.read_json(pathlib.Path(args.run) / "config.json")["config"])
+        if args.config:
+            config = override(config, load_file(args.config))
+        config = override(config, list(args.set) + ([f"bound.store_dir={args.store}"] if args.store else []))
+        if args.episodes is not None and args.episodes < 1:
+            raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+        episodes = args.episodes or config.bound.episodes or config.eval.episodes
+        scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+        env = TrackingEnv(config)
+        for scenario in scenarios:
+            _scenario_params(env, scenario)  # unknown scenario / csv without a trajectory: fail before any work
+        gains = None
+        rows = []
+        for scenario in scenarios:
+            keys = scenario_keys(config.eval.seed, scenario, episodes)
+            stored = None if args.recompute else load_stored_result(config, scenario, keys)
+            if stored is None:
+                gains = warm_start_gains(args, env, config) if gains is None else gains
+                print(f"{scenario}: optimising {episodes} episodes from PD gains "
+                      f"{', '.join(f'({kp:g}, {kd:g})' for kp, kd in gains)}", flush=True)
+                result = compute_bound(env, config, scenario, keys, gains, log=lambda line: print(line, flush=True))
+                path = store_bound(config, result, keys)
+                print(f"{scenario}: compile {result['compile_s']:.1f} s, optimise {result['optimise_s']:.1f} s "
+                      f"({result['iterations']} iterations); stored {path}", flush=True)
+                stored = load_stored_result(config, scenario, keys)
+            rows.append(summary_row(stored))
+            if args.verify:
+                replayed = replay_error(env, scenario, stored["actions"], keys)
+                rows[-1]["replay_difference"] = float(np.max(np.abs(replayed - stored["bound"])))
+                print(f"{scenario}: replayed actions differ from the stored bound by at most "
+                      f"{rows[-1]['replay_difference']:.1e}", flush=True)
+    except (ConfigError, ckpt.CheckpointError, ValueError, OSError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print_table(rows)
+    if args.json:
+        ckpt.write_json(pathlib.Path(args.json), {"rows": rows})
+    return 0
