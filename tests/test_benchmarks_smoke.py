@@ -130,3 +130,16 @@ def test_determinism_across_processes_smoke(tmp_path):
     assert "two fresh processes" in stdout
     result = json.loads(out.read_text())
     assert result["identical"] and result["processes"] == "two fresh processes" and result["epochs"] > 0
+
+
+@pytest.mark.slow  # two compiles of the bound's gradient program (~1-2 min on 2 cores)
+def test_bound_cost_smoke(tmp_path):
+    env = {**os.environ, "JAX_PLATFORMS": "cpu", "OUT": str(tmp_path),
+           "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bound_cost.py"), "--smoke"], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=900)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "| episodes | compile s | s / Adam step |" in proc.stdout
+    result = json.loads((tmp_path / "bound_cost.json").read_text())
+    assert [r["episodes"] for r in result["rows"]] == [1, 2]
+    assert all(r["compile_s"] > 0 and r["step_s"] > 0 for r in result["rows"])

@@ -1,0 +1,92 @@
+"""Cost of the optimal-control bound (uavjax/evaluation/bound.py): compile seconds and episodes/s against episodes.
+
+    python benchmarks/bound_cost.py --sizes 8,64,256                 # full 8 s episodes (GPU)
+    python benchmarks/bound_cost.py --smoke                           # 1 and 2 episodes of 0.4 s (CPU check)
+
+Per episode count N: the bound's one compiled program (a lax.scan of --iterations Adam steps, each
+the value_and_grad of the episode rollout with jax.checkpoint per env step) is compiled ahead of
+time (compile s), then run twice from a hover warm start; the second run is timed. episodes/s is N
+over the time of bound.iterations optimiser steps (compile excluded; it is paid once per shape).
+Prints one table; writes it as JSON to --json, or to $OUT/bound_cost.json when OUT is set.
+Sizes are skipped, and the table says so, once --budget-s seconds have passed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import time
+
+import jax
+import jax.numpy as jnp
+
+from uavjax.config import Config, override
+from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation import bound
+from uavjax.evaluation.pd_tuning import scenario_keys
+
+
+def measure(env: TrackingEnv, config: Config, episodes: int) -> dict:
+    """Compile seconds and seconds per optimiser step of the bound at one episode count."""
+    params = env.make_params(scenario_weights={"fixed": 1.0})
+    keys = scenario_keys(config.eval.seed, "fixed", episodes)
+    iterations = config.bound.check_every
+    init, _ = bound.make_optimizer(env, config.bound, iterations)
+    carry = init(jnp.zeros((episodes, env.episode_steps, env.action_size), jnp.float32))
+    _, compiled, compile_s = bound.compiled_optimizer(env, config.bound, iterations, carry, keys, params)
+    carry = jax.block_until_ready(compiled(carry, keys, params))
+    start = time.perf_counter()
+    carry = jax.block_until_ready(compiled(carry, keys, params))
+    step_s = (time.perf_counter() - start) / iterations
+    return {"episodes": episodes, "steps": env.episode_steps, "compile_s": compile_s, "step_s": step_s,
+            "episode_iterations_per_s": episodes / step_s,
+            "episodes_per_s": episodes / (step_s * Config().bound.iterations),
+            "mean_best_error": float(jnp.mean(carry[3]))}
+
+
+def main(argv=None) -> int:
+    """CLI: the cost table of the bound."""
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--sizes", default="8,64,256", help="comma-separated episode counts")
+    parser.add_argument("--episode-seconds", type=float, default=Config().env.episode_seconds)
+    parser.add_argument("--iterations", type=int, default=10, help="timed optimiser steps per size (one chunk)")
+    parser.add_argument("--budget-s", type=float, default=200.0, help="skip further sizes after this many seconds")
+    parser.add_argument("--json", help="write the table here (default $OUT/bound_cost.json when OUT is set)")
+    parser.add_argument("--smoke", action="store_true", help="tiny: 1 and 2 episodes of 0.4 s, 2 iterations")
+    args = parser.parse_args(argv)
+    sizes = [1, 2] if args.smoke else [int(s) for s in args.sizes.split(",") if s.strip()]
+    seconds, iterations = (0.4, 2) if args.smoke else (args.episode_seconds, args.iterations)
+    config = override(Config(), [f"env.episode_seconds={seconds}", f"bound.check_every={iterations}",
+                                 f"bound.iterations={iterations}"])
+    env = TrackingEnv(config)
+    device = jax.devices()[0].device_kind
+    started = time.perf_counter()
+    rows, skipped = [], []
+    for size in sizes:
+        if time.perf_counter() - started > args.budget_s:
+            skipped.append(size)
+            continue
+        rows.append(measure(env, config, size))
+        print(f"measured {size} episodes at {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+    print(f"bound cost on {device} (jax {jax.__version__}): {env.episode_steps}-step episodes, "
+          f"{env.substeps} physics steps each; episodes/s over {Config().bound.iterations} Adam steps, compile excluded")
+    print("| episodes | compile s | s / Adam step | episode-steps/s | episodes/s |")
+    print("|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['episodes']} | {r['compile_s']:.1f} | {r['step_s']:.3f} | {r['episode_iterations_per_s']:.1f} "
+              f"| {r['episodes_per_s']:.3f} |")
+    if skipped:
+        print(f"skipped (over the {args.budget_s:.0f} s budget): {', '.join(map(str, skipped))} episodes")
+    out = args.json or (str(pathlib.Path(os.environ["OUT"]) / "bound_cost.json") if os.environ.get("OUT") else None)
+    if out:
+        pathlib.Path(out).parent.mkdir(parents=True, exist_ok=True)
+        pathlib.Path(out).write_text(json.dumps({"device": device, "jax": jax.__version__, "rows": rows,
+                                                 "skipped": skipped}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
