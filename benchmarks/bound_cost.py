@@ -34,17 +34,20 @@ def measure(env: TrackingEnv, config: Config, episodes: int) -> dict:
     params = env.make_params(scenario_weights={"fixed": 1.0})
     keys = scenario_keys(config.eval.seed, "fixed", episodes)
     iterations = config.bound.check_every
-    init, _ = bound.make_optimizer(env, config.bound, iterations)
-    carry = init(jnp.zeros((episodes, env.episode_steps, env.action_size), jnp.float32))
-    _, compiled, compile_s = bound.compiled_optimizer(env, config.bound, iterations, carry, keys, params)
-    carry = jax.block_until_ready(compiled(carry, keys, params))
+    schedule = jnp.array([config.bound.learning_rate, config.bound.final_lr_fraction, 2 * iterations], jnp.float32)
+    carry = bound.init_carry(jnp.zeros((episodes, env.episode_steps, env.action_size), jnp.float32))
+    cpu_start = time.process_time()
+    compiled, compile_s = bound.compiled_chunk(env, iterations, carry, keys, params, schedule)
+    compile_cpu_s = time.process_time() - cpu_start
+    carry = jax.block_until_ready(compiled(carry, keys, params, schedule))
     start = time.perf_counter()
-    carry = jax.block_until_ready(compiled(carry, keys, params))
+    carry = jax.block_until_ready(compiled(carry, keys, params, schedule))
     step_s = (time.perf_counter() - start) / iterations
-    return {"episodes": episodes, "steps": env.episode_steps, "compile_s": compile_s, "step_s": step_s,
+    return {"episodes": episodes, "steps": env.episode_steps, "compile_s": compile_s, "compile_cpu_s": compile_cpu_s,
+            "step_s": step_s,
             "episode_iterations_per_s": episodes / step_s,
             "episodes_per_s": episodes / (step_s * Config().bound.iterations),
-            "mean_best_error": float(jnp.mean(carry[3]))}
+            "mean_best_error": float(jnp.mean(carry.best_error))}
 
 
 def main(argv=None) -> int:
@@ -73,10 +76,11 @@ def main(argv=None) -> int:
         print(f"measured {size} episodes at {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
     print(f"bound cost on {device} (jax {jax.__version__}): {env.episode_steps}-step episodes, "
           f"{env.substeps} physics steps each; episodes/s over {Config().bound.iterations} Adam steps, compile excluded")
-    print("| episodes | compile s | s / Adam step | episode-steps/s | episodes/s |")
-    print("|---|---|---|---|---|")
+    print("| episodes | compile s | compile CPU s | s / Adam step | episode-steps/s | episodes/s |")
+    print("|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['episodes']} | {r['compile_s']:.1f} | {r['step_s']:.3f} | {r['episode_iterations_per_s']:.1f} "
+        print(f"| {r['episodes']} | {r['compile_s']:.1f} | {r['compile_cpu_s']:.1f} | {r['step_s']:.3f} "
+              f"| {r['episode_iterations_per_s']:.1f} "
               f"| {r['episodes_per_s']:.3f} |")
     if skipped:
         print(f"skipped (over the {args.budget_s:.0f} s budget): {', '.join(map(str, skipped))} episodes")

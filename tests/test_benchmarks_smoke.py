@@ -139,7 +139,7 @@ def test_bound_cost_smoke(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bound_cost.py"), "--smoke"], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "| episodes | compile s | s / Adam step |" in proc.stdout
+    assert "| episodes | compile s | compile CPU s | s / Adam step |" in proc.stdout
     result = json.loads((tmp_path / "bound_cost.json").read_text())
     assert [r["episodes"] for r in result["rows"]] == [1, 2]
     assert all(r["compile_s"] > 0 and r["step_s"] > 0 for r in result["rows"])

@@ -195,10 +195,10 @@ class BoundConfig:
     """The optimal-control bound (uavjax/evaluation/bound.py): Adam on pre-tanh actions through the env."""
 
     iterations: int = 300  # most Adam steps per episode
-    learning_rate: float = 0.1  # Adam step on the pre-tanh actions, cosine-decayed
+    learning_rate: float = 0.03  # Adam step on the pre-tanh actions, cosine-decayed
     final_lr_fraction: float = 0.05  # the learning rate at the last iteration, as a fraction of the first
     check_every: int = 20  # iterations per compiled chunk; convergence is judged over the last chunk
-    tolerance: float = 2e-3  # converged: best error improved by less than this fraction over the last chunk
+    tolerance: float = 2e-3  # converged: best error improved < this fraction over the last chunk, last iterate near it
     episodes: int = 0  # test episodes per scenario; 0 = eval.episodes
     store_dir: str = ""  # where bounds are stored; "" = ~/.cache/uavjax/bounds
 

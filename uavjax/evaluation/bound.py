@@ -23,7 +23,6 @@ as <hash>.json (+ <hash>.npz, the actions); `load_stored_bound(config, scenario,
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import json
 import math
@@ -32,6 +31,7 @@ import sys
 import time
 import weakref
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -97,84 +97,100 @@ def episode_loss(env: TrackingEnv, pre_tanh, keys, params):
     return smooth.mean(axis=0).sum(), jax.lax.stop_gradient(exact)
 
 
-def make_optimizer(env: TrackingEnv, bound_config, total_iterations: int):
-    """(init(pre_tanh) -> carry, jit(chunk(carry, keys, params) -> carry)): check_every Adam steps per call.
+@flax.struct.dataclass
+class Carry:
+    """The optimiser's state over a batch of N episodes (arrays, so one compiled chunk serves any settings)."""
 
-    carry = (pre_tanh, opt_state, best_pre_tanh, best_error (N,)); the best iterate is judged by the
-    exact metric of the actions tried, so best_error is a replayed error, never a surrogate.
+    pre_tanh: jnp.ndarray  # (N, T, 2) current iterate u; action = tanh(u)
+    adam: optax.OptState
+    iteration: jnp.ndarray  # () Adam steps taken
+    error: jnp.ndarray  # (N,) exact error of the last iterate evaluated
+    best_pre_tanh: jnp.ndarray  # (N, T, 2)
+    best_error: jnp.ndarray  # (N,) exact error of best_pre_tanh's actions (evaluation's metric through env.step)
+
+
+ADAM = optax.chain(optax.zero_nans(), optax.scale_by_adam())
+
+
+def init_carry(pre_tanh) -> Carry:
+    """The optimiser's state at a warm start u (N, T, 2)."""
+    inf = jnp.full(pre_tanh.shape[:1], jnp.inf, jnp.float32)
+    return Carry(pre_tanh, ADAM.init(pre_tanh), jnp.zeros((), jnp.int32), inf, jnp.copy(pre_tanh), inf)
+
+
+def make_chunk(env: TrackingEnv, check_every: int):
+    """jit(chunk(carry, keys (N,), params, schedule (3,)) -> carry): check_every Adam steps on every episode at once.
+
+    schedule = (learning rate, final fraction, total iterations) of a cosine-decayed step: arguments,
+    not constants, so changing them reuses the compiled program.
     """
-    schedule = optax.cosine_decay_schedule(bound_config.learning_rate, max(total_iterations, 1),
-                                           alpha=bound_config.final_lr_fraction)
-    optimizer = optax.chain(optax.zero_nans(), optax.adam(schedule))
     value_and_grad = jax.value_and_grad(lambda u, keys, params: episode_loss(env, u, keys, params), has_aux=True)
 
-    def init(pre_tanh):
-        return pre_tanh, optimizer.init(pre_tanh), jnp.copy(pre_tanh), jnp.full(pre_tanh.shape[:1], jnp.inf, jnp.float32)
+    def chunk(carry: Carry, keys, params, schedule):
+        def one_step(carry: Carry, _):
+            (_, error), grad = value_and_grad(carry.pre_tanh, keys, params)
+            better = error < carry.best_error
+            best_pre_tanh = jnp.where(better[:, None, None], carry.pre_tanh, carry.best_pre_tanh)
+            direction, adam = ADAM.update(grad, carry.adam, carry.pre_tanh)
+            progress = jnp.minimum(carry.iteration / jnp.maximum(schedule[2], 1.0), 1.0)
+            rate = schedule[0] * (schedule[1] + (1 - schedule[1]) * 0.5 * (1 + jnp.cos(jnp.pi * progress)))
+            return Carry(carry.pre_tanh - rate * direction, adam, carry.iteration + 1, error, best_pre_tanh,
+                         jnp.where(better, error, carry.best_error)), None
 
-    def chunk(carry, keys, params):
-        def one_step(carry, _):
-            u, opt_state, best_u, best_error = carry
-            (_, error), grad = value_and_grad(u, keys, params)
-            better = error < best_error
-            best_u = jnp.where(better[:, None, None], u, best_u)
-            best_error = jnp.where(better, error, best_error)
-            updates, opt_state = optimizer.update(grad, opt_state, u)
-            return (optax.apply_updates(u, updates), opt_state, best_u, best_error), None
+        return jax.lax.scan(one_step, carry, None, length=check_every)[0]
 
-        return jax.lax.scan(one_step, carry, None, length=bound_config.check_every)[0]
-
-    return init, jax.jit(chunk, donate_argnums=0)
-
-
-# ----------------------------------------------------------------------------- the bound
+    return jax.jit(chunk, donate_argnums=0)
 
 
 _COMPILED: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDictionary()
 
 
-def compiled_optimizer(env: TrackingEnv, bound_config, total_iterations: int, carry, keys, params):
-    """(init, compiled chunk, compile seconds): compiled once per env, settings and shapes, reused by every scenario."""
-    init, chunk = make_optimizer(env, bound_config, total_iterations)
-    signature = (dataclasses.astuple(bound_config), total_iterations,
-                 tuple((x.shape, str(x.dtype)) for x in jax.tree.leaves((carry, keys, params))))
+def compiled_chunk(env: TrackingEnv, check_every: int, carry: Carry, keys, params, schedule):
+    """(compiled chunk, compile seconds): compiled once per env, check_every and shapes, reused by every scenario."""
+    signature = (check_every, tuple((x.shape, str(x.dtype)) for x in jax.tree.leaves((carry, keys, params))))
     cache = _COMPILED.setdefault(env, {})
     if signature in cache:
-        return init, cache[signature], 0.0
+        return cache[signature], 0.0
     start = time.perf_counter()
-    cache[signature] = chunk.lower(carry, keys, params).compile()
-    return init, cache[signature], time.perf_counter() - start
+    cache[signature] = make_chunk(env, check_every).lower(carry, keys, params, schedule).compile()
+    return cache[signature], time.perf_counter() - start
 
 
 def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params, log=None) -> dict:
-    """Adam from warm_actions (N, T, 2): best actions, their error, iterations, last relative improvement, timing."""
+    """Adam from warm_actions (N, T, 2): best actions, their error, iterations, last relative improvement, timing.
+
+    An episode has converged when its best error improved by less than bound.tolerance (relative)
+    over the last chunk and its last iterate is within 10 x tolerance of the best (not oscillating).
+    """
     chunks = max(1, math.ceil(bound_config.iterations / bound_config.check_every))
-    init, _ = make_optimizer(env, bound_config, chunks * bound_config.check_every)
+    schedule = jnp.array([bound_config.learning_rate, bound_config.final_lr_fraction,
+                          chunks * bound_config.check_every], jnp.float32)
     warm = jnp.arctanh(jnp.clip(jnp.asarray(warm_actions, jnp.float32), -WARM_START_LIMIT, WARM_START_LIMIT))
-    carry = init(warm)
-    _, compiled, compile_s = compiled_optimizer(env, bound_config, chunks * bound_config.check_every, carry, keys,
-                                                params)
+    carry = init_carry(warm)
+    compiled, compile_s = compiled_chunk(env, bound_config.check_every, carry, keys, params, schedule)
     start = time.perf_counter()
-    previous = None
+    previous, converged = None, np.zeros(len(warm), bool)
     relative = np.full(len(warm), np.inf)
-    iterations = 0
     for index in range(chunks):
-        carry = compiled(carry, keys, params)
-        best = np.asarray(jax.device_get(carry[3]), np.float64)
-        iterations += bound_config.check_every
+        carry = compiled(carry, keys, params, schedule)
+        best, last = (np.asarray(x, np.float64) for x in jax.device_get((carry.best_error, carry.error)))
         if previous is not None:
             relative = np.where(np.isfinite(previous), (previous - best) / np.maximum(previous, 1e-12), np.inf)
         previous = best
+        converged = (relative < bound_config.tolerance) & ((last - best) / np.maximum(best, 1e-12)
+                                                           < 10 * bound_config.tolerance)
         if log is not None:
-            log(f"  iteration {iterations:4d}: mean best error {best.mean():.5f}, "
-                f"largest last relative improvement {np.max(relative):.2e}")
-        if index > 0 and np.all(relative < bound_config.tolerance):
+            log(f"  iteration {int(carry.iteration):4d}: mean best error {best.mean():.5f}, last iterate "
+                f"{last.mean():.5f}, largest last relative improvement {np.max(relative):.2e}, "
+                f"converged {int(converged.sum())}/{len(converged)}")
+        if converged.all():
             break
     return {
-        "actions": np.tanh(np.asarray(jax.device_get(carry[2]))),
+        "actions": np.tanh(np.asarray(jax.device_get(carry.best_pre_tanh))),
         "optimiser_error": previous,
-        "iterations": iterations,
+        "iterations": int(carry.iteration),
         "relative_improvement": relative,
-        "converged": relative < bound_config.tolerance,
+        "converged": converged,
         "compile_s": compile_s,
         "optimise_s": time.perf_counter() - start,
     }
