@@ -34,7 +34,8 @@ def measure(env: TrackingEnv, config: Config, episodes: int) -> dict:
     params = env.make_params(scenario_weights={"fixed": 1.0})
     keys = scenario_keys(config.eval.seed, "fixed", episodes)
     iterations = config.bound.check_every
-    schedule = jnp.array([config.bound.learning_rate, config.bound.final_lr_fraction, 2 * iterations], jnp.float32)
+    schedule = jnp.array([config.bound.learning_rate, config.bound.final_lr_fraction, 2 * iterations, 1.0],
+                         jnp.float32)
     carry = bound.init_carry(jnp.zeros((episodes, env.episode_steps, env.action_size), jnp.float32))
     cpu_start = time.process_time()
     compiled, compile_s = bound.compiled_chunk(env, iterations, carry, keys, params, schedule)

@@ -48,7 +48,8 @@ from uavjax.training.compile_cache import enable_compilation_cache
 
 BOUND_FORMAT = 1  # bump when the env or the metric changes what a stored bound means
 DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "bounds"
-WARM_START_LIMIT = 0.995  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
+WARM_START_LIMIT = 0.9999  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
+WARMUP_FRACTION = 0.2  # share of the iterations over which Adam's step ramps up linearly
 SMOOTH_ERROR = 1e-4  # the loss uses sqrt(|offset|^2 + SMOOTH_ERROR^2): finite gradient at offset 0
 
 
@@ -114,15 +115,16 @@ ADAM = optax.chain(optax.zero_nans(), optax.scale_by_adam())
 
 def init_carry(pre_tanh) -> Carry:
     """The optimiser's state at a warm start u (N, T, 2)."""
-    inf = jnp.full(pre_tanh.shape[:1], jnp.inf, jnp.float32)
-    return Carry(pre_tanh, ADAM.init(pre_tanh), jnp.zeros((), jnp.int32), inf, jnp.copy(pre_tanh), inf)
+    inf = lambda: jnp.full(pre_tanh.shape[:1], jnp.inf, jnp.float32)  # noqa: E731 (fresh buffers: the carry is donated)
+    return Carry(pre_tanh, ADAM.init(pre_tanh), jnp.zeros((), jnp.int32), inf(), jnp.copy(pre_tanh), inf())
 
 
 def make_chunk(env: TrackingEnv, check_every: int):
-    """jit(chunk(carry, keys (N,), params, schedule (3,)) -> carry): check_every Adam steps on every episode at once.
+    """jit(chunk(carry, keys (N,), params, schedule (4,)) -> carry): check_every Adam steps on every episode at once.
 
-    schedule = (learning rate, final fraction, total iterations) of a cosine-decayed step: arguments,
-    not constants, so changing them reuses the compiled program.
+    schedule = (learning rate, final fraction, total iterations, warm-up iterations) of a linearly
+    warmed-up, cosine-decayed step (the warm-up keeps Adam's first, sign-like steps from throwing
+    the warm start away): arguments, not constants, so changing them reuses the compiled program.
     """
     value_and_grad = jax.value_and_grad(lambda u, keys, params: episode_loss(env, u, keys, params), has_aux=True)
 
@@ -133,7 +135,8 @@ def make_chunk(env: TrackingEnv, check_every: int):
             best_pre_tanh = jnp.where(better[:, None, None], carry.pre_tanh, carry.best_pre_tanh)
             direction, adam = ADAM.update(grad, carry.adam, carry.pre_tanh)
             progress = jnp.minimum(carry.iteration / jnp.maximum(schedule[2], 1.0), 1.0)
-            rate = schedule[0] * (schedule[1] + (1 - schedule[1]) * 0.5 * (1 + jnp.cos(jnp.pi * progress)))
+            warmup = jnp.minimum((carry.iteration + 1) / jnp.maximum(schedule[3], 1.0), 1.0)
+            rate = schedule[0] * warmup * (schedule[1] + (1 - schedule[1]) * 0.5 * (1 + jnp.cos(jnp.pi * progress)))
             return Carry(carry.pre_tanh - rate * direction, adam, carry.iteration + 1, error, best_pre_tanh,
                          jnp.where(better, error, carry.best_error)), None
 
@@ -163,8 +166,9 @@ def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params,
     over the last chunk and its last iterate is within 10 x tolerance of the best (not oscillating).
     """
     chunks = max(1, math.ceil(bound_config.iterations / bound_config.check_every))
-    schedule = jnp.array([bound_config.learning_rate, bound_config.final_lr_fraction,
-                          chunks * bound_config.check_every], jnp.float32)
+    total = chunks * bound_config.check_every
+    schedule = jnp.array([bound_config.learning_rate, bound_config.final_lr_fraction, total,
+                          max(1.0, WARMUP_FRACTION * total)], jnp.float32)
     warm = jnp.arctanh(jnp.clip(jnp.asarray(warm_actions, jnp.float32), -WARM_START_LIMIT, WARM_START_LIMIT))
     carry = init_carry(warm)
     compiled, compile_s = compiled_chunk(env, bound_config.check_every, carry, keys, params, schedule)
