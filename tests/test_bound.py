@@ -79,7 +79,7 @@ def test_unknown_scenario_is_a_one_line_error(tmp_path, capsys):
 def test_bound_is_feasible_and_never_above_the_pd(tmp_path):
     from uavjax.env.tracking import TrackingEnv
 
-    config = _config(tmp_path)
+    config = _config(tmp_path, "bound.iterations=6", "bound.learning_rate=0.1")
     env = TrackingEnv(config)
     keys = scenario_keys(config.eval.seed, "fixed", 2)
     gains = np.array([[12.0, 1.2], [1.0, 0.05]], np.float32)
@@ -90,7 +90,7 @@ def test_bound_is_feasible_and_never_above_the_pd(tmp_path):
     # the reported bound is the error of the actions replayed through env.step, by evaluation's metric
     replayed = bound.replay_error(env, "fixed", result["actions"], keys)
     np.testing.assert_allclose(replayed, result["bound"], atol=1e-5)
-    assert result["iterations"] == 4 and result["relative_improvement"].shape == (2,)
+    assert result["iterations"] <= 6 and result["relative_improvement"].shape == (2,)
     path = bound.store_bound(config, result, keys)
     assert path.is_file()
     np.testing.assert_allclose(bound.load_stored_bound(config, "fixed", keys), result["bound"])

@@ -197,6 +197,7 @@ class BoundConfig:
     iterations: int = 300  # most Adam steps per episode
     learning_rate: float = 0.03  # Adam step on the pre-tanh actions, cosine-decayed
     final_lr_fraction: float = 0.05  # the learning rate at the last iteration, as a fraction of the first
+    warmup_fraction: float = 0.0  # share of the iterations over which the step ramps up linearly (0 = none)
     check_every: int = 20  # iterations per compiled chunk; convergence is judged over the last chunk
     tolerance: float = 2e-3  # converged: best error improved < this fraction over the last chunk, last iterate near it
     episodes: int = 0  # test episodes per scenario; 0 = eval.episodes
@@ -452,6 +453,8 @@ def validate(config: Config) -> None:
         _positive(f"bound.{name}", getattr(bound, name))
     if not 0 < bound.final_lr_fraction <= 1:
         raise ConfigError(f"config bound.final_lr_fraction must be in (0, 1], got {bound.final_lr_fraction}")
+    if not 0 <= bound.warmup_fraction <= 1:
+        raise ConfigError(f"config bound.warmup_fraction must be in [0, 1], got {bound.warmup_fraction}")
     if bound.episodes < 0:
         raise ConfigError(f"config bound.episodes must be >= 0 (0 = eval.episodes), got {bound.episodes}")
     rand = config.randomization

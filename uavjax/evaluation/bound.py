@@ -48,8 +48,7 @@ from uavjax.training.compile_cache import enable_compilation_cache
 
 BOUND_FORMAT = 1  # bump when the env or the metric changes what a stored bound means
 DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "bounds"
-WARM_START_LIMIT = 0.9999  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
-WARMUP_FRACTION = 0.2  # share of the iterations over which Adam's step ramps up linearly
+WARM_START_LIMIT = 0.995  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
 SMOOTH_ERROR = 1e-4  # the loss uses sqrt(|offset|^2 + SMOOTH_ERROR^2): finite gradient at offset 0
 
 
@@ -123,8 +122,7 @@ def make_chunk(env: TrackingEnv, check_every: int):
     """jit(chunk(carry, keys (N,), params, schedule (4,)) -> carry): check_every Adam steps on every episode at once.
 
     schedule = (learning rate, final fraction, total iterations, warm-up iterations) of a linearly
-    warmed-up, cosine-decayed step (the warm-up keeps Adam's first, sign-like steps from throwing
-    the warm start away): arguments, not constants, so changing them reuses the compiled program.
+    warmed-up, cosine-decayed step: arguments, not constants, so changing them reuses the compiled program.
     """
     value_and_grad = jax.value_and_grad(lambda u, keys, params: episode_loss(env, u, keys, params), has_aux=True)
 
@@ -168,7 +166,7 @@ def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params,
     chunks = max(1, math.ceil(bound_config.iterations / bound_config.check_every))
     total = chunks * bound_config.check_every
     schedule = jnp.array([bound_config.learning_rate, bound_config.final_lr_fraction, total,
-                          max(1.0, WARMUP_FRACTION * total)], jnp.float32)
+                          max(1.0, bound_config.warmup_fraction * total)], jnp.float32)
     warm = jnp.arctanh(jnp.clip(jnp.asarray(warm_actions, jnp.float32), -WARM_START_LIMIT, WARM_START_LIMIT))
     carry = init_carry(warm)
     compiled, compile_s = compiled_chunk(env, bound_config.check_every, carry, keys, params, schedule)
