@@ -51,6 +51,13 @@ def measure(env: TrackingEnv, config: Config, episodes: int) -> dict:
             "mean_best_error": float(jnp.mean(carry.best_error))}
 
 
+def save(path: str | None, table: dict) -> None:
+    """Writes the table as JSON where a path is given."""
+    if path:
+        pathlib.Path(path).parent.mkdir(parents=True, exist_ok=True)
+        pathlib.Path(path).write_text(json.dumps(table, indent=2))
+
+
 def main(argv=None) -> int:
     """CLI: the cost table of the bound."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -67,29 +74,25 @@ def main(argv=None) -> int:
                                  f"bound.iterations={iterations}"])
     env = TrackingEnv(config)
     device = jax.devices()[0].device_kind
-    started = time.perf_counter()
-    rows, skipped = [], []
-    for size in sizes:
-        if time.perf_counter() - started > args.budget_s:
-            skipped.append(size)
-            continue
-        rows.append(measure(env, config, size))
-        print(f"measured {size} episodes at {time.perf_counter() - started:.0f} s", file=sys.stderr, flush=True)
+    out = args.json or (str(pathlib.Path(os.environ["OUT"]) / "bound_cost.json") if os.environ.get("OUT") else None)
     print(f"bound cost on {device} (jax {jax.__version__}): {env.episode_steps}-step episodes, "
           f"{env.substeps} physics steps each; episodes/s over {Config().bound.iterations} Adam steps, compile excluded")
     print("| episodes | compile s | compile CPU s | s / Adam step | episode-steps/s | episodes/s |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
+    print("|---|---|---|---|---|---|", flush=True)
+    started = time.perf_counter()
+    rows, skipped = [], []
+    for size in sizes:  # each row is printed and saved as soon as it is measured (a timeout keeps the rest)
+        if time.perf_counter() - started > args.budget_s:
+            skipped.append(size)
+            continue
+        r = measure(env, config, size)
+        rows.append(r)
         print(f"| {r['episodes']} | {r['compile_s']:.1f} | {r['compile_cpu_s']:.1f} | {r['step_s']:.3f} "
-              f"| {r['episode_iterations_per_s']:.1f} "
-              f"| {r['episodes_per_s']:.3f} |")
+              f"| {r['episode_iterations_per_s']:.1f} | {r['episodes_per_s']:.3f} |", flush=True)
+        save(out, {"device": device, "jax": jax.__version__, "rows": rows, "skipped": skipped})
     if skipped:
         print(f"skipped (over the {args.budget_s:.0f} s budget): {', '.join(map(str, skipped))} episodes")
-    out = args.json or (str(pathlib.Path(os.environ["OUT"]) / "bound_cost.json") if os.environ.get("OUT") else None)
-    if out:
-        pathlib.Path(out).parent.mkdir(parents=True, exist_ok=True)
-        pathlib.Path(out).write_text(json.dumps({"device": device, "jax": jax.__version__, "rows": rows,
-                                                 "skipped": skipped}, indent=2))
+        save(out, {"device": device, "jax": jax.__version__, "rows": rows, "skipped": skipped})
     return 0
 
 
