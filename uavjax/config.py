@@ -208,7 +208,7 @@ class BoundConfig:
     iterations: int = 300  # most Adam steps per episode
     learning_rate: float = 0.03  # Adam step on the pre-tanh actions, cosine-decayed
     final_lr_fraction: float = 0.05  # the learning rate at the last iteration, as a fraction of the first
-    warmup_fraction: float = 0.0  # share of the iterations over which the step ramps up linearly (0 = none)
+    warmup_fraction: float = 0.2  # share of the iterations over which the step ramps up linearly (0 = none)
     check_every: int = 20  # iterations per compiled chunk; convergence is judged over the last chunk
     tolerance: float = 2e-3  # converged: best error improved < this fraction over the last chunk, last iterate near it
     episodes: int = 0  # test episodes per scenario; 0 = eval.episodes

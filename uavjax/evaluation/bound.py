@@ -48,7 +48,7 @@ from uavjax.training.compile_cache import enable_compilation_cache
 
 BOUND_FORMAT = 1  # bump when the env or the metric changes what a stored bound means
 DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "bounds"
-WARM_START_LIMIT = 0.995  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
+WARM_START_LIMIT = 0.9999  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
 SMOOTH_ERROR = 1e-4  # the loss uses sqrt(|offset|^2 + SMOOTH_ERROR^2): finite gradient at offset 0
 
 
