@@ -72,14 +72,14 @@ def test_rollout_shapes_and_no_nan(mixed):
 
 def test_obs_field_names_and_slices():
     assert [name for name, _ in OBS_FIELDS] == [
-        "image_offset", "offset_rate", "velocity", "acceleration", "previous_action", "in_view"]
-    assert [size for _, size in OBS_FIELDS] == [2, 2, 2, 2, 2, 1]
+        "image_offset", "offset_rate", "velocity", "target_velocity", "acceleration", "previous_action", "in_view"]
+    assert [size for _, size in OBS_FIELDS] == [2, 2, 2, 2, 2, 2, 1]
     obs = jnp.arange(2 * 3 * 13, dtype=jnp.float32).reshape(2, 3, 13)  # batched
     start = 0
     for name, size in OBS_FIELDS:
         np.testing.assert_array_equal(obs_field(obs, name), obs[..., start:start + size])
         start += size
-    assert start == 11
+    assert start == 13
 
 
 def test_observation_fields_match_the_physics(mixed):
@@ -105,6 +105,10 @@ def test_observation_fields_match_the_physics(mixed):
     np.testing.assert_allclose(obs_field(obs, "acceleration"), np.diff(velocity, axis=1) / DT / 5.0, atol=1e-4)
     offsets = obs_field(obs, "image_offset")
     np.testing.assert_allclose(obs_field(obs, "offset_rate")[:, 1:], np.diff(offsets, axis=1) / DT, atol=1e-3)
+    # the target-velocity estimate: clipped rate x metres per offset at the nominal depth + own velocity
+    scale_m = (h.CONFIG.env.standoff_m - CAMERA[0]) * TAN_HALF
+    estimate_m_s = obs_field(obs, "offset_rate") * scale_m + qvel[..., 1:3]
+    np.testing.assert_allclose(obs_field(obs, "target_velocity"), estimate_m_s / h.CONFIG.env.max_speed_m_s, atol=1e-5)
     pd = h.group(r, "pd")  # the PD tracker moves: a real rate, clipped at +-5
     rate = np.clip(np.diff(obs_field(pd["obs"], "image_offset"), axis=1) / DT, -5.0, 5.0)
     fresh = (pd["done"][:, :-1] > 0)[..., None]  # the step after a reset compares two episodes

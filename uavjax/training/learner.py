@@ -194,7 +194,7 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
         metrics.update({f"td3/{name}": value for name, value in learn_metrics.items()})
         # what Q would be if the epoch's mean reward went on forever: a reference for td3/q_mean (the
         # critic has converged when q_mean tracks it, up to terminations and the approach phase)
-        metrics["td3/q_reference"] = metrics["reward"] / (1.0 - td3_config.gamma)
+        metrics["q_reference"] = metrics["reward"] / (1.0 - td3_config.gamma)
         metrics["explore/pd_mix"] = pd_mix_probability(stage, state.env_steps)
         metrics["env_steps"] = state.env_steps
         metrics["updates"] = state.updates
