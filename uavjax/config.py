@@ -215,6 +215,20 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class BoundConfig:
+    """The optimal-control bound (uavjax/evaluation/bound.py): Adam on pre-tanh actions through the env."""
+
+    iterations: int = 300  # most Adam steps per episode
+    learning_rate: float = 0.03  # Adam step on the pre-tanh actions, cosine-decayed
+    final_lr_fraction: float = 0.05  # the learning rate at the last iteration, as a fraction of the first
+    warmup_fraction: float = 0.2  # share of the iterations over which the step ramps up linearly (0 = none)
+    check_every: int = 20  # iterations per compiled chunk; convergence is judged over the last chunk
+    tolerance: float = 2e-3  # converged: best error improved < this fraction over the last chunk, last iterate near it
+    episodes: int = 0  # test episodes per scenario; 0 = eval.episodes
+    store_dir: str = ""  # where bounds are stored; "" = ~/.cache/uavjax/bounds
+
+
+@dataclass(frozen=True)
 class Config:
     env: EnvConfig = EnvConfig()
     flight: FlightStackConfig = FlightStackConfig()
@@ -226,6 +240,7 @@ class Config:
     eval: EvalConfig = EvalConfig()
     disturbance: DisturbanceConfig = DisturbanceConfig()
     randomization: RandomizationConfig = RandomizationConfig()
+    bound: BoundConfig = BoundConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -572,6 +587,14 @@ RULES: dict[str, Rule] = {
     "disturbance.gust_time_constant_s": _positive(HOUR_S, "s"),
     "disturbance.offset_noise_std": _at_least_zero(10.0, "normalized image units"),
     "disturbance.dropout_probability": Rule(0, 1, "a probability"),
+    "bound.iterations": Rule(1, 1e6, "Adam steps per episode"),
+    "bound.learning_rate": _positive(10.0, "Adam step on the pre-tanh actions"),
+    "bound.final_lr_fraction": _positive(1.0, "of the first learning rate"),
+    "bound.warmup_fraction": Rule(0, 1, "share of the iterations, 0 = none"),
+    "bound.check_every": Rule(1, 1e6, "iterations per compiled chunk"),
+    "bound.tolerance": _positive(1.0, "relative improvement per chunk"),
+    "bound.episodes": Rule(0, MAX_BATCH_ENVS, "test episodes per scenario, 0 = eval.episodes"),
+    "bound.store_dir": Rule(why="folder of stored bounds, '' = ~/.cache/uavjax/bounds"),
     "randomization.mass_scale": _FACTOR,
     "randomization.inertia_scale": _FACTOR,
     "randomization.motor_time_constant_scale": _FACTOR,

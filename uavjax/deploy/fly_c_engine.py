@@ -250,7 +250,9 @@ def main(argv=None) -> int:
         with open(args.json, "w") as handle:
             json.dump(results["fixed"] if args.targets else results, handle, indent=2)
     finite = all(math.isfinite(float(np.mean(m[n]))) for m in results.values() for n in METRIC_NAMES)
-    return 0 if finite else 1
+    if not finite:
+        print("error: non-finite metrics: the policy or the MJCF does not fly", file=sys.stderr)
+    return 0 if finite else 2
 
 
 if __name__ == "__main__":

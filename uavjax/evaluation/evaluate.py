@@ -49,6 +49,7 @@ from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics, st
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
 from uavjax.evaluation import conditions as cond
 from uavjax.evaluation.selection import actor_policy_for, ensure_selection
+from uavjax.sim.model import resolve_mjcf
 from uavjax.training.rundir import RunDir
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle")
@@ -187,12 +188,21 @@ def file_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9.+=-]+", "_", label).strip("_")
 
 
+def _plant_section(config: Config, section: str) -> dict:
+    """A config section to compare across runs, the MJCF by its content (each run loads its own copy)."""
+    values = to_dict(config)[section]
+    if "mjcf_path" in values:
+        path = resolve_mjcf(values["mjcf_path"])
+        values["mjcf_path"] = path.read_bytes() if path.is_file() else str(path)
+    return values
+
+
 def evaluation_config(runs: list[RunAgent], trajectory_csv: str | None) -> Config:
     """The first run's config (with the trajectory CSV); every run must share its plant and episodes."""
     config = runs[0].config
     for run in runs[1:]:
         for section in ("env", "flight"):
-            if to_dict(run.config)[section] != to_dict(config)[section]:
+            if _plant_section(run.config, section) != _plant_section(config, section):
                 raise ConfigError(f"runs {runs[0].run_dir} and {run.run_dir} differ in config section '{section}'; "
                                   "evaluate them separately")
     if trajectory_csv:

@@ -6,6 +6,7 @@ run through RunDir, which checks config.json's format version first; a missing o
 CheckpointError naming the file. Layout (also in the README):
 
     config.json            the full Config, the uavjax version and run-directory format that wrote it
+    model.xml              a copy of the MJCF the run was trained on (what its readers load)
     metrics.jsonl          one line per epoch (epochs after the newest checkpoint are dropped on resume)
     checkpoints/<epoch>/   full training state by field name + position + the agent pool so far (orbax, atomic)
     pool/stage<k>/         stacked actor snapshots of stage k (orbax) + pool.json, published from each checkpoint
@@ -25,7 +26,8 @@ from typing import Any
 import numpy as np
 
 import uavjax
-from uavjax.config import Config, ConfigError, from_dict, to_dict
+from uavjax.config import Config, ConfigError, from_dict, override, to_dict
+from uavjax.sim.model import copy_mjcf_into, run_mjcf
 from uavjax.training.checkpoint import CheckpointError, latest_step, load_pool, read_json, write_json
 
 FORMAT_VERSION = 2  # run-directory layout; bump when a saved file changes meaning (2: checkpoints by field name)
@@ -38,8 +40,9 @@ def run_header() -> dict:
 
 
 def write_run_config(run_dir: pathlib.Path, config: Config, label: str) -> None:
-    """Writes RUN_DIR/config.json: the header, the run's label and its full config."""
+    """Writes RUN_DIR/config.json (the header, the run's label and its full config) and RUN_DIR/model.xml."""
     write_json(pathlib.Path(run_dir) / "config.json", {**run_header(), "label": label, "config": to_dict(config)})
+    copy_mjcf_into(run_dir, config.env.mjcf_path)  # RUN_DIR/model.xml: what every reader of the run loads
 
 
 class RunDir:
@@ -59,9 +62,11 @@ class RunDir:
                                   f"format {FORMAT_VERSION} (train it again with this uavjax)")
         self.header = saved
         try:
-            self.config: Config = from_dict(saved["config"])
+            config = from_dict(saved["config"])
         except ConfigError as error:
             raise CheckpointError(f"{config_path} is not a config this uavjax accepts: {error}") from None
+        # env.mjcf_path: the run's own MJCF copy (model.xml) where it has one, so the run works from any directory
+        self.config: Config = override(config, {"env": {"mjcf_path": run_mjcf(self.path, config.env.mjcf_path)}})
 
     @property
     def label(self) -> str:
