@@ -43,7 +43,7 @@ def test_storage_round_trip_and_key_sensitivity(tmp_path):
 
 
 def test_mjcf_contents_change_the_key(tmp_path):
-    source = pathlib.Path(bound.resolve_mjcf_path(Config().env.mjcf_path))
+    source = pathlib.Path(bound.resolve_mjcf(Config().env.mjcf_path))
     copy = tmp_path / "quad.xml"
     copy.write_text(source.read_text())
     config = _config(tmp_path, f"env.mjcf_path={copy}")

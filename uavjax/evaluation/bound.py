@@ -42,7 +42,7 @@ from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
 from uavjax.evaluation.rollout import run_episodes
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics
-from uavjax.sim.model import resolve_mjcf_path
+from uavjax.sim.model import resolve_mjcf
 from uavjax.training import checkpoint as ckpt
 from uavjax.training.compile_cache import enable_compilation_cache
 
@@ -241,7 +241,7 @@ def replay_error(env: TrackingEnv, scenario: str, actions, keys) -> np.ndarray:
 
 
 def _file_digest(path: str) -> str:
-    return hashlib.sha256(resolve_mjcf_path(path).read_bytes()).hexdigest()
+    return hashlib.sha256(resolve_mjcf(path).read_bytes()).hexdigest()
 
 
 def _key_bytes(keys) -> bytes:
