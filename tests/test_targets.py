@@ -17,6 +17,8 @@ from uavjax.env.targets import (ScenarioRanges, blinking_position, circle_positi
                                 sample_target, scenario_weights_array, square_position, target_position,
                                 trajectory_position)
 
+random_on_grid = jax.jit(jax.vmap(jax.vmap(target_position, in_axes=(0, None, None)), in_axes=(None, 0, None)))
+
 path_on_grid = jax.jit(jax.vmap(square_position, in_axes=(0, None, None, None, None)))
 circle_on_grid = jax.jit(jax.vmap(circle_position, in_axes=(0, None, None, None, None)))
 blink_on_grid = jax.jit(jax.vmap(blinking_position, in_axes=(0, None, None, None)))
@@ -142,7 +144,12 @@ def _ranges(weights, times=np.array([0.0, 1.0]), yz=np.zeros((2, 2))):
     f = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     return ScenarioRanges(scenario_weights=f(scenario_weights_array(weights)), fixed_half_range_m=f([0.8, 0.5]),
                           square_side_m=f([0.6, 1.2]), circle_radius_m=f([0.3, 0.6]), target_speed_m_s=f([0.2, 0.5]),
-                          blink_period_s=f([2.0, 3.0]), blink_half_range_m=f([0.6, 0.45]), trajectory_t_s=f(times), trajectory_yz_m=f(yz))
+                          blink_period_s=f([2.0, 3.0]), blink_half_range_m=f([0.6, 0.45]), trajectory_t_s=f(times), trajectory_yz_m=f(yz),
+                          random_half_range_m=f(RANDOM_HALF_RANGE_M), random_frequency_hz=f([0.05, 0.3]),
+                          random_max_speed_m_s=f(RANDOM_MAX_SPEED_M_S), random_max_accel_m_s2=f(RANDOM_MAX_ACCEL_M_S2))
+
+
+RANDOM_HALF_RANGE_M, RANDOM_MAX_SPEED_M_S, RANDOM_MAX_ACCEL_M_S2 = [0.6, 0.45], 0.3, 0.4
 
 
 draw_many = jax.jit(jax.vmap(sample_target, in_axes=(0, None)))
@@ -152,7 +159,7 @@ def _draw_keys(seed, n=4000):  # one batch size for every draw: one compile
     return jax.random.split(jax.random.PRNGKey(seed), n)
 
 
-@pytest.mark.parametrize("name", ["fixed", "square", "circle", "blinking"])
+@pytest.mark.parametrize("name", ["fixed", "square", "circle", "blinking", "random"])
 def test_single_weight_always_draws_that_scenario(name):
     targets = draw_many(_draw_keys(0), _ranges({name: 1.0}))
     np.testing.assert_array_equal(targets.scenario_id, SCENARIOS.index(name))
@@ -168,6 +175,20 @@ def test_weights_set_the_scenario_frequencies():
     assert np.all((targets.speed_m_s >= 0.2) & (targets.speed_m_s <= 0.5))
     assert np.all((targets.blink_period_s >= 2.0) & (targets.blink_period_s <= 3.0))
     assert set(np.unique(targets.direction)) == {-1.0, 1.0}
+
+
+def test_random_paths_are_smooth_bounded_and_differ_between_keys():
+    ranges = _ranges({"random": 1.0})
+    targets = jax.tree.map(lambda x: x[:64], draw_many(_draw_keys(3), ranges))
+    dt = 0.01
+    t = jnp.arange(0.0, 20.0, dt)
+    p = np.asarray(random_on_grid(t, targets, ranges))  # (episodes, T, 2)
+    assert np.all(np.abs(p) <= np.asarray(RANDOM_HALF_RANGE_M) + 1e-5)
+    speed = np.linalg.norm(np.diff(p, axis=1), axis=-1) / dt
+    accel = np.linalg.norm(np.diff(p, n=2, axis=1), axis=-1) / dt ** 2
+    assert speed.max() <= RANDOM_MAX_SPEED_M_S * 1.01 and accel.max() <= RANDOM_MAX_ACCEL_M_S2 * 1.01
+    assert speed.max() > 0.5 * RANDOM_MAX_SPEED_M_S  # the limits bind: paths are not all crawling
+    assert np.min(np.abs(p[1:, :, :] - p[:1, :, :]).max(axis=(1, 2))) > 0.05  # every path differs from the first
 
 
 def test_unknown_scenario_weight_raises():

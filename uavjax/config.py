@@ -16,7 +16,7 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 
-SCENARIOS = ("fixed", "square", "circle", "blinking", "csv")
+SCENARIOS = ("fixed", "square", "circle", "blinking", "csv", "random")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
 SCHEDULES = ("multistage", "one-stage")
@@ -51,6 +51,11 @@ class EnvConfig:
     # field of view of a centred camera (half width at the 1.92 m camera depth: 1.34 m x 1.00 m)
     blink_half_range_m: tuple[float, float] = (0.6, 0.45)
     trajectory_csv: str = ""  # (t, y, z) waypoints relative to the centre; "" = none
+    # random: smooth random paths (a sum of sinusoids per axis, uavjax/env/targets.py), never trained on by default
+    random_half_range_m: tuple[float, float] = (0.6, 0.45)  # |y|, |z| bound of the path around the centre
+    random_frequency_hz: tuple[float, float] = (0.05, 0.3)  # uniform range of each component's frequency
+    random_max_speed_m_s: float = 0.5  # bound on the path's speed |v| (amplitudes scaled down to meet it)
+    random_max_accel_m_s2: float = 1.0  # bound on the path's acceleration |a|
     scenario_weights: dict[str, float] = field(default_factory=lambda: {"fixed": 1.0})
     # episode completion
     tolerance: float = 0.05  # image-plane tolerance band (normalized offset) for "held"
@@ -99,6 +104,8 @@ class PDConfig:
     tune_kp: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0)
     tune_kd: tuple[float, ...] = (0.0, 0.2, 0.4, 0.8, 1.2)
     tune_episodes: int = 16
+    tune_kff: tuple[float, ...] = (0.0, 0.5, 1.0)  # feedforward gains of the PD+FF baseline (uavjax/evaluation/baselines.py)
+    tune_max_extensions: int = 4  # baseline grids: geometric extensions of an axis whose best gain sits on its edge
 
 
 @dataclass(frozen=True)
@@ -372,8 +379,15 @@ def validate(config: Config) -> None:
     for name in ("fixed_half_range_m", "blink_half_range_m", "flight_half_extent_m"):
         for v in getattr(env, name):
             _positive(f"env.{name}", v)
-    for name in ("square_side_m", "circle_radius_m", "target_speed_m_s", "blink_period_s"):
+    for name in ("random_half_range_m",):
+        for v in getattr(env, name):
+            _positive(f"env.{name}", v)
+    for name in ("random_max_speed_m_s", "random_max_accel_m_s2"):
+        _positive(f"env.{name}", getattr(env, name))
+    for name in ("square_side_m", "circle_radius_m", "target_speed_m_s", "blink_period_s", "random_frequency_hz"):
         _range(f"env.{name}", getattr(env, name))
+    if env.random_frequency_hz[0] <= 0:
+        raise ConfigError(f"config env.random_frequency_hz must be positive, got {env.random_frequency_hz}")
     if env.blink_period_s[0] <= 0:
         raise ConfigError(f"config env.blink_period_s must be positive, got {env.blink_period_s}")
     for weights_name, weights in (("env.scenario_weights", env.scenario_weights),
@@ -426,6 +440,13 @@ def validate(config: Config) -> None:
     if not 0 < cur.stage1_fraction <= 1:
         raise ConfigError(f"config curriculum.stage1_fraction must be in (0, 1], got {cur.stage1_fraction}")
     _positive("eval.episodes", config.eval.episodes)
+    pd = config.pd
+    for name in ("tune_kp", "tune_kd", "tune_kff"):
+        values = getattr(pd, name)
+        if not values or any(v < 0 for v in values) or list(values) != sorted(set(values)):
+            raise ConfigError(f"config pd.{name} must be non-negative, strictly increasing and non-empty, got {values}")
+    _positive("pd.tune_episodes", pd.tune_episodes)
+    _non_negative("pd.tune_max_extensions", pd.tune_max_extensions)
     dist = config.disturbance
     _range("disturbance.wind_force_n", dist.wind_force_n)
     _non_negative("disturbance.gust_force_std_n", dist.gust_force_std_n)

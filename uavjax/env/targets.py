@@ -18,6 +18,7 @@ import numpy as np
 from uavjax.config import SCENARIOS, ConfigError
 
 SCENARIO_IDS = {name: index for index, name in enumerate(SCENARIOS)}
+RANDOM_COMPONENTS = 3  # sinusoids per axis of a `random` path (static: the shape of TargetParams)
 
 
 @flax.struct.dataclass
@@ -33,6 +34,10 @@ class ScenarioRanges:
     blink_half_range_m: jnp.ndarray  # (2,) +-y, +-z of the blinking positions
     trajectory_t_s: jnp.ndarray  # (N,) increasing waypoint times
     trajectory_yz_m: jnp.ndarray  # (N, 2)
+    random_half_range_m: jnp.ndarray  # (2,) |y|, |z| bound of a random path
+    random_frequency_hz: jnp.ndarray  # (2,) low, high
+    random_max_speed_m_s: jnp.ndarray  # ()
+    random_max_accel_m_s2: jnp.ndarray  # ()
 
 
 @flax.struct.dataclass
@@ -47,6 +52,9 @@ class TargetParams:
     direction: jnp.ndarray  # +1 or -1
     blink_period_s: jnp.ndarray
     blink_key: jax.Array  # key data for the blinking positions
+    random_amplitude_m: jnp.ndarray  # (RANDOM_COMPONENTS, 2) of the random path, speed and acceleration limits met
+    random_frequency_hz: jnp.ndarray  # (RANDOM_COMPONENTS, 2)
+    random_phase: jnp.ndarray  # (RANDOM_COMPONENTS, 2) radians
 
 
 def scenario_weights_array(weights: dict[str, float]) -> np.ndarray:
@@ -91,6 +99,7 @@ def sample_target(key: jax.Array, ranges: ScenarioRanges) -> TargetParams:
     keys = jax.random.split(key, 8)
     logits = jnp.log(jnp.maximum(ranges.scenario_weights, 0.0))
     uniform = lambda k, r: jax.random.uniform(k, (), minval=r[0], maxval=r[1])  # noqa: E731
+    amplitude, frequency, phase = sample_random_path(jax.random.fold_in(key, 123), ranges)
     return TargetParams(
         scenario_id=jax.random.categorical(keys[0], logits).astype(jnp.int32),
         fixed_yz_m=jax.random.uniform(keys[1], (2,), minval=-1.0, maxval=1.0) * ranges.fixed_half_range_m,
@@ -100,7 +109,31 @@ def sample_target(key: jax.Array, ranges: ScenarioRanges) -> TargetParams:
         direction=jnp.where(jax.random.bernoulli(keys[6]), 1.0, -1.0),
         blink_period_s=uniform(keys[7], ranges.blink_period_s),
         blink_key=jax.random.key_data(jax.random.fold_in(key, 99)),
+        random_amplitude_m=amplitude,
+        random_frequency_hz=frequency,
+        random_phase=phase,
     )
+
+
+def sample_random_path(key: jax.Array, ranges: ScenarioRanges):
+    """(amplitude (K, 2), frequency (K, 2), phase (K, 2)) of a sum of sinusoids within the range, speed, accel limits.
+
+    Per axis the amplitudes sum to the half range (so |y|, |z| stay inside it); all amplitudes are then
+    scaled by one factor <= 1 so that the bounds sum(a w) on |v| and sum(a w^2) on |a| meet the limits.
+    """
+    key_amplitude, key_frequency, key_phase = jax.random.split(key, 3)
+    shape = (RANDOM_COMPONENTS, 2)
+    weights = jax.random.uniform(key_amplitude, shape, minval=0.1, maxval=1.0)
+    amplitude = weights / weights.sum(axis=0) * ranges.random_half_range_m
+    frequency = jax.random.uniform(key_frequency, shape, minval=ranges.random_frequency_hz[0],
+                                   maxval=ranges.random_frequency_hz[1])
+    omega = 2.0 * jnp.pi * frequency
+    speed_bound = jnp.linalg.norm(jnp.sum(amplitude * omega, axis=0))
+    accel_bound = jnp.linalg.norm(jnp.sum(amplitude * omega ** 2, axis=0))
+    scale = jnp.minimum(1.0, jnp.minimum(ranges.random_max_speed_m_s / speed_bound,
+                                         ranges.random_max_accel_m_s2 / accel_bound))
+    phase = jax.random.uniform(key_phase, shape, maxval=2.0 * jnp.pi)
+    return amplitude * scale, frequency, phase
 
 
 def _in_range(fraction, value_range) -> jnp.ndarray:
@@ -137,6 +170,11 @@ def trajectory_position(t_s, times_s, yz_m) -> jnp.ndarray:
     return jnp.stack([jnp.interp(t_s, times_s, yz_m[:, 0]), jnp.interp(t_s, times_s, yz_m[:, 1])])
 
 
+def random_path_position(t_s, amplitude_m, frequency_hz, phase) -> jnp.ndarray:
+    """Sum of sinusoids per axis: sum_k a_k sin(2 pi f_k t + phase_k)."""
+    return jnp.sum(amplitude_m * jnp.sin(2.0 * jnp.pi * frequency_hz * t_s + phase), axis=0)
+
+
 def target_position(t_s, params: TargetParams, ranges: ScenarioRanges) -> jnp.ndarray:
     """The target's (y, z) offset from the centre at time t_s, for the episode's scenario."""
     side = _in_range(params.size_fraction, ranges.square_side_m)
@@ -147,5 +185,6 @@ def target_position(t_s, params: TargetParams, ranges: ScenarioRanges) -> jnp.nd
         circle_position(t_s, radius, params.speed_m_s, params.phase, params.direction),
         blinking_position(t_s, params.blink_period_s, params.blink_key, ranges.blink_half_range_m),
         trajectory_position(t_s, ranges.trajectory_t_s, ranges.trajectory_yz_m),
+        random_path_position(t_s, params.random_amplitude_m, params.random_frequency_hz, params.random_phase),
     ])
     return candidates[params.scenario_id]

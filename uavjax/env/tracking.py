@@ -30,8 +30,8 @@ from uavjax.env import randomization as rnd
 from uavjax.env.disturbances import DisturbanceParams, gust_step, make_disturbance_params, sample_wind, sense
 from uavjax.env.limits import failures
 from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_terms
-from uavjax.env.targets import (ScenarioRanges, load_trajectory_csv, sample_target, scenario_weights_array,
-                                target_position)
+from uavjax.env.targets import (SCENARIO_IDS, ScenarioRanges, load_trajectory_csv, sample_target,
+                                scenario_weights_array, target_position)
 from uavjax.leaves import f32
 from uavjax.sim.model import QuadrotorModel, load_quadrotor
 
@@ -84,7 +84,7 @@ class TrackingEnv(Env):
         dense = scenario_weights_array(weights)
         if dense.sum() <= 0:
             raise ConfigError("scenario weights must give some scenario a positive weight")
-        if dense[-1] > 0 and not env.trajectory_csv:
+        if dense[SCENARIO_IDS["csv"]] > 0 and not env.trajectory_csv:
             raise ConfigError("scenario 'csv' needs env.trajectory_csv")
         scenarios = ScenarioRanges(
             scenario_weights=f32(dense),
@@ -96,6 +96,10 @@ class TrackingEnv(Env):
             blink_half_range_m=f32(env.blink_half_range_m),
             trajectory_t_s=f32(self._trajectory[0]),
             trajectory_yz_m=f32(self._trajectory[1]),
+            random_half_range_m=f32(env.random_half_range_m),
+            random_frequency_hz=f32(env.random_frequency_hz),
+            random_max_speed_m_s=f32(env.random_max_speed_m_s),
+            random_max_accel_m_s2=f32(env.random_max_accel_m_s2),
         )
         return EnvParams(
             scenarios=scenarios,
