@@ -33,9 +33,11 @@ from uavjax.config import Config, ConfigError, load_file, override, to_dict
 from uavjax.training.curriculum import Stage, run_label, stages
 from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import TrainState, make_stage, make_train
-from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd
+from uavjax.evaluation.baselines import baseline_rows, load_or_tune_baselines
+from uavjax.evaluation.compare import compare, summarise
+from uavjax.evaluation.pd_tuning import tune_pd
+from uavjax.reporting import markdown
 from uavjax.presets import PRESETS, preset
-from uavjax.evaluation.selection import actor_evaluator
 from uavjax.training.xla_flags import apply_xla_flags
 
 DEFAULT_PRESET = "cpu"
@@ -62,32 +64,28 @@ def tuned_pd_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | Non
     return gains
 
 
-def compare_with_pd(env: TrackingEnv, config: Config, actor_params, pd_gains,
-                    scenarios=("fixed", "square")) -> dict:
-    """Mean image error etc. of the actor, tuned PD and default PD on evaluation episodes."""
-    evaluate = actor_evaluator(env, config)
-    stacked = jax.tree.map(lambda x: x[None], actor_params)
-    pd_default = np.array([config.pd.kp, config.pd.kd], np.float32)
-    summary = {}
-    for scenario in scenarios:
-        keys = scenario_keys(config.eval.seed, scenario, config.eval.episodes)
-        rl = jax.device_get(evaluate(stacked, keys, env.make_params(scenario_weights={scenario: 1.0})))
-        pd = evaluate_gains(env, np.stack([np.asarray(pd_gains), pd_default]), scenario, config.eval.episodes,
-                            config.eval.seed)
-        summary[scenario] = {
-            name: {metric: float(np.mean(values[index])) for metric, values in source.items()}
-            for name, source, index in (("rl", rl, 0), ("pd_tuned", pd, 0), ("pd_default", pd, 1))
-        }
-    return summary
+CLOSING_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
+
+
+def compare_with_baselines(env: TrackingEnv, config: Config, actor_params, pd_gains, run_dir: pathlib.Path | None,
+                           scenarios=CLOSING_SCENARIOS, log=print) -> dict:
+    """The final agent against every classical baseline and the bound on the test episodes (compare.summarise).
+
+    The tuned baselines are cached in run_dir/baselines.json (evaluate reuses them).
+    """
+    path = None if run_dir is None else pathlib.Path(run_dir) / "baselines.json"
+    tuned = load_or_tune_baselines(env, config, path, scenarios, log)
+    comparison = compare(env, config, scenarios, {"RL": actor_params},
+                         lambda scenario: baseline_rows(tuned, scenario, (config.pd.kp, config.pd.kd), pd_gains))
+    return summarise(comparison, config, env.dt)
 
 
 def print_comparison(summary: dict) -> None:
-    """One table row per scenario and controller."""
-    print(f"{'scenario':9s} {'controller':11s} {'mean err':>9s} {'pos err m':>9s} {'arrival s':>9s} {'hold %':>7s} {'failed':>6s}")
-    for scenario, rows in summary.items():
-        for name, m in rows.items():
-            print(f"{scenario:9s} {name:11s} {m['mean_error']:9.4f} {m['mean_position_error_m']:9.4f} "
-                  f"{m['arrival_time_s']:9.2f} {100 * m['hold_fraction']:7.1f} {m['failed']:6.2f}")
+    """The closing table: mean and steady-phase error per scenario of the agent, every baseline and the bound."""
+    for metric in ("mean_error", "steady_error"):
+        print(f"{metric.replace('_', ' ')} per scenario:")
+        print("\n".join(markdown.comparison_table(summary, metric)))
+    print(markdown.COMPARISON_NOTE)
 
 
 class MetricsLog:
@@ -129,7 +127,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
           evaluate: bool = True) -> dict:
     """Trains one seed into run_dir (resuming from its newest checkpoint if asked); returns the summary.
 
-    evaluate=False skips the final comparison against the PD (summary without final_agent_vs_pd).
+    evaluate=False skips the final comparison against the baselines (summary without final_comparison).
     """
     run_dir = pathlib.Path(run_dir)
     apply_xla_flags(config)  # before anything starts JAX's backend
@@ -222,7 +220,12 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
     summary = {"label": run_label(config), "wall_s": wall, "first_epoch_s_incl_compile": compile_s,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     if evaluate:
-        summary["final_agent_vs_pd"] = compare_with_pd(env, config, jax.device_get(state.td3.actor_params), pd_gains)
+        tick = time.time()
+        comparison = compare_with_baselines(env, config, jax.device_get(state.td3.actor_params), pd_gains, run_dir,
+                                            log=print if progress else None)
+        summary["final_comparison"] = comparison
+        summary["final_agent_vs_pd"] = {scenario: entry["controllers"] for scenario, entry in comparison.items()}
+        summary["final_comparison_s"] = time.time() - tick
     ckpt.write_json(run_dir / "summary.json", summary)
     return summary
 
@@ -313,9 +316,10 @@ def main(argv=None) -> int:
         return 130
     print(f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s "
           f"(first epoch incl. compile {summary['first_epoch_s_incl_compile']:.1f} s)")
-    print(f"final agent vs PD (tuned gains kp={summary['pd_gains'][0]:.2f} kd={summary['pd_gains'][1]:.2f}), "
-          f"{config.eval.episodes} evaluation episodes per scenario:")
-    print_comparison(summary["final_agent_vs_pd"])
+    print(f"final agent vs the classical baselines ({config.eval.episodes} test episodes per scenario, "
+          f"{summary['final_comparison_s']:.0f} s incl. baseline tuning; PD tuned = the run's kp={summary['pd_gains'][0]:.2f} "
+          f"kd={summary['pd_gains'][1]:.2f}):")
+    print_comparison(summary["final_comparison"])
     print(f"run directory: {run_dir}")
     return 0
 

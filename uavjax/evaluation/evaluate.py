@@ -39,7 +39,7 @@ from uavjax.config import Config, ConfigError, from_dict, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import Trace, run_episodes
-from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics, step_errors
+from uavjax.evaluation.tracking_metrics import FAILED_ERROR, axis_errors, episode_metrics, step_errors
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
 from uavjax.evaluation.selection import actor_policy_for, ensure_selection
 
@@ -92,11 +92,6 @@ def make_tracer(env: TrackingEnv, actor_policy):
     policy = controller_policy(actor_policy)
     return jax.jit(jax.vmap(lambda controller, keys, params: run_episodes(env, policy, controller, keys, params),
                             in_axes=(0, None, None)))
-
-
-def axis_errors(trace: Trace) -> jnp.ndarray:
-    """(T, N, 2) |image offset| in y and z per step, FAILED_ERROR once an episode has failed."""
-    return jnp.where(trace.alive[..., None] > 0, jnp.abs(trace.image_offset), FAILED_ERROR)
 
 
 def error_statistics(values) -> dict[str, jnp.ndarray]:

@@ -22,6 +22,7 @@ from uavjax.config import Config, ConfigError, load_file, override
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation.episode_keys import TUNING_SEED_OFFSET, scenario_keys
 from uavjax.evaluation.rollout import make_evaluator
 
 TUNING_SCENARIOS = ("fixed", "square", "blinking")
@@ -30,11 +31,6 @@ TUNING_SCENARIOS = ("fixed", "square", "blinking")
 def pd_policy(gains: jnp.ndarray, obs: jnp.ndarray) -> jnp.ndarray:
     """The PD tracker as a policy on the observation; gains = (kp, kd)."""
     return pd_action(gains, obs_field(obs, "image_offset"), obs_field(obs, "offset_rate"))
-
-
-def scenario_keys(seed: int, scenario: str, episodes: int) -> jax.Array:
-    """The episode keys of a scenario's evaluation set (the same for every policy compared)."""
-    return jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), sum(map(ord, scenario))), episodes)
 
 
 _EVALUATORS: "weakref.WeakKeyDictionary[TrackingEnv, object]" = weakref.WeakKeyDictionary()
@@ -57,7 +53,8 @@ def evaluate_gains(env: TrackingEnv, gains: np.ndarray, scenario: str, episodes:
 def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:
     """Grid search over (kp, kd): the gains with the lowest mean image error averaged over scenarios."""
     grid = np.array(list(itertools.product(config.pd.tune_kp, config.pd.tune_kd)), np.float32)
-    per_scenario = {s: evaluate_gains(env, grid, s, config.pd.tune_episodes, config.eval.seed + 1)["mean_error"].mean(1)
+    per_scenario = {s: evaluate_gains(env, grid, s, config.pd.tune_episodes,
+                                       config.eval.seed + TUNING_SEED_OFFSET)["mean_error"].mean(1)
                     for s in scenarios}
     objective = np.mean([per_scenario[s] for s in scenarios], axis=0)
     best = int(np.argmin(objective))

@@ -1,0 +1,145 @@
+"""One comparison of controllers: RL agents against every classical baseline on the same test episodes.
+
+    comparison = compare(env, config, scenarios, {"RL": actor_params}, rows_of)   # rows_of(scenario) -> {name: gains}
+    summary = summarise(comparison, config, env.dt)   # per scenario: controllers' means, bound, headroom closed
+
+Every controller of a scenario flies the same episode keys (episode_keys "test" unless told) in one
+compiled, vmapped call: RL rows run the actor, classical rows the PD/PD+FF policy of
+uavjax.evaluation.baselines (a controller batch of ControllerParams). Used by train's closing table,
+evaluate, the experiment and time_to_solve. "Headroom closed" = (PD_best - RL) / (PD_best - bound),
+PD_best the best classical row on the scenario and bound the stored optimal-control bound
+(uavjax.evaluation.bound, an upper bound on the optimum: a feasible trajectory), None where none is stored.
+"""
+
+from __future__ import annotations
+
+import weakref
+from typing import Any, Callable
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from uavjax.config import Config
+from uavjax.evaluation.baselines import classical_policy
+from uavjax.evaluation.episode_keys import episode_keys
+from uavjax.evaluation.rollout import Trace, run_episodes
+from uavjax.evaluation.selection import actor_policy_for
+from uavjax.evaluation.tracking_metrics import episode_metrics
+
+SUMMARY_METRICS = ("mean_error", "steady_error", "mean_position_error_m", "arrival_time_s", "hold_fraction", "failed")
+
+try:  # the optimal-control bound (helper module); without it no bound is stored
+    from uavjax.evaluation.bound import load_stored_bound
+except ImportError:  # pragma: no cover - depends on the checkout
+    def load_stored_bound(config, scenario, keys):
+        """No bound module: no bound stored."""
+        return None
+
+
+@flax.struct.dataclass
+class ControllerParams:
+    """One controller of the vmapped batch: the actor, or the classical policy where classical is 1."""
+
+    actor: Any
+    gains: jnp.ndarray  # (3,) kp, kd, kff of a classical row
+    classical: jnp.ndarray  # () 1.0 on a classical row (its actor is a placeholder)
+
+
+def controller_policy(actor_policy: Callable, classical: Callable) -> Callable:
+    """policy(ControllerParams, obs): the classical policy on classical rows, else the actor."""
+
+    def policy(params: ControllerParams, obs):
+        return jnp.where(params.classical > 0, classical(params.gains, obs), actor_policy(params.actor, obs))
+
+    return policy
+
+
+def make_tracer(env, policy: Callable):
+    """jit(fn(policy_params (C, ...), keys (N,), env_params) -> Trace (C, T, N, ...)); one compile per shape."""
+    return jax.jit(jax.vmap(lambda params, keys, env_params: run_episodes(env, policy, params, keys, env_params),
+                            in_axes=(0, None, None)))
+
+
+_TRACERS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def tracer_for(env, actor_policy: Callable | None, network: tuple = ()):
+    """The env's compiled tracer of mixed (actor + classical) or classical-only batches, built once per network."""
+    per_env = _TRACERS.setdefault(env, {})
+    if network not in per_env:
+        classical = classical_policy(env)
+        policy = classical if actor_policy is None else controller_policy(actor_policy, classical)
+        per_env[network] = make_tracer(env, policy)
+    return per_env[network]
+
+
+def controller_batch(actors: list, gains: list) -> ControllerParams:
+    """ControllerParams (C, ...) of RL actors (first) then classical gains (3,); the first actor fills classical rows."""
+    stacked = jax.tree.map(lambda *xs: np.stack(xs), *(list(actors) + [actors[0]] * len(gains)))
+    all_gains = [np.zeros(3, np.float32)] * len(actors) + [np.asarray(g, np.float32) for g in gains]
+    return ControllerParams(stacked, np.stack(all_gains), np.asarray([0.0] * len(actors) + [1.0] * len(gains),
+                                                                     np.float32))
+
+
+def fly(env, config: Config, scenario: str, actors: dict, classical: dict, keys) -> dict[str, Trace]:
+    """{controller name: Trace (T, N, ...)} of RL actors {name: params} and classical rows {name: gains} on keys."""
+    params = env.make_params(scenario_weights={scenario: 1.0})
+    if actors:
+        tracer = tracer_for(env, actor_policy_for(config, env), tuple(config.td3.hidden_sizes))
+        batch = controller_batch(list(actors.values()), list(classical.values()))
+    else:
+        tracer = tracer_for(env, None)
+        batch = jnp.asarray(np.stack([np.asarray(g, np.float32) for g in classical.values()]))
+    stacked = jax.device_get(tracer(batch, keys, params))
+    names = list(actors) + list(classical)
+    return {name: jax.tree.map(lambda x, i=i: np.asarray(x[i]), stacked) for i, name in enumerate(names)}
+
+
+def compare(env, config: Config, scenarios, actors: dict, rows_of: Callable, episodes: int | None = None,
+            purpose: str = "test") -> dict:
+    """{scenario: {"traces": {name: Trace}, "keys": keys, "rl": [names], "classical": [names]}} on shared keys."""
+    out = {}
+    for scenario in scenarios:
+        keys = episode_keys(config, purpose, scenario, episodes)
+        classical = rows_of(scenario)
+        out[scenario] = {"traces": fly(env, config, scenario, actors, classical, keys), "keys": keys,
+                         "rl": list(actors), "classical": list(classical)}
+    return out
+
+
+def headroom_closed(pd_best: float, rl: float, bound: float | None) -> float | None:
+    """(PD_best - RL) / (PD_best - bound): 0 = no better than the best classical, 1 = at the bound; None without one."""
+    if bound is None or not np.isfinite(bound) or pd_best - bound <= 0:
+        return None
+    return float((pd_best - rl) / (pd_best - bound))
+
+
+def per_episode_metrics(comparison: dict, tolerance: float, dt_s: float) -> dict:
+    """{scenario: {name: {metric: (N,) array}}} of a comparison."""
+    return {scenario: {name: {k: np.asarray(v) for k, v in episode_metrics(trace, tolerance, dt_s).items()}
+                       for name, trace in entry["traces"].items()}
+            for scenario, entry in comparison.items()}
+
+
+def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Callable = load_stored_bound) -> dict:
+    """{scenario: {"controllers": {name: {metric: mean}}, "pd_best", "bound", "headroom_closed": {rl: value}}}."""
+    metrics = per_episode_metrics(comparison, config.env.tolerance, dt_s)
+    summary = {}
+    for scenario, entry in comparison.items():
+        rows = {name: {k: float(np.mean(v)) for k, v in m.items() if k in SUMMARY_METRICS}
+                for name, m in metrics[scenario].items()}
+        errors = {name: rows[name]["mean_error"] for name in entry["classical"]}
+        pd_best_name = min(errors, key=errors.get) if errors else None
+        bound = bound_loader(config, scenario, entry["keys"])
+        bound_mean = None if bound is None else float(np.mean(bound))
+        summary[scenario] = {
+            "controllers": rows,
+            "rl": entry["rl"], "classical": entry["classical"],
+            "pd_best": pd_best_name,
+            "bound": bound_mean,
+            "headroom_closed": {name: headroom_closed(errors[pd_best_name], rows[name]["mean_error"], bound_mean)
+                                for name in entry["rl"]} if pd_best_name else {},
+        }
+    return summary

@@ -1,0 +1,44 @@
+"""Markdown tables, written once: the generic table and the comparison of controllers (a summary dict)."""
+
+from __future__ import annotations
+
+
+def row(cells) -> str:
+    """One markdown table row."""
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def table(header, rows) -> list[str]:
+    """A markdown table: header, separator and one line per row of cells."""
+    return [row(header), row(["---"] * len(header))] + [row(r) for r in rows]
+
+
+def number(value, digits: int = 4) -> str:
+    """A float with `digits` decimals, "-" for None."""
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def comparison_table(summary: dict, metric: str = "mean_error") -> list[str]:
+    """Scenario rows x (RL agents, classical baselines, bound, headroom closed per RL agent) of compare.summarise."""
+    first = next(iter(summary.values()))
+    rl = first["rl"]
+    names = rl + [c for c in dict.fromkeys(c for s in summary.values() for c in s["classical"])]
+    header = ["scenario"] + names + ["bound"] + [f"headroom closed{f' ({n})' if len(rl) > 1 else ''}" for n in rl]
+    rows = []
+    for scenario, entry in summary.items():
+        cells = [scenario]
+        values = {name: entry["controllers"].get(name, {}).get(metric) for name in names}
+        best = entry["pd_best"] if metric == "mean_error" else min(
+            (n for n in entry["classical"] if values.get(n) is not None), key=values.get, default=None)
+        for name in names:
+            cells.append(f"**{number(values[name])}**" if name == best else number(values[name]))
+        cells.append(number(entry["bound"]) if metric == "mean_error" else "")
+        cells += [number(entry["headroom_closed"].get(n), 2) if metric == "mean_error" else "" for n in rl]
+        rows.append(cells)
+    return table(header, rows)
+
+
+COMPARISON_NOTE = ("Same test episodes for every controller; a failed step counts as error 2. Bold: the best classical "
+                   "baseline (PD_best, by mean error; in other tables the lowest classical value). bound: the stored optimal-control bound (an upper bound on the optimum: a "
+                   "feasible trajectory that knows the future; '-' where none is stored). headroom closed = "
+                   "(PD_best - RL) / (PD_best - bound).")
