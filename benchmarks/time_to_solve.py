@@ -47,7 +47,10 @@ from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.rollout import run_episodes  # noqa: E402
 from uavjax.evaluation.tracking_metrics import episode_metrics  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
-from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
+from uavjax.evaluation.baselines import PD_TUNED, pd_gains3  # noqa: E402
+from uavjax.evaluation.compare import compare, summarise  # noqa: E402
+from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
+from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_policy_for, choose, validation_scenarios  # noqa: E402
 from uavjax.train import epochs_per_stage  # noqa: E402
@@ -111,15 +114,15 @@ def episode_sets(env: TrackingEnv, config: Config) -> tuple[list[str], jax.Array
         params.append(env.make_params(scenario_weights={scenario: 1.0}))
     for scenario in TEST_SCENARIOS:  # the PD's test keys
         names.append(f"test/{scenario}")
-        keys.append(scenario_keys(config.eval.seed, scenario, config.eval.episodes))
+        keys.append(episode_keys(config, "test", scenario))
         params.append(env.make_params(scenario_weights={scenario: 1.0}))
     return names, jnp.stack(keys), jax.tree.map(lambda *xs: jnp.stack(xs), *params)
 
 
 def pd_test_errors(env: TrackingEnv, config: Config, gains: np.ndarray) -> dict:
-    """Mean test image error of PD gains on each test scenario (the PD's test keys)."""
-    return {s: float(np.mean(evaluate_gains(env, gains[None], s, config.eval.episodes, config.eval.seed)["mean_error"]))
-            for s in TEST_SCENARIOS}
+    """Mean test image error of PD gains on each test scenario (uavjax.evaluation.compare on the test keys)."""
+    comparison = compare(env, config, TEST_SCENARIOS, {}, lambda _: {PD_TUNED: pd_gains3(gains)})
+    return {s: entry["controllers"][PD_TUNED]["mean_error"] for s, entry in summarise(comparison, config, env.dt).items()}
 
 
 def pd_gains_from(env: TrackingEnv, config: Config, gains_arg: str) -> np.ndarray:

@@ -12,7 +12,15 @@ import sys
 
 import numpy as np
 
-CONTROLLERS_PD = (("pd_tuned", "PD tuned"), ("pd_default", "PD default"))
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from uavjax.reporting import markdown  # noqa: E402
+
+CONTROLLERS_PD = (("pd_tuned", "PD tuned"), ("pd_default", "PD default"))  # the reductions' references
+BASELINES = CONTROLLERS_PD + (("pd_avg", "PD avg"), ("pd_per_scenario", "PD per-scenario"), ("pd_ff_avg", "PD+FF avg"),
+                              ("pd_ff_per_scenario", "PD+FF per-scenario"))  # rows where results.json has them
 
 
 def _seed_means(agent: dict, scenario: str, metric: str) -> np.ndarray:
@@ -30,26 +38,29 @@ def _reduction(rl: float, pd: float) -> float:
 
 
 def scenario_table(results: dict, scenario: str) -> list[str]:
-    """Markdown rows: mean |error| in y and z, mean error, arrival, hold, reduction vs both PDs."""
-    lines = [f"### {scenario}", "",
-             "| agent type | mean abs e_y | mean abs e_z | mean error | arrival s | hold % | failed | vs PD tuned | vs PD default |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    """Markdown rows: mean |error| in y and z, mean and steady-phase error, arrival, hold, reduction vs both PDs."""
     tuned = _pd_mean(results, scenario, "pd_tuned", "mean_error")
     default = _pd_mean(results, scenario, "pd_default", "mean_error")
+    first = next(iter(results["agents"].values()))
+    steady = "steady_error" in first["test"][scenario]["rl"]
+    metrics = ["mean_error_y", "mean_error_z", "mean_error"] + (["steady_error"] if steady else [])
+    header = ["agent type", "mean abs e_y", "mean abs e_z", "mean error"] + (["steady error"] if steady else []) + [
+        "arrival s", "hold %", "failed", "vs PD tuned", "vs PD default"]
+    rows = []
     for label, agent in results["agents"].items():
-        cell = lambda m, scale=1.0: (f"{scale * _seed_means(agent, scenario, m).mean():.4f} "  # noqa: E731
-                                     f"± {scale * _seed_means(agent, scenario, m).std():.4f}")
+        cell = lambda m: (f"{_seed_means(agent, scenario, m).mean():.4f} "  # noqa: E731
+                          f"± {_seed_means(agent, scenario, m).std():.4f}")
         error = _seed_means(agent, scenario, "mean_error").mean()
-        lines.append(f"| {label} | {cell('mean_error_y')} | {cell('mean_error_z')} | {cell('mean_error')} | "
-                     f"{_seed_means(agent, scenario, 'arrival_time_s').mean():.2f} | "
-                     f"{100 * _seed_means(agent, scenario, 'hold_fraction').mean():.1f} | "
-                     f"{_seed_means(agent, scenario, 'failed').mean():.2f} | "
-                     f"{_reduction(error, tuned):+.0f}% | {_reduction(error, default):+.0f}% |")
-    for key, name in CONTROLLERS_PD:
+        rows.append([label] + [cell(m) for m in metrics] + [
+            f"{_seed_means(agent, scenario, 'arrival_time_s').mean():.2f}",
+            f"{100 * _seed_means(agent, scenario, 'hold_fraction').mean():.1f}",
+            f"{_seed_means(agent, scenario, 'failed').mean():.2f}",
+            f"{_reduction(error, tuned):+.0f}%", f"{_reduction(error, default):+.0f}%"])
+    for key, name in [(k, n) for k, n in BASELINES if k in first["test"][scenario]]:
         m = lambda metric: _pd_mean(results, scenario, key, metric)  # noqa: E731
-        lines.append(f"| {name} | {m('mean_error_y'):.4f} | {m('mean_error_z'):.4f} | {m('mean_error'):.4f} | "
-                     f"{m('arrival_time_s'):.2f} | {100 * m('hold_fraction'):.1f} | {m('failed'):.2f} | | |")
-    return lines + [""]
+        rows.append([name] + [f"{m(metric):.4f}" for metric in metrics] + [
+            f"{m('arrival_time_s'):.2f}", f"{100 * m('hold_fraction'):.1f}", f"{m('failed'):.2f}", "", ""])
+    return [f"### {scenario}", ""] + markdown.table(header, rows) + [""]
 
 
 def boxplot(results: dict, scenario: str, path: pathlib.Path) -> pathlib.Path:
@@ -60,11 +71,11 @@ def boxplot(results: dict, scenario: str, path: pathlib.Path) -> pathlib.Path:
     import matplotlib.pyplot as plt
 
     labels, data = [], []
+    first = next(iter(results["agents"].values()))
     for label, agent in results["agents"].items():
         labels.append(label)
         data.append(np.ravel(agent["test"][scenario]["rl"]["mean_error"]))
-    first = next(iter(results["agents"].values()))
-    for key, name in CONTROLLERS_PD:
+    for key, name in [(k, n) for k, n in BASELINES if k in first["test"][scenario]]:
         labels.append(name)
         data.append(np.ravel(first["test"][scenario][key]["mean_error"]))
     figure, axis = plt.subplots(figsize=(max(5.0, 0.55 * len(labels)), 3.6), dpi=100)
@@ -112,10 +123,15 @@ def claims(results: dict) -> list[str]:
     return lines + [""]
 
 
+def first_agent_scenarios(results: dict) -> list[str]:
+    """The test scenarios of the results (fixed, square, blinking in older results; also circle, random now)."""
+    return list(next(iter(results["agents"].values()))["test"])
+
+
 def write_report(results: dict, out: pathlib.Path) -> pathlib.Path:
     """Writes out/report.md and out/box_<scenario>.png from a results dict."""
     out = pathlib.Path(out)
-    figures = [boxplot(results, sc, out / f"box_{sc}.png") for sc in ("fixed", "square", "blinking")]
+    figures = [boxplot(results, sc, out / f"box_{sc}.png") for sc in first_agent_scenarios(results)]
     lines = ["# Experiment report", "",
              f"Device: {results['device']}, jax {results['jax']}; seeds {results['seeds']}; size preset "
              f"'{results['size']}' ({json.dumps(results['config'])}); wall-clock {results.get('wall_s', 0):.0f} s.",
@@ -127,7 +143,7 @@ def write_report(results: dict, out: pathlib.Path) -> pathlib.Path:
              "error, relative to each PD (positive: RL better).", ""]
     lines += claims(results)
     lines += ["## Tables", ""]
-    for scenario in ("fixed", "square", "blinking"):
+    for scenario in first_agent_scenarios(results):
         lines += scenario_table(results, scenario)
     lines += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
     path = out / "report.md"

@@ -8,8 +8,9 @@ for reward in {linear, exponential, achievement, exponential+achievement}. For e
 seeds train together under vmap (train is a pure function of (config, key)); all types share
 one compiled epoch because the type only changes leaves (stage params, reward weights). Every
 seed's pool goes through the two-objective selection (uavjax.select), and the chosen agents are
-tested with the tuned and the default PD on fixed, square and blinking targets, the same episode
-keys for every controller. Writes results.json, report.md and PNG figures into --out.
+tested against every classical baseline (uavjax.evaluation.compare: the tuned and default PD, the
+PD and PD+FF tuned on the widening grid on average and per scenario) on fixed, square, blinking, circle
+and random targets, the same episode keys for every controller. Writes results.json, report.md and PNG figures into --out.
 """
 
 from __future__ import annotations
@@ -33,12 +34,17 @@ from uavjax.config import REWARDS, Config, override  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
-from uavjax.evaluation.pd_tuning import evaluate_gains, scenario_keys, tune_pd  # noqa: E402
+from uavjax.evaluation.baselines import (FF_AVG, FF_PER_SCENARIO, PD_AVG, PD_DEFAULT, PD_PER_SCENARIO,  # noqa: E402
+                                         PD_TUNED, baseline_rows, load_or_tune_baselines)
+from uavjax.evaluation.compare import compare, per_episode_metrics  # noqa: E402
+from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_evaluator, choose  # noqa: E402
 from uavjax.train import epochs_per_stage  # noqa: E402
 
-TEST_SCENARIOS = ("fixed", "square", "blinking")
+TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
+CONTROLLER_KEYS = {PD_TUNED: "pd_tuned", PD_DEFAULT: "pd_default", PD_AVG: "pd_avg", PD_PER_SCENARIO: "pd_per_scenario",
+                   FF_AVG: "pd_ff_avg", FF_PER_SCENARIO: "pd_ff_per_scenario"}  # results.json names
 VALIDATION_SCENARIOS = ("fixed", "square", "blinking")
 
 SIZES = {
@@ -120,17 +126,17 @@ def score_pool(evaluate, env: TrackingEnv, pool, episodes: int, seed: int) -> di
     return {k: np.mean([s[k] for s in per_scenario], axis=0) for k in per_scenario[0]}
 
 
-def test_controllers(evaluate, env: TrackingEnv, config: Config, chosen, pd_gains) -> dict:
-    """Per-episode test metrics of the chosen agents (S, N) and of the tuned and default PD (N,)."""
+def test_controllers(env: TrackingEnv, config: Config, chosen, pd_gains, tuned: dict) -> dict:
+    """Per-episode test metrics of the chosen agents (S, N) and of every classical baseline (N,) (evaluation.compare)."""
+    seeds = jax.tree.leaves(chosen)[0].shape[0]
+    actors = {f"rl/{s}": jax.tree.map(lambda x, s=s: np.asarray(x[s]), chosen) for s in range(seeds)}
+    comparison = compare(env, config, TEST_SCENARIOS, actors,
+                         lambda scenario: baseline_rows(tuned, scenario, (config.pd.kp, config.pd.kd), pd_gains))
+    metrics = per_episode_metrics(comparison, config.env.tolerance, env.dt)
     out = {}
-    pd_default = np.array([config.pd.kp, config.pd.kd], np.float32)
-    for scenario in TEST_SCENARIOS:
-        keys = scenario_keys(config.eval.seed, scenario, config.eval.episodes)
-        rl = jax.device_get(evaluate(chosen, keys, env.make_params(scenario_weights={scenario: 1.0})))
-        pd = evaluate_gains(env, np.stack([pd_gains, pd_default]), scenario, config.eval.episodes, config.eval.seed)
-        out[scenario] = {"rl": {k: np.asarray(v) for k, v in rl.items()},
-                         "pd_tuned": {k: np.asarray(v[0]) for k, v in pd.items()},
-                         "pd_default": {k: np.asarray(v[1]) for k, v in pd.items()}}
+    for scenario, rows in metrics.items():
+        out[scenario] = {"rl": {k: np.stack([rows[name][k] for name in actors]) for k in rows[next(iter(actors))]}}
+        out[scenario].update({CONTROLLER_KEYS[name]: rows[name] for name in comparison[scenario]["classical"]})
     return out
 
 
@@ -146,10 +152,12 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
     start = time.time()
     pd_gains, _ = tune_pd(env, base)
     log(f"tuned PD gains kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f} ({time.time() - start:.1f} s)")
+    tuned = load_or_tune_baselines(env, base, out / "baselines.json", TEST_SCENARIOS)
+    log(f"tuned the classical baselines ({tuned['points']} grid points, {time.time() - start:.1f} s)")
     evaluate = actor_evaluator(env, base)
     results = {"size": size, "seeds": seeds, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
                "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd], "config": sizes,
-               "agents": {}}
+               "baselines": {k: tuned[k] for k in ("axes", "extensions", "pd", "ff")}, "agents": {}}
     for overrides in agent_types(smoke):
         config = override(base, overrides)
         label = run_label(config)
@@ -160,7 +168,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
         scores = score_pool(evaluate, env, pool, config.eval.episodes, config.eval.seed + VALIDATION_SEED_OFFSET)
         chosen_index = [choose({k: v[:, s] for k, v in scores.items()})[0] for s in range(len(seeds))]
         chosen = jax.tree.map(lambda x: np.stack([x[c, s] for s, c in enumerate(chosen_index)]), pool)
-        tests = test_controllers(evaluate, env, config, chosen, pd_gains)
+        tests = test_controllers(env, config, chosen, pd_gains, tuned)
         results["agents"][label] = {
             "train_s": train_s, "pool_size": len(info), "chosen": chosen_index,
             "last_train_reward": info[-1]["train_reward"],

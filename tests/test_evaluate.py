@@ -10,6 +10,7 @@ from PIL import Image
 from _tiny_run import TUNED_GAINS, tiny_run_dir
 
 from uavjax.evaluation import evaluate as ev
+from uavjax.evaluation.baselines import TUNED_BASELINES
 from uavjax.reporting import video
 
 EPISODES = 3
@@ -45,14 +46,14 @@ def test_json_has_per_axis_statistics_and_error_reductions(evaluated):
     evaluation = json.loads((out / "evaluation.json").read_text())
     label = evaluation["runs"][0]["label"]
     assert label == "F-exp+ach" and evaluation["runs"][0]["tuned_gains"] == pytest.approx(TUNED_GAINS)
-    assert evaluation["controllers"] == [label, ev.PD_TUNED, ev.PD_DEFAULT]
+    assert evaluation["controllers"] == [label, ev.PD_TUNED, ev.PD_DEFAULT] + list(TUNED_BASELINES)
     assert evaluation["scenarios"] == list(SCENARIOS) + ["csv"] and evaluation["episodes"] == EPISODES
     for scenario in evaluation["scenarios"]:
         rows = evaluation["results"][scenario]
         with np.load(out / evaluation["traces"][scenario]) as traces:
             errors = np.where(traces["alive"][..., None] > 0, np.abs(traces["image_offset"]), evaluation["failed_error"])
             np.testing.assert_array_equal(traces["target_yz_m"][0], traces["target_yz_m"][2])  # the same episodes
-        assert errors.shape[:3] == (3, evaluation["episode_steps"], EPISODES)
+        assert errors.shape[:3] == (len(evaluation["controllers"]), evaluation["episode_steps"], EPISODES)
         for index, name in enumerate(evaluation["controllers"]):
             for axis_index, axis in enumerate(("y", "z")):
                 stats = rows[name][f"error_{axis}"]
@@ -72,6 +73,25 @@ def test_json_has_per_axis_statistics_and_error_reductions(evaluated):
                 pd_mean, rl_mean = rows[pd][key]["mean"], rows[label][key]["mean"]
                 assert reduction[key] == pytest.approx(100 * (pd_mean - rl_mean) / pd_mean, rel=1e-6)
         assert "error_reduction_percent" not in rows[ev.PD_TUNED]
+
+
+def test_comparison_lists_every_controller_the_best_baseline_and_no_bound(evaluated):
+    out, evaluation = evaluated
+    label = evaluation["rl_controllers"][0]
+    classical = [ev.PD_TUNED, ev.PD_DEFAULT] + list(TUNED_BASELINES)
+    for scenario in evaluation["scenarios"]:
+        entry = evaluation["comparison"][scenario]
+        assert entry["rl"] == [label] and entry["classical"] == classical
+        means = {n: evaluation["results"][scenario][n]["image_error"]["mean"] for n in classical}
+        assert entry["pd_best"] == min(means, key=means.get)
+        for name in [label] + classical:
+            assert entry["controllers"][name]["mean_error"] == pytest.approx(
+                evaluation["results"][scenario][name]["image_error"]["mean"], rel=1e-5)
+        assert entry["bound"] is None and entry["headroom_closed"] == {label: None}  # no bound stored for a tiny run
+        gains = evaluation["classical_gains"][scenario]
+        assert gains[ev.PD_TUNED] == pytest.approx(TUNED_GAINS + [0.0]) and gains["PD avg"][2] == 0.0
+    report = (out / "evaluation.md").read_text()
+    assert "## All controllers: mean image error" in report and "headroom closed" in report
 
 
 def test_csv_scenario_follows_the_waypoints(evaluated):

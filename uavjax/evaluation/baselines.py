@@ -188,9 +188,12 @@ def at_edge_notes(tuned: dict, scenario: str) -> dict[str, list[str]]:
     return notes
 
 
-def fingerprint(config: Config) -> dict:
-    """What tuned baselines depend on: the plant, its rules and the tuning grid and episodes."""
+def fingerprint(config: Config, scenarios=BASELINE_SCENARIOS) -> dict:
+    """What tuned baselines depend on: the plant, its rules, the tuning grid and episodes (the CSV path where tuned on)."""
     values = to_dict(config)
+    if "csv" not in scenarios:
+        values["env"].pop("trajectory_csv")
+    values["env"].pop("scenario_weights")  # training's mix: every baseline is tuned per scenario
     return {section: values[section] for section in ("env", "flight", "pd", "eval", "disturbance", "randomization")}
 
 
@@ -198,7 +201,7 @@ def load_or_tune_baselines(env, config: Config, path: pathlib.Path | None, scena
                            log=None) -> dict:
     """Tuned baselines from path (JSON) where it holds them for this config and scenarios, else tuned and saved there."""
     scenarios = tuple(dict.fromkeys(tuple(BASELINE_SCENARIOS) + tuple(scenarios)))
-    wanted = fingerprint(config)
+    wanted = fingerprint(config, scenarios)
     if path is not None and pathlib.Path(path).is_file():
         saved = read_json(path)
         if saved.get("fingerprint") == wanted and set(scenarios) <= set(saved["tuned"]["scenarios"]):

@@ -1,15 +1,18 @@
-"""`python -m uavjax.evaluate RUN_DIR [RUN_DIR ...]`: chosen agents vs the PD (tuned, default) on test scenarios.
+"""`python -m uavjax.evaluate RUN_DIR [RUN_DIR ...]`: chosen agents vs every classical baseline on test scenarios.
 
     python -m uavjax.evaluate runs/F-exp+ach-20261213-031500
     python -m uavjax.evaluate runs/A runs/B --episodes 128 --out results/ --trajectory path.csv
 
 For each run: its chosen agent (selection.json; `uavjax.select` runs first where it is missing),
-then the PD with the run's tuned gains (pd.json) and with the default gains (config pd.kp, pd.kd).
-Every controller flies the same N test episodes per scenario (pd_baseline.scenario_keys): one
+then the classical baselines (uavjax.evaluation.baselines): the PD with the run's tuned gains (pd.json)
+and with the default gains (config pd.kp, pd.kd), the PD and the PD+FF tuned on the widening grid on
+the average and per scenario (cached in RUN_DIR/baselines.json, tuned where missing). Every controller
+flies the same N test episodes per scenario (episode_keys "test"; uavjax.evaluation.compare): one
 compiled function, vmapped over controllers, records one Trace (C, T, N, ...) per scenario. Per
 controller and scenario: |image error| statistics per axis over all steps of all episodes (steps
 after a failure count as tracking_metrics.FAILED_ERROR, as in episode_metrics), arrival time, hold %,
-failure rate, and the error reduction 100 (pd - rl) / pd of the mean error against each PD.
+failure rate, steady-phase error, the error reduction 100 (pd - rl) / pd of the mean error against the
+run's tuned and the default PD, the stored bound and the headroom closed (compare.summarise).
 
 Writes OUT/evaluation.json, OUT/evaluation.md, OUT/traces/<scenario>.npz (the per-step data),
 OUT/surfaces/<label>.npz (policy surfaces), the figures of uavjax.reporting.plots and one episode of the
@@ -26,7 +29,6 @@ import sys
 import time
 from typing import Any
 
-import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -38,26 +40,20 @@ from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.config import Config, ConfigError, from_dict, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
-from uavjax.evaluation.rollout import Trace, run_episodes
+from uavjax.evaluation.baselines import (BASELINE_SCENARIOS, PD_DEFAULT, PD_TUNED, at_edge_notes, baseline_rows,
+                                         fingerprint, load_or_tune_baselines)
+from uavjax.evaluation.compare import fly, summarise
+from uavjax.evaluation.episode_keys import episode_keys
+from uavjax.evaluation.rollout import Trace
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, axis_errors, episode_metrics, step_errors
-from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
 from uavjax.evaluation.selection import actor_policy_for, ensure_selection
+from uavjax.reporting import markdown
 
-TEST_SCENARIOS = ("fixed", "square", "blinking", "circle")
-PD_TUNED, PD_DEFAULT = "PD tuned", "PD default"
+TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 STATISTICS = ("mean", "median", "rms", "max", "p90", "p95")
 SURFACE_POINTS = 41  # grid of image offsets per axis for the policy surfaces
 EVOLUTION_AGENTS = 6  # pool agents shown in the policy-evolution figure
 VIDEO_SCENARIO = "square"
-
-
-@flax.struct.dataclass
-class ControllerParams:
-    """One controller of the vmapped batch: the actor, or the PD where use_pd is 1."""
-
-    actor: Any
-    pd_gains: jnp.ndarray  # (2,) kp, kd
-    use_pd: jnp.ndarray  # () 1.0 for a PD row (its actor is a placeholder)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,22 +72,6 @@ class RunAgent:
 
 
 # ----------------------------------------------------------------------------- pure functions
-
-
-def controller_policy(actor_policy):
-    """policy(ControllerParams, obs): the PD tracker on PD rows, else the actor."""
-
-    def policy(params: ControllerParams, obs):
-        return jnp.where(params.use_pd > 0, pd_policy(params.pd_gains, obs), actor_policy(params.actor, obs))
-
-    return policy
-
-
-def make_tracer(env: TrackingEnv, actor_policy):
-    """jit(fn(controllers (C, ...), keys (N,), env_params) -> Trace (C, T, N, ...)); one compile per shape."""
-    policy = controller_policy(actor_policy)
-    return jax.jit(jax.vmap(lambda controller, keys, params: run_episodes(env, policy, controller, keys, params),
-                            in_axes=(0, None, None)))
 
 
 def error_statistics(values) -> dict[str, jnp.ndarray]:
@@ -134,6 +114,7 @@ def controller_summary(trace: Trace, tolerance: float, dt_s: float) -> dict:
     }
     summary = {name: {k: float(v) for k, v in stats.items()} for name, stats in jax.device_get(summary).items()}
     summary.update({
+        "steady_error": float(np.mean(metrics["steady_error"])),
         "arrival_time_s": float(np.mean(metrics["arrival_time_s"])),
         "arrived_fraction": float(np.mean(metrics["arrived"])),
         "hold_percent": float(100 * np.mean(metrics["hold_fraction"])),
@@ -197,25 +178,28 @@ def pd_controllers(runs: list[RunAgent], labels: list[str], config: Config) -> t
     return gains, tuned_of
 
 
-def controller_batches(runs: list[RunAgent], labels: list[str], pd_gains: dict):
-    """[(run index, names, ControllerParams (C, ...))]: RL agents grouped by network shape, the PDs in the first."""
+def classical_rows(pd_gains: dict, tuned: dict, scenario: str, config: Config) -> dict[str, np.ndarray]:
+    """{name: gains (3,)} of a scenario: the runs' tuned PDs, the default PD and the widened-grid baselines."""
+    rows = {name: np.array([g[0], g[1], 0.0], np.float32) for name, g in pd_gains.items()}
+    rows.update({k: v for k, v in baseline_rows(tuned, scenario, (config.pd.kp, config.pd.kd)).items() if k not in rows})
+    return rows
+
+
+def network_groups(runs: list[RunAgent]) -> list[list[int]]:
+    """Run indices grouped by network shape (one compiled tracer each)."""
     groups: dict[tuple, list[int]] = {}
     for index, run in enumerate(runs):
         groups.setdefault(tuple(run.config.td3.hidden_sizes), []).append(index)
-    batches = []
-    for group_index, members in enumerate(groups.values()):
-        names = [labels[i] for i in members]
-        actors = [runs[i].actor for i in members]
-        gains = [np.zeros(2, np.float32)] * len(members)
-        if group_index == 0:
-            names += list(pd_gains)
-            actors += [runs[members[0]].actor] * len(pd_gains)  # placeholder actor on PD rows
-            gains += list(pd_gains.values())
-        use_pd = [0.0] * len(members) + [1.0] * (len(names) - len(members))
-        stacked = jax.tree.map(lambda *xs: np.stack(xs), *actors)
-        batches.append((members[0], names, ControllerParams(stacked, np.stack(gains).astype(np.float32),
-                                                            np.asarray(use_pd, np.float32))))
-    return batches
+    return list(groups.values())
+
+
+def run_baselines(runs: list[RunAgent], env: TrackingEnv, config: Config, scenarios, out_dir: pathlib.Path) -> dict:
+    """The tuned baselines: the first run's baselines.json where it fits this config and scenarios, else tuned into out_dir."""
+    cached = runs[0].run_dir / "baselines.json"
+    wanted = fingerprint(config, tuple(BASELINE_SCENARIOS) + tuple(scenarios))
+    fits = cached.is_file() and ckpt.read_json(cached).get("fingerprint") == wanted
+    path = cached if fits else out_dir / "baselines.json"
+    return load_or_tune_baselines(env, config, path, scenarios, log=print)
 
 
 def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s: float) -> None:
@@ -242,25 +226,30 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
     env = TrackingEnv(config)
     episodes = config.eval.episodes if episodes is None else int(episodes)
     pd_gains, pd_names = pd_controllers(runs, labels, config)
-    batches = controller_batches(runs, labels, pd_gains)
-    tracers = [make_tracer(env, actor_policy_for(runs[member].config, env)) for member, _, _ in batches]
-    names = [n for _, group_names, _ in batches for n in group_names]
+    tuned = run_baselines(runs, env, config, scenarios, out_dir)
+    groups = network_groups(runs)
 
     start = time.time()
-    results = {}
+    results, comparison, gains_used = {}, {}, {}
     for scenario in scenarios:
-        keys = scenario_keys(config.eval.seed, scenario, episodes)
-        params = env.make_params(scenario_weights={scenario: 1.0})
-        traces = []
-        for tracer, (_, _, controllers) in zip(tracers, batches):
-            stacked = jax.device_get(tracer(controllers, keys, params))
-            traces += [jax.tree.map(lambda x, i=i: x[i], stacked) for i in range(len(controllers.use_pd))]
-        save_traces(out_dir / "traces" / f"{scenario}.npz", names, traces, env.dt)
-        rows = {name: controller_summary(trace, config.env.tolerance, env.dt) for name, trace in zip(names, traces)}
+        keys = episode_keys(config, "test", scenario, episodes)
+        classical = classical_rows(pd_gains, tuned, scenario, config)
+        traces = {}
+        for index, members in enumerate(groups):
+            traces.update(fly(env, runs[members[0]].config, scenario, {labels[i]: runs[i].actor for i in members},
+                              classical if index == 0 else {}, keys))
+        names = list(traces)
+        save_traces(out_dir / "traces" / f"{scenario}.npz", names, list(traces.values()), env.dt)
+        rows = {name: controller_summary(trace, config.env.tolerance, env.dt) for name, trace in traces.items()}
         for label in labels:
             rows[label]["error_reduction_percent"] = {
                 pd: error_reductions(rows[label], rows[pd]) for pd in (pd_names[label], PD_DEFAULT)}
         results[scenario] = rows
+        comparison[scenario] = {"traces": traces, "keys": keys, "rl": labels, "classical": list(classical)}
+        gains_used[scenario] = {name: g.tolist() for name, g in classical.items()}
+    summary = summarise(comparison, config, env.dt)
+    for scenario in scenarios:
+        summary[scenario]["at_edge"] = at_edge_notes(tuned, scenario)
     seconds = time.time() - start
 
     grid = np.linspace(-1.0, 1.0, SURFACE_POINTS, dtype=np.float32)
@@ -283,6 +272,9 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
         "controllers": names,
         "rl_controllers": labels,
         "pd_controllers": [n for n in names if n not in labels],
+        "classical_gains": gains_used,
+        "baseline_tuning": {k: tuned[k] for k in ("scenarios", "episodes", "axes", "extensions", "points")},
+        "comparison": summary,
         "default_gains": [config.pd.kp, config.pd.kd],
         "scenarios": list(scenarios),
         "episodes": episodes,
@@ -324,10 +316,6 @@ def write_figures_and_report(out_dir: pathlib.Path, evaluation: dict, model=None
 # ----------------------------------------------------------------------------- report
 
 
-def _row(cells) -> str:
-    return "| " + " | ".join(cells) + " |"
-
-
 def markdown_report(evaluation: dict) -> str:
     """evaluation.md: per scenario, a per-axis error table and an outcome table."""
     runs = ", ".join(f"{r['label']} = agent {r['chosen']} (epoch {r['chosen_info'].get('epoch')}) of {r['run_dir']}"
@@ -344,21 +332,32 @@ def markdown_report(evaluation: dict) -> str:
         f"Reduction = 100 (PD - RL) / PD of the mean |error|.", "",
     ]
     pd_names = [n for n in evaluation["controllers"] if n not in evaluation["rl_controllers"]]
+    if evaluation.get("comparison"):
+        comparison = evaluation["comparison"]
+        lines += ["## All controllers: mean image error", ""] + markdown.comparison_table(comparison) + [
+            "", "## All controllers: steady-phase error (mean error after arrival)", ""]
+        lines += markdown.comparison_table(comparison, "steady_error") + ["", markdown.COMPARISON_NOTE]
+        notes = [f"{scenario}: {name} still on the grid's edge ({', '.join(edges)})"
+                 for scenario, entry in comparison.items() for name, edges in entry.get("at_edge", {}).items()]
+        tuning = evaluation["baseline_tuning"]
+        lines += [f"Baselines tuned on {tuning['episodes']} tuning episodes per scenario (never the test episodes), "
+                  f"grid {tuning['axes']} after extensions {tuning['extensions'] or 'none'}."] + [
+                  f"Note: {n}." for n in notes] + [""]
     for scenario in evaluation["scenarios"]:
         rows = evaluation["results"][scenario]
-        lines += [f"## {scenario}", "", _row(["controller", "axis"] + list(STATISTICS)),
-                  _row(["---"] * (2 + len(STATISTICS)))]
+        lines += [f"## {scenario}", "", markdown.row(["controller", "axis"] + list(STATISTICS)),
+                  markdown.row(["---"] * (2 + len(STATISTICS)))]
         for name in evaluation["controllers"]:
             for axis in ("y", "z"):
                 stats = rows[name][f"error_{axis}"]
-                lines.append(_row([name, axis] + [f"{stats[s]:.4f}" for s in STATISTICS]))
-        lines += ["", _row(["controller", "mean error", "arrival s", "arrived %", "hold %", "failure %"]
+                lines.append(markdown.row([name, axis] + [f"{stats[s]:.4f}" for s in STATISTICS]))
+        lines += ["", markdown.row(["controller", "mean error", "arrival s", "arrived %", "hold %", "failure %"]
                            + [f"reduction vs {pd} %" for pd in pd_names]),
-                  _row(["---"] * (6 + len(pd_names)))]
+                  markdown.row(["---"] * (6 + len(pd_names)))]
         for name in evaluation["controllers"]:
             m = rows[name]
             reductions = m.get("error_reduction_percent", {})
-            lines.append(_row([name, f"{m['image_error']['mean']:.4f}", f"{m['arrival_time_s']:.2f}",
+            lines.append(markdown.row([name, f"{m['image_error']['mean']:.4f}", f"{m['arrival_time_s']:.2f}",
                                f"{100 * m['arrived_fraction']:.0f}", f"{m['hold_percent']:.1f}",
                                f"{100 * m['failure_rate']:.0f}"]
                               + [f"{reductions[pd]['image_error']:+.1f}" if pd in reductions else "" for pd in pd_names]))
@@ -408,6 +407,10 @@ def main(argv=None) -> int:
             print(f"{scenario:9s} {name[:22]:22s} {m['image_error']['mean']:9.4f} {m['error_y']['rms']:7.4f} "
                   f"{m['error_z']['rms']:7.4f} {m['arrival_time_s']:9.2f} {m['hold_percent']:7.1f} "
                   f"{m['failure_rate']:6.2f}")
+    for metric in ("mean_error", "steady_error"):
+        print(f"{metric.replace('_', ' ')} per scenario:")
+        print("\n".join(markdown.comparison_table(evaluation["comparison"], metric)))
+    print(markdown.COMPARISON_NOTE)
     print(f"wrote {out}/evaluation.json, evaluation.md and {len(evaluation.get('figures', []))} figures"
           + (f", video {evaluation['video']['file']} ({evaluation['video']['renderer']})" if "video" in evaluation else ""))
     return 0

@@ -14,6 +14,8 @@ import pathlib
 import numpy as np
 from matplotlib.figure import Figure
 
+from uavjax.evaluation.tracking_metrics import count_failed
+
 FIGSIZE_IN, DPI = (6.0, 4.5), 100  # 600 x 450 pixels
 EPISODE = 0  # the episode drawn in the time-response and path figures
 TARGET_STYLE = {"color": "k", "ls": "--", "lw": 1.2, "label": "target"}
@@ -150,8 +152,7 @@ def make_figures(out_dir) -> list[pathlib.Path]:
         with np.load(out_dir / evaluation["traces"][scenario]) as data:
             data = {k: data[k] for k in data.files}
         names = [str(n) for n in data["controllers"]]
-        alive = data["alive"][..., None] > 0
-        errors = np.where(alive, np.abs(data["image_offset"]), evaluation["failed_error"])
+        errors = count_failed(np.abs(data["image_offset"]), data["alive"])
         paths.append(error_boxplots(out_dir / f"boxplot_{scenario}.png", dict(zip(names, errors)),
                                     f"{scenario}: |image error| over {evaluation['episodes']} episodes"))
         shown = [n for n in names if n in rl_names or n in tuned]

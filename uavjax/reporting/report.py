@@ -21,17 +21,13 @@ import sys
 import jax
 
 from uavjax.training import checkpoint as ckpt
-from uavjax.reporting import plots
+from uavjax.reporting import markdown, plots
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.config import ConfigError, from_dict
 from uavjax.evaluation.evaluate import evaluate, write_figures_and_report
 from uavjax.evaluation.selection import ensure_selection, plot_saved_selection
 
 EVALUATION_DIR = "evaluation"
-
-
-def _table(header: list[str], rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + ["| " + " | ".join(r) + " |" for r in rows]
 
 
 def markdown_summary(run_dir: pathlib.Path, records: list[dict], evaluation: dict) -> str:
@@ -44,14 +40,19 @@ def markdown_summary(run_dir: pathlib.Path, records: list[dict], evaluation: dic
              f"uavjax {saved.get('uavjax_version', '?')}; {last['epoch']} epochs, {int(last['env_steps'])} env steps, "
              f"{int(last['updates'])} updates, {last['wall_s']:.0f} s wall.", "",
              "## Training", "", "![training curves](training_curves.png)", ""]
-    lines += _table(["stage", "epochs", "last image error", "last reward", "last critic loss"],
+    lines += markdown.table(["stage", "epochs", "last image error", "last reward", "last critic loss"],
                     [[stage, str(sum(r["stage"] == stage for r in records)),
                       f"{rec['image_error']:.4f}", f"{rec['reward']:.4f}", f"{rec['td3/critic_loss']:.4g}"]
                      for stage in dict.fromkeys(r["stage"] for r in records)
                      for rec in [[r for r in records if r["stage"] == stage][-1]]]) + [""]
-    if "final_agent_vs_pd" in summary:
+    if "final_comparison" in summary:
+        lines += ["## Final agent vs every classical baseline (summary.json)", "", "Mean image error:", ""]
+        lines += markdown.comparison_table(summary["final_comparison"]) + ["", "Steady-phase error:", ""]
+        lines += markdown.comparison_table(summary["final_comparison"], "steady_error") + [
+            "", markdown.COMPARISON_NOTE, ""]
+    elif "final_agent_vs_pd" in summary:
         lines += ["## Final agent vs PD (summary.json)", ""]
-        lines += _table(["scenario", "controller", "mean error", "position error m", "arrival s", "hold %", "failed"],
+        lines += markdown.table(["scenario", "controller", "mean error", "position error m", "arrival s", "hold %", "failed"],
                         [[scenario, name, f"{m['mean_error']:.4f}", f"{m['mean_position_error_m']:.4f}",
                           f"{m['arrival_time_s']:.2f}", f"{100 * m['hold_fraction']:.1f}", f"{m['failed']:.2f}"]
                          for scenario, rows in summary["final_agent_vs_pd"].items() for name, m in rows.items()]) + [""]
@@ -60,13 +61,13 @@ def markdown_summary(run_dir: pathlib.Path, records: list[dict], evaluation: dic
               f"{selection['agents']} agents x {len(selection['scenarios'])} scenarios x {selection['episodes']} "
               f"episodes; chosen agent {chosen} (stage {selection['chosen_info']['stage']}, epoch "
               f"{selection['chosen_info']['epoch']}). Pareto front:", ""]
-    lines += _table(["agent", "stage", "epoch", "arrival s", "hold %", "mean error"],
+    lines += markdown.table(["agent", "stage", "epoch", "arrival s", "hold %", "mean error"],
                     [[f"**{i}**" if i == chosen else str(i), str(selection["info"][i]["stage"]),
                       str(selection["info"][i]["epoch"]), f"{scores['arrival_time_s'][i]:.2f}",
                       f"{100 * scores['hold_fraction'][i]:.1f}", f"{scores['mean_error'][i]:.4f}"]
                      for i in selection["pareto_front"]]) + ["", "![selection](selection.png)", ""]
     lines += [f"## Evaluation ([{EVALUATION_DIR}/evaluation.md]({EVALUATION_DIR}/evaluation.md))", ""]
-    lines += _table(["scenario", "controller", "mean error", "hold %", "failure %"],
+    lines += markdown.table(["scenario", "controller", "mean error", "hold %", "failure %"],
                     [[scenario, name, f"{m['image_error']['mean']:.4f}", f"{m['hold_percent']:.1f}",
                       f"{100 * m['failure_rate']:.0f}"]
                      for scenario, rows in evaluation["results"].items() for name, m in rows.items()]) + [""]
