@@ -1,0 +1,95 @@
+"""Classical baselines: the gain grid widens where the optimum sits on its edge; PD+FF beats the PD on a
+constant-velocity target in the steady phase."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from uavjax.config import Config, override
+from uavjax.control.pd import pd_ff_action, target_velocity_estimate
+from uavjax.evaluation import baselines as bl
+
+
+def test_extend_axis_is_geometric_and_edges_are_found():
+    assert bl.extend_axis((1.0, 2.0, 4.0), +1) == (1.0, 2.0, 4.0, 8.0)
+    assert bl.extend_axis((1.0, 2.0, 4.0), -1) == (0.5, 1.0, 2.0, 4.0)
+    assert bl.extend_axis((0.0, 0.4), +1) == (0.0, 0.4, 0.8)  # from 0: doubles
+    assert bl.edge_sides((0.0, 0.4, 0.8), 0.8) == [1]
+    assert bl.edge_sides((0.0, 0.4, 0.8), 0.0) == []  # 0 is a natural edge, never extended
+    assert bl.edge_sides((0.5, 1.0), 0.5) == [-1]
+    assert bl.edge_sides((0.5, 1.0, 2.0), 1.0) == []
+    assert bl.edge_sides((0.3,), 0.3) == []  # an axis of one value is held fixed
+
+
+def _synthetic_tuning(monkeypatch, optimum, max_extensions=6):
+    """tune_baselines on a quadratic bowl in log-gain space with its minimum at `optimum` (kp, kd, kff)."""
+    target = np.log1p(np.asarray(optimum, np.float64))
+    flown = []
+
+    def fake_metrics(env, gains, keys, env_params, chunk=None):
+        gains = np.asarray(gains, np.float64).reshape(-1, 3)
+        flown.append(len(gains))
+        error = np.sum((np.log1p(gains) - target) ** 2, axis=1) + 0.01
+        return {"mean_error": np.repeat(error[:, None], 2, axis=1)}
+
+    class Env:
+        def make_params(self, scenario_weights):
+            return None
+
+    monkeypatch.setattr(bl, "classical_metrics", fake_metrics)
+    config = override(Config(), ["pd.tune_kp=1,2,4", "pd.tune_kd=0,0.2,0.4", "pd.tune_kff=0.5,1",
+                                 f"pd.tune_max_extensions={max_extensions}", "pd.tune_episodes=2"])
+    return bl.tune_baselines(Env(), config, ("fixed", "square")), flown
+
+
+def test_grid_widens_until_the_optimum_is_inside(monkeypatch):
+    tuned, flown = _synthetic_tuning(monkeypatch, optimum=(20.0, 1.5, 1.0))
+    axes = tuned["axes"]
+    assert max(axes["kp"]) > 20.0 and max(axes["kd"]) > 1.5  # widened beyond the optimum
+    assert tuned["extensions"] and all(e["at_edge"] == [] for f in ("pd", "ff") for e in tuned[f].values())
+    kp, kd, kff = tuned["ff"]["average"]["gains"]
+    assert kp == 16.0 and kd == pytest.approx(1.6) and kff == 1.0  # the grid point nearest the optimum in log space
+    assert tuned["pd"]["square"]["gains"][2] == 0.0  # the PD is the kff = 0 slice
+    assert sum(flown) == 2 * tuned["points"]  # every grid point flown once per scenario, never again
+
+
+def test_grid_does_not_widen_when_the_optimum_is_inside(monkeypatch):
+    tuned, _ = _synthetic_tuning(monkeypatch, optimum=(2.0, 0.2, 0.5))
+    assert tuned["extensions"] == [] and tuned["axes"]["kp"] == [1.0, 2.0, 4.0]
+    assert tuned["ff"]["fixed"]["gains"] == pytest.approx([2.0, 0.2, 0.5])
+
+
+def test_an_optimum_beyond_the_extension_budget_is_reported_at_the_edge(monkeypatch):
+    tuned, _ = _synthetic_tuning(monkeypatch, optimum=(1000.0, 0.2, 0.5), max_extensions=1)
+    assert tuned["pd"]["average"]["at_edge"] == ["kp+"]
+    assert bl.at_edge_notes(tuned, "fixed")[bl.PD_AVG] == ["kp+"]
+
+
+def test_feedforward_is_the_target_velocity_from_offset_rate_and_own_velocity():
+    scale = np.array([1.34, 1.0])
+    # target 0.3 m/s in y seen from a UAV at 0.1 m/s: the offset drifts at (0.3 - 0.1) / 1.34 per second
+    rate, own = np.array([0.2 / 1.34, 0.0]), np.array([0.1, 0.0])
+    np.testing.assert_allclose(target_velocity_estimate(rate, own, scale), [0.3, 0.0], atol=1e-9)
+    np.testing.assert_allclose(pd_ff_action(np.array([2.0, 0.0, 1.0]), np.array([0.1, 0.0]), rate, own, scale),
+                               [0.5, 0.0], atol=1e-9)
+    np.testing.assert_allclose(pd_ff_action(np.array([2.0, 0.5, 0.0]), np.array([0.1, 0.0]), rate, own, scale),
+                               [0.2 + 0.5 * rate[0], 0.0], atol=1e-9)  # kff = 0 is the PD
+
+
+@pytest.mark.slow  # one env compile (~40 s on the 2-core CPU)
+def test_pd_ff_has_a_lower_steady_error_than_the_pd_on_a_constant_velocity_target(tmp_path):
+    from uavjax.env.tracking import TrackingEnv
+    from uavjax.evaluation.episode_keys import episode_keys
+
+    path = tmp_path / "line.csv"
+    path.write_text("t,y,z\n0,-0.6,-0.1\n6,0.6,0.2\n")  # 0.21 m/s along a straight line
+    config = override(Config(), [f"env.trajectory_csv={path}", "env.episode_seconds=6"])
+    env = TrackingEnv(config)
+    keys = episode_keys(config, "test", "csv", 4)
+    params = env.make_params(scenario_weights={"csv": 1.0})
+    pd, ff = [12.0, 1.2, 0.0], [12.0, 1.2, 1.0]
+    metrics = bl.classical_metrics(env, np.array([pd, ff]), keys, params)
+    steady = metrics["steady_error"].mean(axis=1)
+    assert np.all(metrics["arrived"] == 1) and np.all(metrics["failed"] == 0)
+    assert steady[1] < 0.5 * steady[0], steady  # the PD lags a moving target; the feedforward removes most of the lag
