@@ -106,6 +106,7 @@ class PDConfig:
     tune_episodes: int = 16
     tune_kff: tuple[float, ...] = (0.0, 0.5, 1.0)  # feedforward gains of the PD+FF baseline (uavjax/evaluation/baselines.py)
     tune_max_extensions: int = 4  # baseline grids: geometric extensions of an axis whose best gain sits on its edge
+    baseline_store: str = "~/.cache/uavjax/baselines"  # tuned baselines kept per plant and config hash; "" = off
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,9 @@ times; a choice still on the edge after that is reported (`at_edge`), never hidd
 
 from __future__ import annotations
 
+import hashlib
 import itertools
+import json
 import math
 import pathlib
 import weakref
@@ -34,6 +36,7 @@ from uavjax.control.pd import pd_ff_action
 from uavjax.env.observation import obs_field
 from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.rollout import make_evaluator
+from uavjax.sim.model import resolve_mjcf_path
 from uavjax.training.checkpoint import read_json, write_json
 
 BASELINE_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
@@ -96,9 +99,9 @@ def extend_axis(values, side: int) -> tuple[float, ...]:
     values = sorted(float(v) for v in values)
     if side > 0:
         ratio = values[-1] / values[-2] if values[-2] > 0 else 2.0
-        return tuple(values) + (values[-1] * max(ratio, 1.25),)
+        return tuple(values) + (float(f"{values[-1] * max(ratio, 1.25):.4g}"),)
     ratio = values[1] / values[0]
-    return (values[0] / max(ratio, 1.25),) + tuple(values)
+    return (float(f"{values[0] / max(ratio, 1.25):.4g}"),) + tuple(values)
 
 
 def edge_sides(axis_values, value: float) -> list[int]:
@@ -188,25 +191,55 @@ def at_edge_notes(tuned: dict, scenario: str) -> dict[str, list[str]]:
     return notes
 
 
+def _file_sha256(path) -> str:
+    """sha256 of a file's bytes ("" where it cannot be read)."""
+    try:
+        return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return ""
+
+
 def fingerprint(config: Config, scenarios=BASELINE_SCENARIOS) -> dict:
-    """What tuned baselines depend on: the plant, its rules, the tuning grid and episodes (the CSV path where tuned on)."""
+    """What tuned baselines depend on: the plant (MJCF bytes), its rules, the tuning grid and episodes (CSV where tuned on)."""
     values = to_dict(config)
-    if "csv" not in scenarios:
+    if "csv" in scenarios:
+        values["env"]["trajectory_sha256"] = _file_sha256(config.env.trajectory_csv)
+    else:
         values["env"].pop("trajectory_csv")
     values["env"].pop("scenario_weights")  # training's mix: every baseline is tuned per scenario
+    values["env"]["mjcf_sha256"] = _file_sha256(resolve_mjcf_path(config.env.mjcf_path))
+    values["pd"].pop("baseline_store")
     return {section: values[section] for section in ("env", "flight", "pd", "eval", "disturbance", "randomization")}
+
+
+def store_path(config: Config, wanted: dict) -> pathlib.Path | None:
+    """The shared store's file for a fingerprint (pd.baseline_store/<hash>.json), None where the store is off."""
+    if not config.pd.baseline_store:
+        return None
+    digest = hashlib.sha256(json.dumps(wanted, sort_keys=True).encode()).hexdigest()[:20]
+    return pathlib.Path(config.pd.baseline_store).expanduser() / f"{digest}.json"
 
 
 def load_or_tune_baselines(env, config: Config, path: pathlib.Path | None, scenarios=BASELINE_SCENARIOS,
                            log=None) -> dict:
-    """Tuned baselines from path (JSON) where it holds them for this config and scenarios, else tuned and saved there."""
+    """Tuned baselines from path (JSON) or the shared store where either holds them for this config and scenarios,
+    else tuned; saved to both (the store keyed by a hash of the fingerprint, so every run on the plant reuses them)."""
     scenarios = tuple(dict.fromkeys(tuple(BASELINE_SCENARIOS) + tuple(scenarios)))
     wanted = fingerprint(config, scenarios)
-    if path is not None and pathlib.Path(path).is_file():
-        saved = read_json(path)
-        if saved.get("fingerprint") == wanted and set(scenarios) <= set(saved["tuned"]["scenarios"]):
-            return saved["tuned"]
+    shared = store_path(config, wanted)
+    for candidate in (path, shared):
+        if candidate is not None and pathlib.Path(candidate).is_file():
+            saved = read_json(candidate)
+            if saved.get("fingerprint") == wanted and set(scenarios) <= set(saved["tuned"]["scenarios"]):
+                if path is not None and candidate != path:
+                    write_json(pathlib.Path(path), saved)
+                return saved["tuned"]
     tuned = tune_baselines(env, config, scenarios, log)
-    if path is not None:
-        write_json(pathlib.Path(path), {"fingerprint": wanted, "tuned": tuned})
+    for target in (path, shared):
+        if target is not None:
+            try:
+                write_json(pathlib.Path(target), {"fingerprint": wanted, "tuned": tuned})
+            except OSError as error:  # a read-only store costs only the reuse
+                if log:
+                    log(f"baselines not stored in {target}: {error}")
     return tuned
