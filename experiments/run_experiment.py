@@ -36,7 +36,8 @@ from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
 from uavjax.evaluation.baselines import (FF_AVG, FF_PER_SCENARIO, PD_AVG, PD_DEFAULT, PD_PER_SCENARIO,  # noqa: E402
                                          PD_TUNED, baseline_rows, load_or_tune_baselines)
-from uavjax.evaluation.compare import compare, per_episode_metrics  # noqa: E402
+from uavjax.evaluation.compare import compare, load_stored_bound, per_episode_metrics  # noqa: E402
+from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
 from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_evaluator, choose  # noqa: E402
@@ -140,6 +141,12 @@ def test_controllers(env: TrackingEnv, config: Config, chosen, pd_gains, tuned: 
     return out
 
 
+def stored_bounds(config: Config) -> dict:
+    """{scenario: mean stored optimal-control bound on the test episodes, or None where none is stored}."""
+    bounds = {s: load_stored_bound(config, s, episode_keys(config, "test", s)) for s in TEST_SCENARIOS}
+    return {s: None if b is None else float(np.mean(b)) for s, b in bounds.items()}
+
+
 def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, env_steps: int | None = None) -> dict:
     """The whole experiment; returns the results dict also written to out/results.json."""
     out.mkdir(parents=True, exist_ok=True)
@@ -157,7 +164,8 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
     evaluate = actor_evaluator(env, base)
     results = {"size": size, "seeds": seeds, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
                "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd], "config": sizes,
-               "baselines": {k: tuned[k] for k in ("axes", "extensions", "pd", "ff")}, "agents": {}}
+               "baselines": {k: tuned[k] for k in ("axes", "extensions", "pd", "ff")},
+               "bound": stored_bounds(base), "agents": {}}
     for overrides in agent_types(smoke):
         config = override(base, overrides)
         label = run_label(config)
