@@ -30,7 +30,7 @@ def _save(figure: Figure, path) -> pathlib.Path:
 
 def _colours(names) -> dict[str, str]:
     """RL agents in the tab10 colours, PDs in greys/red so that they read as baselines."""
-    pd_colours = iter(("tab:red", "tab:gray", "tab:brown", "tab:olive"))
+    pd_colours = iter(("tab:red", "tab:gray", "tab:brown", "tab:olive", "black", "silver", "darkred", "goldenrod") * 4)
     rl_colours = iter(("tab:blue", "tab:green", "tab:purple", "tab:orange", "tab:cyan", "tab:pink") * 4)
     return {n: next(pd_colours) if n.startswith("PD") else next(rl_colours) for n in names}
 
