@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from uavjax.config import Config, override
-from uavjax.control.pd import pd_ff_action, target_velocity_estimate
+from uavjax.control.pd import pd_ff_action
+from uavjax.env.observation import OBS_SIZE, OBS_SLICES, target_velocity_estimate
 from uavjax.evaluation import baselines as bl
 
 
@@ -66,15 +67,19 @@ def test_an_optimum_beyond_the_extension_budget_is_reported_at_the_edge(monkeypa
     assert bl.at_edge_notes(tuned, "fixed")[bl.PD_AVG] == ["kp+"]
 
 
-def test_feedforward_is_the_target_velocity_from_offset_rate_and_own_velocity():
+def test_pd_ff_adds_the_observed_target_velocity_and_kff_zero_is_the_pd():
     scale = np.array([1.34, 1.0])
     # target 0.3 m/s in y seen from a UAV at 0.1 m/s: the offset drifts at (0.3 - 0.1) / 1.34 per second
     rate, own = np.array([0.2 / 1.34, 0.0]), np.array([0.1, 0.0])
-    np.testing.assert_allclose(target_velocity_estimate(rate, own, scale), [0.3, 0.0], atol=1e-9)
-    np.testing.assert_allclose(pd_ff_action(np.array([2.0, 0.0, 1.0]), np.array([0.1, 0.0]), rate, own, scale),
+    target = target_velocity_estimate(rate, own, scale)
+    np.testing.assert_allclose(target, [0.3, 0.0], atol=1e-9)
+    np.testing.assert_allclose(pd_ff_action(np.array([2.0, 0.0, 1.0]), np.array([0.1, 0.0]), rate, target),
                                [0.5, 0.0], atol=1e-9)
-    np.testing.assert_allclose(pd_ff_action(np.array([2.0, 0.5, 0.0]), np.array([0.1, 0.0]), rate, own, scale),
+    np.testing.assert_allclose(pd_ff_action(np.array([2.0, 0.5, 0.0]), np.array([0.1, 0.0]), rate, target),
                                [0.2 + 0.5 * rate[0], 0.0], atol=1e-9)  # kff = 0 is the PD
+    obs = np.zeros(OBS_SIZE, np.float32)
+    obs[OBS_SLICES["image_offset"]], obs[OBS_SLICES["target_velocity"]] = [0.1, -0.2], [0.3, 0.1]
+    np.testing.assert_allclose(bl.classical_policy(np.array([2.0, 0.0, 1.0]), obs), [0.5, -0.3], atol=1e-6)
 
 
 @pytest.mark.slow  # one env compile (~40 s on the 2-core CPU)

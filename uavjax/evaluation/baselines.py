@@ -1,12 +1,13 @@
 """The classical baselines on the PD's interface, and their gain search on a grid that widens at its edges.
 
-Every baseline is one policy, `classical_policy(env)(gains, obs)` with gains = (kp, kd, kff):
+Every baseline is one policy, `classical_policy(gains, obs)` with gains = (kp, kd, kff):
 
     action = clip(kp e + kd de/dt + kff v_target, -1, 1)     per axis, e = image offset
-    v_target = de/dt d tan(fov/2) / max_speed + v_uav / max_speed   (uavjax.control.pd.target_velocity_estimate)
+    v_target = (de/dt d tan(fov/2) + v_uav) / max_speed      the observation's target_velocity field
 
 kff = 0 is the PD; kff > 0 adds the target velocity estimated from the observation only (the
-offset rate, the own velocity and the standoff depth d), the PD+FF. All baselines are rows of the
+offset rate, the own velocity and the nominal camera depth d; uavjax.env.observation), the PD+FF.
+The residual actor's prior (uavjax.training.prior) is the same tracker behind a tanh. All baselines are rows of the
 same vmapped batch, like the PD gains.
 
 Tuning (`tune_baselines`): one grid kp x kd x kff (config pd.tune_kp, tune_kd, tune_kff; kff = 0
@@ -49,21 +50,10 @@ TUNED_BASELINES = {PD_AVG: ("pd", "average"), PD_PER_SCENARIO: ("pd", "scenario"
                    FF_AVG: ("ff", "average"), FF_PER_SCENARIO: ("ff", "scenario")}
 
 
-def feedforward_scale(env) -> np.ndarray:
-    """(2,) target speed per unit offset rate, in units of max_speed: d tan(fov/2) / max_speed, d the camera depth."""
-    depth_m = env.config.env.standoff_m - float(env.quad.camera_offset_m[0])
-    return np.asarray(env.tan_half_fov, np.float32) * depth_m / env.config.env.max_speed_m_s
-
-
-def classical_policy(env):
-    """policy(gains (3,) = kp, kd, kff, obs) -> action: the PD (kff = 0) or PD+FF on the observation only."""
-    scale = jnp.asarray(feedforward_scale(env))
-
-    def policy(gains, obs):
-        return pd_ff_action(gains, obs_field(obs, "image_offset"), obs_field(obs, "offset_rate"),
-                            obs_field(obs, "velocity"), scale)
-
-    return policy
+def classical_policy(gains, obs):
+    """The classical baselines as one policy: gains (3,) = kp, kd, kff; the PD (kff = 0) or PD+FF, observation only."""
+    return pd_ff_action(gains, obs_field(obs, "image_offset"), obs_field(obs, "offset_rate"),
+                        obs_field(obs, "target_velocity"))
 
 
 def pd_gains3(gains) -> np.ndarray:
@@ -77,7 +67,7 @@ _EVALUATORS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 def classical_evaluator(env):
     """The env's compiled evaluator of classical gains (P, 3) -> metrics (P, N), built once and reused."""
     if env not in _EVALUATORS:
-        _EVALUATORS[env] = make_evaluator(env, classical_policy(env))
+        _EVALUATORS[env] = make_evaluator(env, classical_policy)
     return _EVALUATORS[env]
 
 

@@ -69,8 +69,7 @@ def tracer_for(env, actor_policy: Callable | None, network: tuple = ()):
     """The env's compiled tracer of mixed (actor + classical) or classical-only batches, built once per network."""
     per_env = _TRACERS.setdefault(env, {})
     if network not in per_env:
-        classical = classical_policy(env)
-        policy = classical if actor_policy is None else controller_policy(actor_policy, classical)
+        policy = classical_policy if actor_policy is None else controller_policy(actor_policy, classical_policy)
         per_env[network] = make_tracer(env, policy)
     return per_env[network]
 
