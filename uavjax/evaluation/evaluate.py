@@ -331,7 +331,8 @@ def markdown_report(evaluation: dict) -> str:
         f"(1 = image edge); steps after a failure count as {evaluation['failed_error']:g}. "
         f"Reduction = 100 (PD - RL) / PD of the mean |error|.", "",
     ]
-    pd_names = [n for n in evaluation["controllers"] if n not in evaluation["rl_controllers"]]
+    pd_names = list(dict.fromkeys(pd for rows in evaluation["results"].values() for m in rows.values()
+                                  for pd in m.get("error_reduction_percent", {})))  # the reductions' references
     if evaluation.get("comparison"):
         comparison = evaluation["comparison"]
         lines += ["## All controllers: mean image error", ""] + markdown.comparison_table(comparison) + [
