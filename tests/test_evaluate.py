@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
 from PIL import Image
-from _tiny_run import TUNED_GAINS, tiny_run_dir
+from _tiny_run import TUNED_GAINS, elsewhere, tiny_run_dir
 
 from uavjax.evaluation import evaluate as ev
 from uavjax.evaluation.baselines import TUNED_BASELINES
 from uavjax.reporting import video
+
+pytestmark = pytest.mark.xdist_group("tiny_run")  # one worker trains the shared tiny run (pytest -n 2)
 
 EPISODES = 3
 SCENARIOS = ("fixed", "square")
@@ -25,8 +32,21 @@ def evaluated(tmp_path_factory):
     csv_path = folder / "trajectory.csv"
     csv_path.write_text("t,y,z\n" + "".join(f"{t},{y},{z}\n" for t, y, z in WAYPOINTS))
     out = folder / "out"
-    evaluation = ev.evaluate([run_dir], out, episodes=EPISODES, scenarios=SCENARIOS, trajectory_csv=str(csv_path))
+    with elsewhere(folder / "elsewhere", run_dir) as relative_run_dir:  # another cwd, the source MJCF changed
+        evaluation = ev.evaluate([relative_run_dir], pathlib.Path("out"), episodes=EPISODES, scenarios=SCENARIOS,
+                                 trajectory_csv=str(csv_path))
+    shutil.move(folder / "elsewhere" / "out", out)
     return out, evaluation
+
+
+def _mujoco_renders() -> bool:
+    """Whether MuJoCo's offscreen renderer works here on one of the GL backends the video tries."""
+    code = "import mujoco; mujoco.Renderer(mujoco.MjModel.from_xml_string('<mujoco/>'), 8, 8).close()"
+    for backend in video.GL_BACKENDS:
+        env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+        if subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, timeout=120).returncode == 0:
+            return True
+    return False
 
 
 def test_every_figure_is_written(evaluated):
@@ -108,7 +128,7 @@ def test_episode_video_is_written(evaluated):
     out, evaluation = evaluated
     assert evaluation["video"]["scenario"] == "square"
     renderer = evaluation["video"]["renderer"]
-    assert renderer == "matplotlib" or renderer.startswith("mujoco-")  # EGL/OSMesa where they work
+    assert renderer.startswith("mujoco-" if _mujoco_renders() else "matplotlib")  # EGL/OSMesa where they work
     assert (out / evaluation["video"]["file"]).stat().st_size > 1000
 
 

@@ -20,6 +20,7 @@ SCENARIOS = ("fixed", "square", "circle", "blinking", "csv", "random")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
 ACTOR_PRIORS = ("none", "pd_ff")
+SELECTIONS = ("auto", "pareto", "relative")
 SCHEDULES = ("multistage", "one-stage")
 
 
@@ -210,6 +211,28 @@ class EvalConfig:
 
     episodes: int = 64
     seed: int = 12345
+    # agent selection (uavjax.select): "pareto" = the method's (arrival time, hold %) front; "relative" =
+    # the best worst-scenario error ratio to the run's PD+FF prior (evaluation/relative_choice.py), by
+    # successive halving from selection_first_episodes to selection_episodes validation episodes over
+    # the last selection_last_per_stage snapshots of each stage; "auto" = relative for residual runs
+    selection: str = "auto"
+    selection_episodes: int = 128
+    selection_first_episodes: int = 16
+    selection_last_per_stage: int = 8
+
+
+@dataclass(frozen=True)
+class BoundConfig:
+    """The optimal-control bound (uavjax/evaluation/bound.py): Adam on pre-tanh actions through the env."""
+
+    iterations: int = 300  # most Adam steps per episode
+    learning_rate: float = 0.03  # Adam step on the pre-tanh actions, cosine-decayed
+    final_lr_fraction: float = 0.05  # the learning rate at the last iteration, as a fraction of the first
+    warmup_fraction: float = 0.2  # share of the iterations over which the step ramps up linearly (0 = none)
+    check_every: int = 20  # iterations per compiled chunk; convergence is judged over the last chunk
+    tolerance: float = 2e-3  # converged: best error improved < this fraction over the last chunk, last iterate near it
+    episodes: int = 0  # test episodes per scenario; 0 = eval.episodes
+    store_dir: str = ""  # where bounds are stored; "" = ~/.cache/uavjax/bounds
 
 
 @dataclass(frozen=True)
@@ -224,6 +247,7 @@ class Config:
     eval: EvalConfig = EvalConfig()
     disturbance: DisturbanceConfig = DisturbanceConfig()
     randomization: RandomizationConfig = RandomizationConfig()
+    bound: BoundConfig = BoundConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -464,6 +488,12 @@ def validate(config: Config) -> None:
             raise ConfigError(f"config pd.{name} must be non-negative, strictly increasing and non-empty, got {values}")
     _positive("pd.tune_episodes", pd.tune_episodes)
     _non_negative("pd.tune_max_extensions", pd.tune_max_extensions)
+    if config.eval.selection not in SELECTIONS:
+        raise ConfigError(f"config eval.selection must be one of {', '.join(SELECTIONS)}, got '{config.eval.selection}'")
+    for name in ("selection_episodes", "selection_first_episodes", "selection_last_per_stage"):
+        _positive(f"eval.{name}", getattr(config.eval, name))
+    if config.eval.selection_first_episodes > config.eval.selection_episodes:
+        raise ConfigError("config eval.selection_first_episodes must not exceed eval.selection_episodes")
     dist = config.disturbance
     _range("disturbance.wind_force_n", dist.wind_force_n)
     _non_negative("disturbance.gust_force_std_n", dist.gust_force_std_n)
@@ -471,6 +501,15 @@ def validate(config: Config) -> None:
     _positive("disturbance.gust_time_constant_s", dist.gust_time_constant_s)
     if not 0 <= dist.dropout_probability <= 1:
         raise ConfigError(f"config disturbance.dropout_probability must be in [0, 1], got {dist.dropout_probability}")
+    bound = config.bound
+    for name in ("iterations", "learning_rate", "check_every", "tolerance"):
+        _positive(f"bound.{name}", getattr(bound, name))
+    if not 0 < bound.final_lr_fraction <= 1:
+        raise ConfigError(f"config bound.final_lr_fraction must be in (0, 1], got {bound.final_lr_fraction}")
+    if not 0 <= bound.warmup_fraction <= 1:
+        raise ConfigError(f"config bound.warmup_fraction must be in [0, 1], got {bound.warmup_fraction}")
+    if bound.episodes < 0:
+        raise ConfigError(f"config bound.episodes must be >= 0 (0 = eval.episodes), got {bound.episodes}")
     rand = config.randomization
     for name in ("mass_scale", "inertia_scale", "motor_time_constant_scale", "thrust_scale"):
         _range(f"randomization.{name}", getattr(rand, name))

@@ -37,7 +37,7 @@ from uavjax.control.pd import pd_ff_action
 from uavjax.env.observation import obs_field
 from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.rollout import make_evaluator
-from uavjax.sim.model import resolve_mjcf_path
+from uavjax.sim.model import resolve_mjcf
 from uavjax.training.checkpoint import read_json, write_json
 
 BASELINE_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
@@ -197,7 +197,7 @@ def fingerprint(config: Config, scenarios=BASELINE_SCENARIOS) -> dict:
     else:
         values["env"].pop("trajectory_csv")
     values["env"].pop("scenario_weights")  # training's mix: every baseline is tuned per scenario
-    values["env"]["mjcf_sha256"] = _file_sha256(resolve_mjcf_path(config.env.mjcf_path))
+    values["env"]["mjcf_sha256"] = _file_sha256(resolve_mjcf(config.env.mjcf_path))
     values["pd"].pop("baseline_store")
     return {section: values[section] for section in ("env", "flight", "pd", "eval", "disturbance", "randomization")}
 

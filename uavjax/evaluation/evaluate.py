@@ -37,7 +37,7 @@ from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import plots
 from uavjax.reporting import video as video_module
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config, ConfigError, from_dict, override, to_dict
+from uavjax.config import Config, ConfigError, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.baselines import (BASELINE_SCENARIOS, PD_DEFAULT, PD_TUNED, at_edge_notes, baseline_rows,
@@ -48,6 +48,8 @@ from uavjax.evaluation.rollout import Trace
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, axis_errors, episode_metrics, step_errors
 from uavjax.evaluation.selection import actor_policy_for, ensure_selection
 from uavjax.reporting import markdown
+from uavjax.sim.model import resolve_mjcf
+from uavjax.training.rundir import RunDir
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 STATISTICS = ("mean", "median", "rms", "max", "p90", "p95")
@@ -131,16 +133,15 @@ def error_reductions(rl: dict, pd: dict) -> dict[str, float]:
 
 def load_run_agent(run_dir: pathlib.Path, select_episodes: int | None = None) -> RunAgent:
     """A run's config, label, pool, chosen agent (running the selection if missing) and tuned PD gains."""
-    run_dir = pathlib.Path(run_dir)
-    saved = ckpt.read_json(run_dir / "config.json")
-    config = from_dict(saved["config"])
+    run = RunDir(run_dir)
+    run_dir, config = run.path, run.config
     selection = ensure_selection(run_dir, select_episodes)
-    pool, pool_info = ckpt.load_pool(run_dir)
-    chosen = int(selection["chosen"])
-    if not 0 <= chosen < len(pool_info):
-        raise ckpt.CheckpointError(f"{run_dir}/selection.json chooses agent {chosen}, the pool has {len(pool_info)}")
-    tuned = np.asarray(ckpt.read_json(run_dir / "pd.json")["tuned_gains"], np.float32)
-    return RunAgent(run_dir, saved.get("label", run_dir.name), config, chosen, pool_info[chosen],
+    pool, pool_info = run.pool()
+    chosen = selection.get("chosen")
+    if not (isinstance(chosen, int) and 0 <= chosen < len(pool_info)):
+        raise ckpt.CheckpointError(f"{run_dir}/selection.json chooses agent {chosen!r}, the pool has {len(pool_info)}")
+    tuned = run.pd_gains()
+    return RunAgent(run_dir, run.label, config, chosen, pool_info[chosen],
                     jax.tree.map(lambda x: np.asarray(x[chosen]), pool), pool, pool_info, tuned)
 
 
@@ -156,12 +157,21 @@ def file_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9.+=-]+", "_", label).strip("_")
 
 
+def _plant_section(config: Config, section: str) -> dict:
+    """A config section to compare across runs, the MJCF by its content (each run loads its own copy)."""
+    values = to_dict(config)[section]
+    if "mjcf_path" in values:
+        path = resolve_mjcf(values["mjcf_path"])
+        values["mjcf_path"] = path.read_bytes() if path.is_file() else str(path)
+    return values
+
+
 def evaluation_config(runs: list[RunAgent], trajectory_csv: str | None) -> Config:
     """The first run's config (with the trajectory CSV); every run must share its plant and episodes."""
     config = runs[0].config
     for run in runs[1:]:
         for section in ("env", "flight"):
-            if to_dict(run.config)[section] != to_dict(config)[section]:
+            if _plant_section(run.config, section) != _plant_section(config, section):
                 raise ConfigError(f"runs {runs[0].run_dir} and {run.run_dir} differ in config section '{section}'; "
                                   "evaluate them separately")
     if trajectory_csv:

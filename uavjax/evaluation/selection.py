@@ -24,10 +24,12 @@ import numpy as np
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
-from uavjax.config import Config, ConfigError, from_dict
+from uavjax.config import Config, ConfigError
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
+from uavjax.training.rundir import RunDir
+from uavjax.evaluation.relative_choice import last_snapshots, successive_halving
 
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
 
@@ -37,10 +39,19 @@ def validation_scenarios(config: Config) -> tuple[str, ...]:
     return ("fixed",) if config.curriculum.training_type == "F" else ("fixed", "square", "blinking")
 
 
+def validation_seed(config: Config) -> int:
+    """Seed of the validation episodes (apart from evaluate's test episodes)."""
+    return config.eval.seed + VALIDATION_SEED_OFFSET
+
+
+def validation_keys(seed: int, index: int, episodes: int) -> jax.Array:
+    """Episode keys (episodes,) of validation set `index`: the same for every agent and every scorer."""
+    return jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), index), episodes)
+
+
 def load_run(run_dir: pathlib.Path) -> tuple[Config, TrackingEnv]:
-    """The config and env a run was trained with."""
-    saved = ckpt.read_json(pathlib.Path(run_dir) / "config.json")
-    config = from_dict(saved["config"])
+    """The config and env a run was trained with (its format version checked)."""
+    config = RunDir(run_dir).config
     return config, TrackingEnv(config)
 
 
@@ -75,7 +86,7 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
     size = split.mesh.size
     per_scenario = []
     for index, scenario in enumerate(scenarios):
-        keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), index), episodes)
+        keys = validation_keys(seed, index, episodes)
         params = env.make_params(scenario_weights={scenario: 1.0})
         parts = []
         for start in range(0, count, chunk):
@@ -85,9 +96,22 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
             metrics = jax.device_get(evaluate(jax.device_put(padded, split), keys, params))
             parts.append({k: v[:taken] for k, v in metrics.items()})
         per_scenario.append({k: np.concatenate([p[k] for p in parts]).mean(axis=1) for k in parts[0]})
+    return combine_scenarios(per_scenario, scenarios)
+
+
+def combine_scenarios(per_scenario: list[dict], scenarios) -> dict[str, np.ndarray]:
+    """Scores averaged over scenarios (each already averaged over its episodes), plus 'scenario/metric' entries."""
     scores = {k: np.mean([s[k] for s in per_scenario], axis=0) for k in per_scenario[0]}
     scores.update({f"{scenario}/{k}": s[k] for scenario, s in zip(scenarios, per_scenario) for k in s})
     return scores
+
+
+def score_pool(env: TrackingEnv, config: Config, actors, episodes: int | None = None,
+               devices: int = 1) -> dict[str, np.ndarray]:
+    """The pool scorer: every agent of a pool (P, ...) on the run's validation scenarios, keys and episodes."""
+    episodes = config.eval.episodes if episodes is None else episodes
+    return score_agents(env, config, actors, validation_scenarios(config), episodes, validation_seed(config),
+                        devices=devices)
 
 
 def pareto_front(arrival_time: np.ndarray, hold_fraction: np.ndarray) -> np.ndarray:
@@ -131,51 +155,138 @@ def plot_selection(path: pathlib.Path, scores: dict, front: np.ndarray, chosen: 
     plt.close(figure)
 
 
+def prior_actor(actors):
+    """The residual pool's prior alone, as one actor (1, ...): agent 0 with its MLP's output layer zeroed."""
+    first = jax.tree.map(lambda x: np.asarray(x[:1]), actors)
+    mlp = dict(first["params"]["MLP_0"])
+    last = max(mlp, key=lambda name: int(name.split("_")[1]))
+    mlp[last] = jax.tree.map(np.zeros_like, mlp[last])
+    return {"params": {**first["params"], "MLP_0": mlp}}
+
+
+def selection_rule(config: Config, actors) -> str:
+    """'relative' or 'pareto': eval.selection, with 'auto' = relative where the pool's actors carry a prior."""
+    if config.eval.selection != "auto":
+        return config.eval.selection
+    return "relative" if "prior" in actors["params"] else "pareto"
+
+
+def plot_relative_selection(path: pathlib.Path, worst_ratio: np.ndarray, chosen: int, title: str) -> None:
+    """Worst-scenario ratio to the prior of every candidate snapshot, the choice and the prior's level marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(5.5, 4.0), dpi=110)
+    scored = np.flatnonzero(np.isfinite(worst_ratio))
+    axis.plot(scored, worst_ratio[scored], "o-", ms=4, lw=1, label="candidate snapshots")
+    axis.axhline(1.0, color="k", lw=1, ls="--", label="the PD+FF prior")
+    axis.scatter([chosen], [worst_ratio[chosen]] if np.isfinite(worst_ratio[chosen]) else [1.0], marker="*", s=220,
+                 c="red", edgecolors="k", label=f"chosen: agent {chosen}", zorder=5)
+    axis.set_xlabel("agent (snapshot order)")
+    axis.set_ylabel("max over scenarios of error / prior's error")
+    axis.set_title(title, fontsize=8)
+    axis.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+
+
+def select_relative(env: TrackingEnv, config: Config, actors, info: list, devices: int) -> dict:
+    """Successive halving over the last snapshots of each stage by worst validation ratio to the prior."""
+    if "prior" not in actors["params"]:
+        raise ConfigError("eval.selection=relative needs a residual run (train.actor_prior); use pareto")
+    candidates = last_snapshots([row["stage"] for row in info], config.eval.selection_last_per_stage)
+    reference_actor = prior_actor(actors)
+    scenarios = validation_scenarios(config)
+
+    def score(indices, episodes):
+        batch = jax.tree.map(lambda pool, ref: np.concatenate([np.asarray(pool)[candidates[indices]], ref]),
+                             actors, reference_actor)
+        scores = score_agents(env, config, batch, scenarios, episodes, validation_seed(config), devices=devices)
+        errors = np.stack([scores[f"{s}/mean_error"] for s in scenarios])  # (S, len + 1)
+        return errors[:, :-1], errors[:, -1]
+
+    result = successive_halving(score, len(candidates), config.eval.selection_first_episodes,
+                                config.eval.selection_episodes)
+    return {"chosen": int(candidates[result["chosen"]]), "worst_ratio_to_prior": result["worst_ratio"],
+            "beats_prior_on_validation": result["worst_ratio"] < 1.0,
+            "candidates": candidates.tolist(), "rounds": result["rounds"], "episodes": config.eval.selection_episodes,
+            "criterion": "the best worst-scenario ratio of validation mean image error to the run's PD+FF prior "
+                         "(successive halving over the last snapshots of each stage)"}
+
+
 def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
-    """Scores every agent of the run's pool, picks one, writes selection.json and selection.png."""
-    run_dir = pathlib.Path(run_dir)
-    config, env = load_run(run_dir)
-    actors, info = ckpt.load_pool(run_dir)
+    """Scores the run's pool, picks one agent (eval.selection's rule), writes selection.json and selection.png."""
+    run = RunDir(run_dir)
+    config, env = run.config, TrackingEnv(run.config)
+    actors, info = run.pool()
     scenarios = validation_scenarios(config)
     episodes = config.eval.episodes if episodes is None else episodes
-    start = time.time()
     devices = config.train.devices if devices is None else devices
-    scores = score_agents(env, config, actors, scenarios, episodes, config.eval.seed + VALIDATION_SEED_OFFSET,
-                          devices=devices)
+    start = time.time()
+    rule = selection_rule(config, actors)
+    if rule == "relative":
+        relative = select_relative(env, config, actors, info, devices)
+        chosen, front, scores = relative["chosen"], np.asarray([relative["chosen"]]), _first_round_scores(relative, info)
+    else:
+        relative = {}
+        scores = score_pool(env, config, actors, episodes, devices)
+        chosen, front = choose(scores)
     seconds = time.time() - start
-    chosen, front = choose(scores)
     result = {
+        "rule": rule,
         "chosen": chosen,
         "chosen_info": info[chosen],
         "pareto_front": front.tolist(),
         "scenarios": list(scenarios),
-        "episodes": episodes,
+        "episodes": relative.get("episodes", episodes),
         "agents": len(info),
         "seconds": seconds,
-        "scores": {k: v.tolist() for k, v in scores.items()},
+        "scores": {k: np.asarray(v).tolist() for k, v in scores.items()},
         "info": info,
+        **relative,
     }
-    ckpt.write_json(run_dir / "selection.json", result)
-    plot_saved_selection(run_dir)
+    ckpt.write_json(run.file("selection.json"), result)
+    plot_saved_selection(run.path)
     return result
+
+
+def _first_round_scores(relative: dict, info: list) -> dict:
+    """Pool-indexed arrays (NaN where not scored) of the first halving round, for the selection plot and tables."""
+    first = relative["rounds"][0]
+    count = len(info)
+    out = {"worst_ratio_to_prior": np.full(count, np.nan)}
+    candidates = np.asarray(relative["candidates"])[np.asarray(first["candidates"])]
+    out["worst_ratio_to_prior"][candidates] = first["worst_ratio"]
+    errors = np.asarray(first["errors"])  # (S, len)
+    out["mean_error"] = np.full(count, np.nan)
+    out["mean_error"][candidates] = errors.mean(axis=0)
+    return out
 
 
 def ensure_selection(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
     """The run's selection.json, running the selection first where it is missing."""
-    run_dir = pathlib.Path(run_dir)
-    if not (run_dir / "selection.json").is_file():
-        print(f"{run_dir}: no selection.json, running uavjax.select first")
-        select(run_dir, episodes)
-    return ckpt.read_json(run_dir / "selection.json")
+    run = RunDir(run_dir)
+    if not run.has("selection.json"):
+        print(f"{run.path}: no selection.json, running uavjax.select first")
+        select(run.path, episodes)
+    return run.selection()
 
 
 def plot_saved_selection(run_dir: pathlib.Path) -> pathlib.Path:
     """Draws RUN_DIR/selection.png from RUN_DIR/selection.json."""
-    run_dir = pathlib.Path(run_dir)
-    result = ckpt.read_json(run_dir / "selection.json")
-    label = ckpt.read_json(run_dir / "config.json").get("label", "")
-    scores = {k: np.asarray(v) for k, v in result["scores"].items()}
-    path = run_dir / "selection.png"
+    run = RunDir(run_dir)
+    result = run.selection()
+    label = run.label
+    scores = {k: np.asarray(v, np.float64) for k, v in result["scores"].items()}
+    path = run.file("selection.png")
+    if result.get("rule") == "relative":
+        plot_relative_selection(path, scores["worst_ratio_to_prior"], result["chosen"],
+                                f"{label}: worst-scenario error ratio to the PD+FF prior, "
+                                f"{result['rounds'][0]['episodes']} episodes (first round)")
+        return path
     plot_selection(path, scores, np.asarray(result["pareto_front"], np.int64), result["chosen"],
                    f"{label}: {result['agents']} agents x {len(result['scenarios'])} scenarios x "
                    f"{result['episodes']} episodes")
@@ -188,7 +299,7 @@ def main(argv=None) -> int:
         enable_compilation_cache()
     parser = argparse.ArgumentParser(prog="python -m uavjax.select", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("run_dir")
+    parser.add_argument("run_dir", metavar="RUN_DIR")
     parser.add_argument("--episodes", type=int, help="validation episodes per scenario (default eval.episodes)")
     parser.add_argument("--devices", type=int, help="devices to split the pool over (0 = all; default train.devices)")
     args = parser.parse_args(argv)
@@ -201,9 +312,14 @@ def main(argv=None) -> int:
     c = result["chosen"]
     print(f"{result['agents']} agents x {len(result['scenarios'])} scenarios x {result['episodes']} episodes "
           f"scored in {result['seconds']:.1f} s; Pareto front: {len(result['pareto_front'])} agents")
-    print(f"chosen agent {c} (stage {result['chosen_info']['stage']}, epoch {result['chosen_info']['epoch']}): "
-          f"arrival {s['arrival_time_s'][c]:.2f} s, hold {100 * s['hold_fraction'][c]:.1f} %, "
-          f"mean error {s['mean_error'][c]:.4f}")
+    where = f"chosen agent {c} (stage {result['chosen_info']['stage']}, epoch {result['chosen_info']['epoch']})"
+    if result.get("rule") == "relative":
+        verdict = "beats" if result["beats_prior_on_validation"] else "does not beat"
+        print(f"{where}: worst-scenario error ratio to the PD+FF prior {result['worst_ratio_to_prior']:.3f} on "
+              f"{result['episodes']} validation episodes ({verdict} the prior on every validation scenario)")
+    else:
+        print(f"{where}: arrival {s['arrival_time_s'][c]:.2f} s, hold {100 * s['hold_fraction'][c]:.1f} %, "
+              f"mean error {s['mean_error'][c]:.4f}")
     print(f"wrote {args.run_dir}/selection.json and selection.png")
     return 0
 
