@@ -19,6 +19,7 @@ import datetime
 import json
 import pathlib
 import sys
+import time
 
 import jax
 import numpy as np
