@@ -17,7 +17,7 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 
-SCENARIOS = ("fixed", "square", "circle", "blinking", "csv")
+SCENARIOS = ("fixed", "square", "circle", "blinking", "csv", "random")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
 ACTOR_PRIORS = ("none", "pd_ff")
@@ -54,6 +54,11 @@ class EnvConfig:
     # field of view of a centred camera (half width at the 1.92 m camera depth: 1.34 m x 1.00 m)
     blink_half_range_m: tuple[float, float] = (0.6, 0.45)
     trajectory_csv: str = ""  # (t, y, z) waypoints relative to the centre; "" = none
+    # random: smooth random paths (a sum of sinusoids per axis, uavjax/env/targets.py), never trained on by default
+    random_half_range_m: tuple[float, float] = (0.6, 0.45)  # |y|, |z| bound of the path around the centre
+    random_frequency_hz: tuple[float, float] = (0.05, 0.3)  # uniform range of each component's frequency
+    random_max_speed_m_s: float = 0.5  # bound on the path's speed |v| (amplitudes scaled down to meet it)
+    random_max_accel_m_s2: float = 1.0  # bound on the path's acceleration |a|
     scenario_weights: dict[str, float] = field(default_factory=lambda: {"fixed": 1.0})
     # episode completion
     tolerance: float = 0.05  # image-plane tolerance band (normalized offset) for "held"
@@ -106,8 +111,11 @@ class PDConfig:
     tune_kp: tuple[float, ...] = (1.0, 2.0, 4.0, 8.0, 12.0, 16.0, 24.0, 32.0)
     tune_kd: tuple[float, ...] = (0.0, 0.2, 0.4, 0.8, 1.2)
     tune_episodes: int = 16
-    # feedforward gains of the PD+FF prior (training/prior.py): command += kff * target velocity / max speed
+    # feedforward gains of the PD+FF prior (training/prior.py) and of the PD+FF baseline (evaluation/baselines.py):
+    # command += kff * target velocity / max speed
     tune_kff: tuple[float, ...] = (0.0, 0.5, 0.8, 1.0, 1.2)
+    tune_max_extensions: int = 4  # baseline grids: geometric extensions of an axis whose best gain sits on its edge
+    baseline_store: str = "~/.cache/uavjax/baselines"  # tuned baselines kept per plant and config hash; "" = off
 
 
 @dataclass(frozen=True)
@@ -506,6 +514,11 @@ RULES: dict[str, Rule] = {
     "env.target_speed_m_s": _at_least_zero(100.0, "m/s, a (low, high) range", ordered=True),
     "env.blink_period_s": _positive(HOUR_S, "s, a (low, high) range", ordered=True),
     "env.blink_half_range_m": _LENGTH,
+    "env.random_half_range_m": _LENGTH,
+    "env.random_frequency_hz": _positive(100.0, "Hz, a (low, high) range of the path's sinusoid frequencies",
+                                         ordered=True),
+    "env.random_max_speed_m_s": _positive(100.0, "m/s, bound on the random path's speed"),
+    "env.random_max_accel_m_s2": _positive(1000.0, "m/s^2, bound on the random path's acceleration"),
     "env.trajectory_csv": Rule(why="path of a t,y,z CSV or empty"),
     "env.scenario_weights": _WEIGHTS,
     "env.tolerance": _positive(1.0, "normalized image offset, 1 = image edge"),
@@ -540,6 +553,8 @@ RULES: dict[str, Rule] = {
     "pd.tune_kd": _at_least_zero(1e3, "grid of PD gains", max_items=1024),
     "pd.tune_kff": _at_least_zero(100.0, "grid of feedforward gains", max_items=1024),
     "pd.tune_episodes": Rule(1, MAX_BATCH_ENVS, "episodes per gain pair; the grid x episodes run at once"),
+    "pd.tune_max_extensions": Rule(0, 16, "geometric extensions of a baseline grid axis whose best gain sits on its edge"),
+    "pd.baseline_store": Rule(why="folder of the tuned-baseline cache, \"\" = off"),
     "td3.hidden_sizes": Rule(1, 4096, "layer widths; parameters grow with width squared", max_items=8),
     "td3.actor_lr": _positive(1.0),
     "td3.critic_lr": _positive(1.0),
@@ -738,5 +753,9 @@ def validate(config: Config) -> None:
         check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env,
                             len(pd.tune_kp) * len(pd.tune_kd) * len(pd.tune_kff), "gains (pd.tune_kp x kd x kff)")
     check_episode_batch("config eval.episodes", config.eval.episodes, env)
+    for name in ("tune_kp", "tune_kd", "tune_kff"):  # the baselines widen a grid at its edge: it must be ordered
+        values = getattr(pd, name)
+        if list(values) != sorted(set(values)):
+            raise ConfigError(f"config pd.{name} must be strictly increasing, got {values}")
     if config.eval.selection_first_episodes > config.eval.selection_episodes:
         raise ConfigError("config eval.selection_first_episodes must not exceed eval.selection_episodes")

@@ -137,6 +137,12 @@ def trajectory_position(t_s, times_s, yz_m):
     return xp.stack([xp.interp(t_s, times_s, yz_m[:, 0]), xp.interp(t_s, times_s, yz_m[:, 1])])
 
 
+def random_path_position(t_s, amplitude_m, frequency_hz, phase):
+    """Sum of sinusoids per axis: sum_k a_k sin(2 pi f_k t + phase_k); arrays (K, 2)."""
+    xp = array_module(t_s, amplitude_m, frequency_hz, phase)
+    return xp.sum(amplitude_m * xp.sin(2.0 * np.pi * frequency_hz * t_s + phase), axis=0)
+
+
 def in_range(fraction, value_range):
     """value_range[0] + fraction (value_range[1] - value_range[0])."""
     return value_range[0] + fraction * (value_range[1] - value_range[0])
@@ -153,11 +159,12 @@ def target_position(t_s, params, ranges):
         circle_position(t_s, radius, params.speed_m_s, params.phase, params.direction),
         blinking_position(t_s, params.blink_period_s, params.blink_key, ranges.blink_half_range_m),
         trajectory_position(t_s, ranges.trajectory_t_s, ranges.trajectory_yz_m),
+        random_path_position(t_s, params.random_amplitude_m, params.random_frequency_hz, params.random_phase),
     ])
     return candidates[params.scenario_id]
 
 
 TARGET_FIELDS = ("scenario_id", "fixed_yz_m", "size_fraction", "speed_m_s", "phase", "direction", "blink_period_s",
-                 "blink_key")  # uavjax.env.targets.TargetParams
+                 "blink_key", "random_amplitude_m", "random_frequency_hz", "random_phase")  # uavjax.env.targets.TargetParams
 RANGE_FIELDS = ("fixed_half_range_m", "square_side_m", "circle_radius_m", "target_speed_m_s", "blink_period_s",
                 "blink_half_range_m")  # the EnvConfig fields behind uavjax.env.targets.ScenarioRanges
