@@ -9,6 +9,8 @@ uavjax.env.observation (nor the flight stack), so the export has to say everythi
 """
 
 import json
+import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -52,7 +54,7 @@ def micro_run(tmp_path_factory):
 
 def test_micro_run_trained_on_the_micro_plant(micro_run):
     run_dir, config, pool, info, written = micro_run
-    assert config.env.mjcf_path == MICRO
+    assert pathlib.Path(config.env.mjcf_path).read_bytes() == pathlib.Path(MICRO).read_bytes()  # the run's copy
     assert len(info) == POOL_SIZE
     records = read_metrics(run_dir)
     assert records and all(np.isfinite(r["image_error"]) and np.isfinite(r["td3/critic_loss"]) for r in records)
@@ -83,7 +85,8 @@ def test_numpy_export_is_the_actor(micro_run):
     assert policy.max_speed_m_s == config.env.max_speed_m_s
 
 
-def test_agent_choice_selection_or_given(tmp_path):
+def test_agent_choice_selection_or_given(tmp_path, micro_run):
+    shutil.copy(micro_run[0] / "config.json", tmp_path / "config.json")  # a run directory: RunDir reads it
     ckpt.write_json(tmp_path / "selection.json", {"chosen": 2, "chosen_info": {"stage": 1, "epoch": 4}, "agents": 5,
                                                   "episodes": 8, "scenarios": ["fixed"]})
     agent, how, selection = export.choose_agent(tmp_path, 5, None)

@@ -60,4 +60,5 @@ def test_report_regenerates_figures_and_tables_from_the_saved_files(run_dir, cap
 
 def test_report_of_a_folder_without_metrics_is_a_one_line_error(tmp_path, capsys):
     assert report.main([str(tmp_path)]) == 2
-    assert "no metrics.jsonl" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.startswith("error: missing file") and "config.json" in err and err.count("\n") == 1

@@ -33,11 +33,12 @@ from uavjax.control.flight_stack import actuator_controls, make_flight_stack_par
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.env.limits import episode_status
 from uavjax.env.observation import ACTION_SIZE, build_observation, image_offset, observe, offset_scale_m
-from uavjax.env.target_paths import RANGE_FIELDS, TARGET_FIELDS, load_trajectory_csv, target_position
+from uavjax.env.target_paths import (RANDOM_COMPONENTS, RANGE_FIELDS, TARGET_FIELDS, load_trajectory_csv,
+                                     random_path_amplitudes, target_position)
 from uavjax.evaluation.tracking_metrics import episode_metrics
 from uavjax.sim.model import ModelError, load_quadrotor
 
-DEFAULT_SCENARIOS = ("fixed", "square", "circle", "blinking")
+DEFAULT_SCENARIOS = ("fixed", "square", "circle", "blinking", "random")
 
 
 MAX_EPISODES = 10_000  # C-engine episodes fly one after another in a host loop
@@ -69,6 +70,14 @@ def draw_episodes(config: Config, scenario: str, episodes: int, seed: int, range
         blink_period_s=between(ranges.blink_period_s),
         blink_key=rng.integers(0, 2**32, (episodes, 2), dtype=np.uint32),
     )
+    shape = (episodes, RANDOM_COMPONENTS, 2)
+    frequency = rng.uniform(ranges.random_frequency_hz[0], ranges.random_frequency_hz[1], shape).astype(np.float32)
+    weights = rng.uniform(0.1, 1.0, shape).astype(np.float32)
+    targets.random_amplitude_m = np.stack([
+        random_path_amplitudes(w, f, ranges.random_half_range_m, ranges.random_max_speed_m_s,
+                               ranges.random_max_accel_m_s2) for w, f in zip(weights, frequency)]).astype(np.float32)
+    targets.random_frequency_hz = frequency
+    targets.random_phase = rng.uniform(0.0, 2.0 * np.pi, shape).astype(np.float32)
     return start, targets
 
 
@@ -79,7 +88,10 @@ def fixed_targets(target_yz_m) -> SimpleNamespace:
     zeros = np.zeros(count, np.float32)
     return SimpleNamespace(scenario_id=np.zeros(count, np.int32), fixed_yz_m=target_yz_m, size_fraction=zeros,
                            speed_m_s=zeros, phase=zeros, direction=zeros + 1, blink_period_s=zeros + 1,
-                           blink_key=np.zeros((count, 2), np.uint32))
+                           blink_key=np.zeros((count, 2), np.uint32),
+                           random_amplitude_m=np.zeros((count, RANDOM_COMPONENTS, 2), np.float32),
+                           random_frequency_hz=np.ones((count, RANDOM_COMPONENTS, 2), np.float32),
+                           random_phase=np.zeros((count, RANDOM_COMPONENTS, 2), np.float32))
 
 
 def episode_target(targets, index: int) -> SimpleNamespace:

@@ -137,6 +137,20 @@ def trajectory_position(t_s, times_s, yz_m):
     return xp.stack([xp.interp(t_s, times_s, yz_m[:, 0]), xp.interp(t_s, times_s, yz_m[:, 1])])
 
 
+RANDOM_COMPONENTS = 3  # sinusoids per axis of a `random` path (static: the shape of TargetParams)
+
+
+def random_path_amplitudes(weights, frequency_hz, half_range_m, max_speed_m_s, max_accel_m_s2):
+    """Amplitudes (K, 2) from component weights (K, 2): per axis summing to the half range, then scaled by one
+    factor <= 1 so that the bounds sum(a w) on |v| and sum(a w^2) on |a| meet the limits (numpy or jax.numpy)."""
+    xp = array_module(weights, frequency_hz)
+    amplitude = weights / weights.sum(axis=0) * half_range_m
+    omega = 2.0 * np.pi * frequency_hz
+    speed_bound = xp.linalg.norm(xp.sum(amplitude * omega, axis=0))
+    accel_bound = xp.linalg.norm(xp.sum(amplitude * omega ** 2, axis=0))
+    return amplitude * xp.minimum(1.0, xp.minimum(max_speed_m_s / speed_bound, max_accel_m_s2 / accel_bound))
+
+
 def random_path_position(t_s, amplitude_m, frequency_hz, phase):
     """Sum of sinusoids per axis: sum_k a_k sin(2 pi f_k t + phase_k); arrays (K, 2)."""
     xp = array_module(t_s, amplitude_m, frequency_hz, phase)
@@ -167,4 +181,5 @@ def target_position(t_s, params, ranges):
 TARGET_FIELDS = ("scenario_id", "fixed_yz_m", "size_fraction", "speed_m_s", "phase", "direction", "blink_period_s",
                  "blink_key", "random_amplitude_m", "random_frequency_hz", "random_phase")  # uavjax.env.targets.TargetParams
 RANGE_FIELDS = ("fixed_half_range_m", "square_side_m", "circle_radius_m", "target_speed_m_s", "blink_period_s",
-                "blink_half_range_m")  # the EnvConfig fields behind uavjax.env.targets.ScenarioRanges
+                "blink_half_range_m", "random_half_range_m", "random_frequency_hz", "random_max_speed_m_s",
+                "random_max_accel_m_s2")  # the EnvConfig fields behind uavjax.env.targets.ScenarioRanges

@@ -15,11 +15,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from uavjax.config import SCENARIOS, ConfigError
-from uavjax.env.target_paths import (blinking_position, circle_position, load_trajectory_csv,  # noqa: F401
+from uavjax.env.target_paths import (RANDOM_COMPONENTS, blinking_position, circle_position,  # noqa: F401
+                                     load_trajectory_csv, random_path_amplitudes,
                                      random_path_position, square_position, target_position, trajectory_position)
 
 SCENARIO_IDS = {name: index for index, name in enumerate(SCENARIOS)}
-RANDOM_COMPONENTS = 3  # sinusoids per axis of a `random` path (static: the shape of TargetParams)
 
 
 @flax.struct.dataclass
@@ -96,13 +96,9 @@ def sample_random_path(key: jax.Array, ranges: ScenarioRanges):
     key_amplitude, key_frequency, key_phase = jax.random.split(key, 3)
     shape = (RANDOM_COMPONENTS, 2)
     weights = jax.random.uniform(key_amplitude, shape, minval=0.1, maxval=1.0)
-    amplitude = weights / weights.sum(axis=0) * ranges.random_half_range_m
     frequency = jax.random.uniform(key_frequency, shape, minval=ranges.random_frequency_hz[0],
                                    maxval=ranges.random_frequency_hz[1])
-    omega = 2.0 * jnp.pi * frequency
-    speed_bound = jnp.linalg.norm(jnp.sum(amplitude * omega, axis=0))
-    accel_bound = jnp.linalg.norm(jnp.sum(amplitude * omega ** 2, axis=0))
-    scale = jnp.minimum(1.0, jnp.minimum(ranges.random_max_speed_m_s / speed_bound,
-                                         ranges.random_max_accel_m_s2 / accel_bound))
     phase = jax.random.uniform(key_phase, shape, maxval=2.0 * jnp.pi)
-    return amplitude * scale, frequency, phase
+    amplitude = random_path_amplitudes(weights, frequency, ranges.random_half_range_m, ranges.random_max_speed_m_s,
+                                       ranges.random_max_accel_m_s2)
+    return amplitude, frequency, phase
