@@ -312,8 +312,13 @@ def main(argv=None) -> int:
         return 2
     s = result["scores"]
     c = result["chosen"]
-    print(f"{result['agents']} agents x {len(result['scenarios'])} scenarios x {result['episodes']} episodes "
-          f"scored in {result['seconds']:.1f} s; Pareto front: {len(result['pareto_front'])} agents")
+    if result.get("rule") == "relative":
+        rounds = ", ".join(f"{len(r['candidates'])} x {r['episodes']}" for r in result["rounds"])
+        print(f"{len(result['candidates'])} of {result['agents']} agents halved over {len(result['scenarios'])} "
+              f"scenarios (agents x episodes: {rounds}) in {result['seconds']:.1f} s")
+    else:
+        print(f"{result['agents']} agents x {len(result['scenarios'])} scenarios x {result['episodes']} episodes "
+              f"scored in {result['seconds']:.1f} s; Pareto front: {len(result['pareto_front'])} agents")
     where = f"chosen agent {c} (stage {result['chosen_info']['stage']}, epoch {result['chosen_info']['epoch']})"
     if result.get("rule") == "relative":
         verdict = "beats" if result["beats_prior_on_validation"] else "does not beat"

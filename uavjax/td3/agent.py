@@ -117,7 +117,7 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
         target_critic = optax.incremental_update(critic_params, target_critic, config.tau)
         return (actor_params, actor_opt_state, target_actor, target_critic), loss
 
-    def skip_step(critic_params: Any, obs: jax.Array, count: jax.Array, operand: tuple) -> tuple:
+    def skip_step(critic_params: Any, obs: jax.Array, operand: tuple) -> tuple:
         """No actor or target change; only the current actor loss is evaluated."""
         return operand, actor_objective(operand[0], critic_params, obs)
 
@@ -135,7 +135,7 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
         (actor_params, actor_opt_state, target_actor, target_critic), a_loss = jax.lax.cond(
             count % config.policy_delay == 0,
             functools.partial(actor_step, critic_params, batch.obs, count),
-            functools.partial(skip_step, critic_params, batch.obs, count),
+            functools.partial(skip_step, critic_params, batch.obs),
             operand,
         )
         new_state = TD3State(
