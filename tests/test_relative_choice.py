@@ -52,7 +52,7 @@ def test_last_snapshots_per_stage():
 def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
     """A tiny residual run: select halves over the last snapshots, scores them against the prior, says so."""
     from uavjax.config import override
-    from uavjax.evaluation.selection import prior_actor, select
+    from uavjax.evaluation.selection import prior_actor
     from uavjax.presets import preset
     from uavjax.train import train
     from uavjax.training import checkpoint as ckpt
@@ -64,8 +64,11 @@ def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
                                                 "selection_last_per_stage": 3}})
     ckpt.write_json(tmp_path / "pd.json", {"tuned_gains": [4.0, 0.2]})
     ckpt.write_json(tmp_path / "prior.json", {"kind": "pd_ff", "gains": [6.0, 0.4, 1.0]})
-    train(config, tmp_path, progress=False, evaluate=False)
-    result = select(tmp_path)
+    config = override(config, {"pd": {"baseline_store": ""}, "eval": {"episodes": 2}})
+    summary = train(config, tmp_path, progress=False)  # train selects the agent its closing table shows
+    result = RunDir(tmp_path).selection()
+    assert summary["selected_agent"]["index"] == result["chosen"]
+    assert {"RL (selected)", "RL (final)"} <= set(summary["final_comparison"]["fixed"]["controllers"])
     assert result["rule"] == "relative"
     assert result["candidates"] == [3, 4, 5]  # the last 3 of the 6 snapshots of the one stage
     assert [r["episodes"] for r in result["rounds"]] == [2, 4]

@@ -82,7 +82,7 @@ def _all_terms(kind, dynamic_terms=True, failed=False):
 
 
 def test_terms_names():
-    assert TERMS == ("error", "velocity", "acceleration", "achievement", "action_rate", "termination")
+    assert TERMS == ("error", "velocity", "acceleration", "achievement", "precision", "action_rate", "termination")
     assert set(_all_terms("linear")) == set(TERMS)
 
 
@@ -134,6 +134,20 @@ def test_action_rate_term_is_minus_weight_times_squared_change_for_every_kind():
         np.testing.assert_allclose(out["action_rate"], [0.0, -0.5, -4.0], rtol=1e-6)
     default = reward_terms(make_reward_params(CONFIG, "linear"), 0.1, 0.0, 0.0, jnp.array(False), jnp.ones(2))
     assert float(default["action_rate"]) == 0.0
+
+
+def test_precision_term_is_logarithmic_in_the_error_for_every_kind():
+    """-w log(1 + e / s): 0 at zero error, -w log 2 at e = s, its slope at 0 is -w / s; off by default."""
+    error = jnp.array([0.0, 0.005, 0.05])
+    for kind in REWARDS:
+        params = make_reward_params(dataclasses.replace(CONFIG, precision_weight=2.0, precision_scale=0.005), kind)
+        out = jax.vmap(reward_terms, in_axes=(None, 0, 0, 0, 0))(params, error, jnp.zeros(3), jnp.zeros(3),
+                                                                 jnp.zeros(3, bool))
+        np.testing.assert_allclose(out["precision"], [0.0, -2.0 * np.log(2.0), -2.0 * np.log(11.0)], rtol=1e-6)
+        slope = jax.grad(lambda e: reward_terms(params, e, 0.0, 0.0, jnp.array(False))["precision"])(0.0)
+        np.testing.assert_allclose(slope, -2.0 / 0.005, rtol=1e-5)
+    default = reward_terms(make_reward_params(CONFIG, "linear"), 0.1, 0.0, 0.0, jnp.array(False))
+    assert float(default["precision"]) == 0.0
 
 
 # ----------------------------------------------------------------------------- in the env

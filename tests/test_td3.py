@@ -327,6 +327,26 @@ def test_probe_reward_equals_observation():
     np.testing.assert_allclose(q, np.broadcast_to(probe_obs, q.shape), atol=0.1)
 
 
+@pytest.mark.parametrize("layer_norm, split", [(True, False), (False, True)], ids=["layer_norm", "split"])
+def test_probe_critic_variants_learn_the_reward(layer_norm, split):
+    """td3.critic_layer_norm (LayerNorm parameters) and td3.critic_split (a second, state-only MLP) still fit r = obs."""
+    config = dataclasses.replace(PROBE, critic_layer_norm=layer_norm, critic_split=split)
+    td3 = make_td3(config, 1, 1)
+    state = td3.init(jax.random.PRNGKey(0))
+    assert ("LayerNorm_0" in state.critic_params["params"]["MLP_0"]) == layer_norm
+    assert ("MLP_1" in state.critic_params["params"]) == split
+    obs, action, next_obs = _uniform_columns(1, 3)
+    data = _device(Transition(obs, action, obs[:, 0], next_obs, np.ones(PROBE_ROWS)))
+    buffer = replay_insert(replay_init(example_transition(1, 1), PROBE_ROWS), data)
+    update_many = jax.jit(td3.update_many, static_argnames=("sample_fn", "num_updates"))
+    state, _ = update_many(state, _sample, buffer, jax.random.PRNGKey(1), PROBE_UPDATES)
+    # LayerNorm makes the first layer nearly scale-invariant: with a 2-D input (obs, action = 0) it cannot
+    # resolve the magnitude right at the origin, so the probe points skip obs = 0
+    probe_obs = np.delete(np.linspace(-0.8, 0.8, 17), 8)[:, None].astype(np.float32)
+    q = np.asarray(jax.jit(td3.critic_values)(state.critic_params, probe_obs, np.zeros_like(probe_obs)))
+    np.testing.assert_allclose(q, np.broadcast_to(probe_obs[:, 0], q.shape), atol=0.1)
+
+
 def test_probe_one_step_discounting():
     (action,) = _uniform_columns(2, 1)
     second = (np.arange(PROBE_ROWS) % 2).astype(np.float64)  # 0: obs 0 -> obs 1, r 0; 1: obs 1 terminal, r 1

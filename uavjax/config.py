@@ -100,6 +100,10 @@ class RewardConfig:
     achievement_levels: tuple[float, ...] = (0.2, 0.2, 0.2, 0.2, 0.2)  # added on entering each band
     termination_penalty: float = 10.0
     action_rate_weight: float = 0.0  # -w |a_t - a_(t-1)|^2 on the normalized action, any kind (0 = off)
+    # precision: -w log(1 + error / scale), any kind (0 = off): keeps a steep gradient down to errors far
+    # below the linear term's scale, so the critic can tell a 0.002 steady error from a 0.006 one
+    precision_weight: float = 0.0
+    precision_scale: float = 0.005
 
 
 @dataclass(frozen=True)
@@ -138,6 +142,10 @@ class TD3Config:
     # 2021): actor loss = -mean Q1 / mean|Q1| + prior_weight * mean |pi(s) - prior(s)|^2; 0 = plain TD3 loss
     prior_weight: float = 0.0
     actor_start_updates: int = 0  # critic-only updates first: the actor stays fixed until this many
+    critic_layer_norm: bool = False  # LayerNorm after each hidden Dense of the critics (Ball et al. 2023, RLPD)
+    # Q(s, a) = V(s) + A(s, a), two MLPs: the large state-only part of the value (approach vs hold) is fitted
+    # by V, so its approximation error does not leak into dQ/da, the only thing the actor uses
+    critic_split: bool = False
 
 
 @dataclass(frozen=True)
@@ -547,6 +555,8 @@ RULES: dict[str, Rule] = {
     "reward.achievement_levels": _at_least_zero(1e3, "reward added on entering each band", max_items=32),
     "reward.termination_penalty": _at_least_zero(1e6),
     "reward.action_rate_weight": _at_least_zero(1e3, "0 = off"),
+    "reward.precision_weight": _at_least_zero(1e3, "0 = off"),
+    "reward.precision_scale": _positive(10.0, "normalized image error where the log term bends"),
     "pd.kp": _at_least_zero(1e3, "m/s per normalized offset"),
     "pd.kd": _at_least_zero(1e3, "m per normalized offset"),
     "pd.tune_kp": _at_least_zero(1e3, "grid of PD gains", max_items=1024),
@@ -569,6 +579,8 @@ RULES: dict[str, Rule] = {
     "td3.max_grad_norm": _at_least_zero(1e6, "0 = no clipping"),
     "td3.prior_weight": _at_least_zero(1e6, "0 = the plain TD3 actor loss"),
     "td3.actor_start_updates": Rule(0, 1e12, "critic-only updates before the actor learns"),
+    "td3.critic_layer_norm": Rule(),
+    "td3.critic_split": Rule(),
     "curriculum.training_type": Rule(choices=("F", "FM")),
     "curriculum.schedule": Rule(choices=SCHEDULES),
     "curriculum.staged_reward": Rule(),

@@ -41,6 +41,7 @@ from uavjax.training.rundir import (RunDir, RunLock, clear_run_dir, is_empty_run
                                     write_run_config)
 from uavjax.evaluation.baselines import baseline_rows, load_or_tune_baselines
 from uavjax.evaluation.compare import compare, summarise
+from uavjax.evaluation.selection import select, selection_rule
 from uavjax.reporting import markdown
 from uavjax.training.xla_flags import apply_xla_flags
 
@@ -73,15 +74,18 @@ def tuned_prior_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | 
 CLOSING_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 
 
-def compare_with_baselines(env: TrackingEnv, config: Config, actor_params, pd_gains, run_dir: pathlib.Path | None,
+def compare_with_baselines(env: TrackingEnv, config: Config, agents, pd_gains, run_dir: pathlib.Path | None,
                            scenarios=CLOSING_SCENARIOS, log=print) -> dict:
-    """The final agent against every classical baseline and the bound on the test episodes (compare.summarise).
+    """Agents against every classical baseline and the bound on the test episodes (compare.summarise).
 
-    The tuned baselines are cached in run_dir/baselines.json (evaluate reuses them).
+    agents: {name: actor params}, or one actor's params (named "RL"). The tuned baselines are cached in
+    run_dir/baselines.json (evaluate reuses them).
     """
+    if "params" in agents:  # one actor's flax variables
+        agents = {"RL": agents}
     path = None if run_dir is None else pathlib.Path(run_dir) / "baselines.json"
     tuned = load_or_tune_baselines(env, config, path, scenarios, log)
-    comparison = compare(env, config, scenarios, {"RL": actor_params},
+    comparison = compare(env, config, scenarios, agents,
                          lambda scenario: baseline_rows(tuned, scenario, (config.pd.kp, config.pd.kd), pd_gains))
     return summarise(comparison, config, env.dt)
 
@@ -193,8 +197,14 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     if evaluate:
         tick = time.time()
-        comparison = compare_with_baselines(env, config, jax.device_get(state.td3.actor_params), pd_gains, run_dir,
-                                            log=print if progress else None)
+        agents = {"RL (final)": jax.device_get(state.td3.actor_params)}
+        if result.pool and selection_rule(config, result.pool[0].actor_params) == "relative":
+            chosen = select(run_dir)  # the run's pool on disk; writes selection.json and selection.png
+            summary["selected_agent"] = {"index": chosen["chosen"], **chosen["chosen_info"],
+                                         "worst_ratio_to_prior": chosen["worst_ratio_to_prior"],
+                                         "selection_s": chosen["seconds"]}
+            agents = {"RL (selected)": result.pool[chosen["chosen"]].actor_params, **agents}
+        comparison = compare_with_baselines(env, config, agents, pd_gains, run_dir, log=print if progress else None)
         summary["final_comparison"] = comparison
         summary["final_agent_vs_pd"] = {scenario: entry["controllers"] for scenario, entry in comparison.items()}
         summary["final_comparison_s"] = time.time() - tick
@@ -268,9 +278,15 @@ def main(argv=None) -> int:
         return 130
     print(f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s "
           f"(first epoch incl. compile {summary['first_epoch_s_incl_compile']:.1f} s)")
-    print(f"final agent vs the classical baselines ({config.eval.episodes} test episodes per scenario, "
-          f"{summary['final_comparison_s']:.0f} s incl. baseline tuning; PD tuned = the run's kp={summary['pd_gains'][0]:.2f} "
-          f"kd={summary['pd_gains'][1]:.2f}):")
+    selected = summary.get("selected_agent")
+    if selected:
+        print(f"selected agent: snapshot {selected['index']} ({selected['stage_name']}, epoch {selected['epoch']}), "
+              f"worst validation ratio to the PD+FF prior {selected['worst_ratio_to_prior']:.3f} "
+              f"({'beats' if selected['worst_ratio_to_prior'] < 1 else 'does not beat'} it; "
+              f"selection {selected['selection_s']:.0f} s)")
+    print(f"agents vs the classical baselines ({config.eval.episodes} test episodes per scenario, "
+          f"{summary['final_comparison_s']:.0f} s incl. selection and baseline tuning; PD tuned = the run's "
+          f"kp={summary['pd_gains'][0]:.2f} kd={summary['pd_gains'][1]:.2f}):")
     print_comparison(summary["final_comparison"])
     print(f"run directory: {run_dir}")
     return 0

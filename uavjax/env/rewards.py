@@ -14,7 +14,7 @@ import jax.numpy as jnp
 from uavjax.config import REWARDS, ConfigError, RewardConfig
 from uavjax.leaves import f32
 
-TERMS = ("error", "velocity", "acceleration", "achievement", "action_rate", "termination")
+TERMS = ("error", "velocity", "acceleration", "achievement", "precision", "action_rate", "termination")
 
 # weight of each term per reward kind: (error, velocity, acceleration, achievement)
 KIND_WEIGHTS = {
@@ -39,6 +39,8 @@ class RewardParams:
     achievement_levels: jnp.ndarray  # (K,) reward added on entering each band
     termination_penalty: jnp.ndarray
     action_rate_weight: jnp.ndarray  # smoothness: -w |a_t - a_(t-1)|^2, for every kind (0 = off)
+    precision_weight: jnp.ndarray  # -w log(1 + e / precision_scale), for every kind (0 = off)
+    precision_scale: jnp.ndarray
 
 
 def make_reward_params(config: RewardConfig, kind: str | None = None, dynamic_terms: bool = True) -> RewardParams:
@@ -60,6 +62,8 @@ def make_reward_params(config: RewardConfig, kind: str | None = None, dynamic_te
         achievement_levels=f32(config.achievement_levels),
         termination_penalty=f32(config.termination_penalty),
         action_rate_weight=f32(config.action_rate_weight),
+        precision_weight=f32(config.precision_weight),
+        precision_scale=f32(config.precision_scale),
     )
 
 
@@ -83,6 +87,11 @@ def achievement_term(params: RewardParams, image_error) -> jnp.ndarray:
     return jnp.sum(jnp.where(image_error < params.achievement_bands, params.achievement_levels, 0.0))
 
 
+def precision_term(params: RewardParams, image_error) -> jnp.ndarray:
+    """Logarithmic in the error: -w log(1 + e / scale), steep near zero error, flat far from it."""
+    return -params.precision_weight * jnp.log1p(image_error / params.precision_scale)
+
+
 def action_rate_term(params: RewardParams, action_change) -> jnp.ndarray:
     """Smoothness penalty on the change of the normalized action since the last step: -w |da|^2."""
     return -params.action_rate_weight * jnp.sum(jnp.square(action_change))
@@ -98,6 +107,7 @@ def reward_terms(params: RewardParams, image_error, speed_m_s, accel_m_s2, faile
         "velocity": w[1] * velocity_term(params, speed_m_s),
         "acceleration": w[2] * acceleration_term(params, accel_m_s2),
         "achievement": w[3] * achievement_term(params, image_error),
+        "precision": precision_term(params, image_error),
         "action_rate": action_rate_term(params, action_change),
         "termination": -params.termination_penalty * failed.astype(jnp.float32),
     }

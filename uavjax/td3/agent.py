@@ -53,8 +53,9 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
     """
     hidden = tuple(config.hidden_sizes)
     actor_fn = functools.partial(networks.actor_apply, hidden, act_dim)
-    critic_fn = functools.partial(networks.critic_apply, hidden)
-    q1_fn = functools.partial(networks.first_critic_apply, hidden)
+    critic_shape = {"layer_norm": config.critic_layer_norm, "split": config.critic_split}
+    critic_fn = functools.partial(networks.critic_apply, hidden, **critic_shape)
+    q1_fn = functools.partial(networks.first_critic_apply, hidden, **critic_shape)
     actor_opt = make_optimizer(config.actor_lr, config.max_grad_norm)
     critic_opt = make_optimizer(config.critic_lr, config.max_grad_norm)
 
@@ -62,7 +63,7 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
         """Fresh online networks, identical targets and zeroed optimiser states."""
         actor_key, critic_key = jax.random.split(key)
         actor_params = networks.actor_init(hidden, obs_dim, act_dim, actor_key, actor_prior)
-        critic_params = networks.critic_init(hidden, obs_dim, act_dim, critic_key)
+        critic_params = networks.critic_init(hidden, obs_dim, act_dim, critic_key, **critic_shape)
         return TD3State(
             actor_params=actor_params,
             critic_params=critic_params,

@@ -21,17 +21,20 @@ NUM_CRITICS = 2
 
 
 class MLP(nn.Module):
-    """Dense layers with relu between them and a linear output layer (zero-initialised if zero_output)."""
+    """Dense layers with relu between them (LayerNorm before each relu if layer_norm) and a linear
+    output layer (zero-initialised if zero_output)."""
 
     hidden_sizes: Sequence[int]
     out_dim: int
     zero_output: bool = False
+    layer_norm: bool = False
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
         """(..., in_dim) -> (..., out_dim)."""
         for width in self.hidden_sizes:
-            x = nn.relu(nn.Dense(width)(x))
+            x = nn.Dense(width)(x)
+            x = nn.relu(nn.LayerNorm()(x) if self.layer_norm else x)
         if self.zero_output:
             return nn.Dense(self.out_dim, kernel_init=nn.initializers.zeros)(x)
         return nn.Dense(self.out_dim)(x)
@@ -58,11 +61,16 @@ class QNetwork(nn.Module):
     """One state-action value function."""
 
     hidden_sizes: Sequence[int]
+    layer_norm: bool = False
+    split: bool = False  # Q = V(obs) + A(obs, action), two MLPs
 
     @nn.compact
     def __call__(self, obs: jax.Array, action: jax.Array) -> jax.Array:
         """(..., obs_dim), (..., act_dim) -> (...)."""
-        return MLP(self.hidden_sizes, 1)(jnp.concatenate([obs, action], axis=-1))[..., 0]
+        q = MLP(self.hidden_sizes, 1, layer_norm=self.layer_norm)(jnp.concatenate([obs, action], axis=-1))[..., 0]
+        if self.split:  # static network shape
+            q = q + MLP(self.hidden_sizes, 1, layer_norm=self.layer_norm)(obs)[..., 0]
+        return q
 
 
 def actor_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array, prior=None) -> Any:
@@ -81,26 +89,29 @@ def actor_apply(hidden_sizes: Sequence[int], act_dim: int, params: Any, obs: jax
     return Actor(tuple(hidden_sizes), act_dim, "prior" in params["params"]).apply(params, obs)
 
 
-def critic_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array) -> Any:
+def critic_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array,
+                layer_norm: bool = False, split: bool = False) -> Any:
     """Twin critic parameters, each leaf stacked on a leading axis of NUM_CRITICS."""
     # Independent inits stacked (not vmapped): same result, but XLA on CPU compiles vmapped
     # threefry much more slowly.
-    net = QNetwork(tuple(hidden_sizes))
+    net = QNetwork(tuple(hidden_sizes), layer_norm, split)
     dummy_obs, dummy_action = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
     members = [net.init(k, dummy_obs, dummy_action) for k in jax.random.split(key, NUM_CRITICS)]
     return jax.tree.map(lambda *leaves: jnp.stack(leaves), *members)
 
 
-def critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+def critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array, action: jax.Array,
+                 layer_norm: bool = False, split: bool = False) -> jax.Array:
     """Both critics' values (NUM_CRITICS, ...) for obs (..., obs_dim) and action (..., act_dim)."""
-    net = QNetwork(tuple(hidden_sizes))
+    net = QNetwork(tuple(hidden_sizes), layer_norm, split)
     return jax.vmap(net.apply, in_axes=(0, None, None))(params, obs, action)
 
 
-def first_critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+def first_critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array, action: jax.Array,
+                       layer_norm: bool = False, split: bool = False) -> jax.Array:
     """The first critic's values (...) only; the actor loss uses Q1 as in TD3."""
     q1_params = jax.tree.map(lambda leaf: leaf[0], params)
-    return QNetwork(tuple(hidden_sizes)).apply(q1_params, obs, action)
+    return QNetwork(tuple(hidden_sizes), layer_norm, split).apply(q1_params, obs, action)
 
 
 def prior_apply(params: Any, obs: jax.Array) -> jax.Array:
