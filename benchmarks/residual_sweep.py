@@ -93,6 +93,9 @@ VARIANTS = {
     "residual-one-bc1-log3-ln": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage",
                                             "td3.prior_weight=1.0", "reward.precision_weight=3.0",
                                             "td3.critic_layer_norm=true"],
+    "residual-one-bc1-log-ln-ema": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage",
+                                               "td3.prior_weight=1.0", "reward.precision_weight=1.0",
+                                               "td3.critic_layer_norm=true", "td3.actor_ema_rate=0.005"],
     "plain-FM": [item for item in RESIDUAL if "actor_prior" not in item] + ["curriculum.training_type=FM"],
 }
 

@@ -198,7 +198,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
 
     def on_snapshot(snapshot: Snapshot, record: EpochRecord) -> bool:
         tick = time.perf_counter()
-        actor = jax.tree.map(lambda x: x[None], record.state.td3.actor_params)  # evaluated where it lives
+        actor = jax.tree.map(lambda x: x[None], record.state.td3.averaged_actor_params)  # evaluated where it lives
         result = {k: np.asarray(v)[:, 0] for k, v in jax.device_get(evaluate(actor, key_sets, param_sets)).items()}
         clock.add("eval_s", time.perf_counter() - tick)
         tick = time.perf_counter()

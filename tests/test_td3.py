@@ -212,6 +212,24 @@ def test_delayed_actor_and_polyak_targets(delay, max_grad_norm):
     assert counts and all(int(c) == 2 for c in counts)
 
 
+def test_averaged_actor_is_a_polyak_average_of_the_actor_and_the_actor_itself_at_rate_zero():
+    """td3.actor_ema_rate r: averaged <- (1 - r) averaged + r actor on each actor step; r = 0: averaged = actor."""
+    batch = _random_batch(2, 32)
+    for rate in (0.0, 0.25):
+        config = dataclasses.replace(BASE, policy_delay=1, actor_ema_rate=rate)
+        _, fns = _agent(config)
+        state = _init(BASE, jax.random.PRNGKey(0))
+        assert _leaves_equal(state.averaged_actor_params, state.actor_params)
+        for step in range(3):
+            new, _ = fns["update"](state, batch, jax.random.PRNGKey(200 + step))
+            expected = (new.actor_params if rate == 0 else
+                        jax.tree.map(lambda o, p: (1 - rate) * p + rate * o, new.actor_params, state.averaged_actor_params))
+            jax.tree.map(lambda g, e: np.testing.assert_allclose(g, e, rtol=1e-6, atol=1e-7),
+                         new.averaged_actor_params, expected)
+            state = new
+        assert _leaves_equal(state.averaged_actor_params, state.actor_params) == (rate == 0)
+
+
 def test_vmap_init_gives_distinct_seeds():
     states = _vmapped_init(BASE.hidden_sizes, OBS, ACT)(jax.random.split(jax.random.PRNGKey(0), SEEDS))
     kernel = np.asarray(states.actor_params["params"]["MLP_0"]["Dense_0"]["kernel"])

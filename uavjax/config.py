@@ -146,6 +146,9 @@ class TD3Config:
     # Q(s, a) = V(s) + A(s, a), two MLPs: the large state-only part of the value (approach vs hold) is fitted
     # by V, so its approximation error does not leak into dQ/da, the only thing the actor uses
     critic_split: bool = False
+    # the pool's actor: a Polyak average of the online actor, updated at this rate on every actor step
+    # (0 = the online actor itself); it smooths the snapshot-to-snapshot noise of SGD on the actor
+    actor_ema_rate: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -581,6 +584,7 @@ RULES: dict[str, Rule] = {
     "td3.actor_start_updates": Rule(0, 1e12, "critic-only updates before the actor learns"),
     "td3.critic_layer_norm": Rule(),
     "td3.critic_split": Rule(),
+    "td3.actor_ema_rate": Rule(0, 1, "Polyak rate per actor step; 0 = off (the pool snapshots the online actor)"),
     "curriculum.training_type": Rule(choices=("F", "FM")),
     "curriculum.schedule": Rule(choices=SCHEDULES),
     "curriculum.staged_reward": Rule(),

@@ -197,7 +197,7 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     if evaluate:
         tick = time.time()
-        agents = {"RL (final)": jax.device_get(state.td3.actor_params)}
+        agents = {"RL (final)": jax.device_get(state.td3.averaged_actor_params)}
         if result.pool and selection_rule(config, result.pool[0].actor_params) == "relative":
             chosen = select(run_dir)  # the run's pool on disk; writes selection.json and selection.png
             summary["selected_agent"] = {"index": chosen["chosen"], **chosen["chosen_info"],

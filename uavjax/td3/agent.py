@@ -71,6 +71,7 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
             target_critic_params=critic_params,
             actor_opt_state=actor_opt.init(actor_params),
             critic_opt_state=critic_opt.init(critic_params),
+            averaged_actor_params=actor_params,
             update_count=jnp.int32(0),
         )
 
@@ -106,8 +107,8 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
         return losses.actor_loss(actor_fn, q1_fn, actor_params, critic_params, obs)
 
     def actor_step(critic_params: Any, obs: jax.Array, count: jax.Array, operand: tuple) -> tuple:
-        """Actor gradient step (once count > actor_start_updates) and Polyak update of both targets."""
-        actor_params, actor_opt_state, target_actor, target_critic = operand
+        """Actor gradient step (once count > actor_start_updates), Polyak update of both targets and the average."""
+        actor_params, actor_opt_state, target_actor, target_critic, averaged = operand
         loss, grads = jax.value_and_grad(actor_objective)(actor_params, critic_params, obs)
         updates, new_opt_state = actor_opt.update(grads, actor_opt_state, actor_params)
         started = count > config.actor_start_updates
@@ -116,7 +117,9 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
         actor_opt_state = keep(new_opt_state, actor_opt_state)
         target_actor = optax.incremental_update(actor_params, target_actor, config.tau)
         target_critic = optax.incremental_update(critic_params, target_critic, config.tau)
-        return (actor_params, actor_opt_state, target_actor, target_critic), loss
+        averaged = (optax.incremental_update(actor_params, averaged, config.actor_ema_rate)
+                    if config.actor_ema_rate > 0 else actor_params)  # static choice from config
+        return (actor_params, actor_opt_state, target_actor, target_critic, averaged), loss
 
     def skip_step(critic_params: Any, obs: jax.Array, operand: tuple) -> tuple:
         """No actor or target change; only the current actor loss is evaluated."""
@@ -132,8 +135,8 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
         critic_params = optax.apply_updates(state.critic_params, updates)
         count = state.update_count + 1
         operand = (state.actor_params, state.actor_opt_state,
-                   state.target_actor_params, state.target_critic_params)
-        (actor_params, actor_opt_state, target_actor, target_critic), a_loss = jax.lax.cond(
+                   state.target_actor_params, state.target_critic_params, state.averaged_actor_params)
+        (actor_params, actor_opt_state, target_actor, target_critic, averaged), a_loss = jax.lax.cond(
             count % config.policy_delay == 0,
             functools.partial(actor_step, critic_params, batch.obs, count),
             functools.partial(skip_step, critic_params, batch.obs),
@@ -146,6 +149,7 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
             target_critic_params=target_critic,
             actor_opt_state=actor_opt_state,
             critic_opt_state=critic_opt_state,
+            averaged_actor_params=averaged,
             update_count=count.astype(jnp.int32),
         )
         metrics = {

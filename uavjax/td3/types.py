@@ -30,6 +30,7 @@ class TD3State:
     target_critic_params: Any
     actor_opt_state: Any
     critic_opt_state: Any
+    averaged_actor_params: Any  # Polyak average of actor_params (td3.actor_ema_rate; equal to it at rate 0): the pool's actor
     update_count: jax.Array  # int32 (), critic updates done so far
 
 

@@ -224,7 +224,7 @@ def run_loop(fns: LoopFns, plan: list[Stage], stage_params: list, epochs: list[i
                 stopped = bool(on_epoch(record)) if on_epoch is not None else False
                 if position.epoch_in_stage % snapshot_every == 0 or position.epoch_in_stage == epochs[stage_index]:
                     env_steps = int(np.max(np.asarray(metrics["env_steps"])))
-                    snapshot = Snapshot(jax.device_get(state.td3.actor_params),
+                    snapshot = Snapshot(jax.device_get(state.td3.averaged_actor_params),
                                         {"stage": stage_index + 1, "stage_name": stage.name,
                                          "epoch": position.epoch, "env_steps": env_steps})
                     pool.append(snapshot)

@@ -30,7 +30,8 @@ from uavjax.config import Config, ConfigError, from_dict, override, to_dict
 from uavjax.sim.model import copy_mjcf_into, run_mjcf
 from uavjax.training.checkpoint import CheckpointError, latest_step, load_pool, read_json, write_json
 
-FORMAT_VERSION = 2  # run-directory layout; bump when a saved file changes meaning (2: checkpoints by field name)
+FORMAT_VERSION = 3  # run-directory layout; bump when a saved file changes meaning (2: checkpoints by field name,
+# 3: the learner state holds the averaged actor)
 LOCK_FILE = "lock"
 
 
