@@ -99,6 +99,8 @@ VARIANTS = {
     "plain-FM": [item for item in RESIDUAL if "actor_prior" not in item] + ["curriculum.training_type=FM"],
 }
 
+VARIANTS["default"] = VARIANTS["residual-one-bc1-log-ln-ema"]  # the learning setup of presets cpu and gpu
+
 
 def parse_variant(text: str) -> tuple[str, list[str]]:
     """'NAME=section.field=value;section.field=value' -> (NAME, [overrides])."""

@@ -7,19 +7,22 @@ from uavjax.config import Config, ConfigError, load_file, override
 DEFAULT_PRESET = "cpu"
 
 PRESETS: dict[str, dict] = {
-    # The embedded default: trains on a 2-core laptop CPU in minutes. Fixed then moving targets; the
-    # actor learns a residual on the PD+FF tracker tuned on this plant (train.actor_prior, kept near it
-    # TD3+BC style), with a reward equal to the test metric (-image error, scaled) and a termination
-    # penalty of the order of the error a lost episode is charged; gamma and tau chosen so the critic
-    # settles (~2 / (tau (1 - gamma)) = 6.7k updates) well inside the budget (25k updates).
+    # The embedded default: trains on a 2-core laptop CPU in minutes. Fixed and moving targets from the
+    # start (one stage: fixed-only first made TD3 wreck the prior's moving-target tracking, and the
+    # switch to moving targets made it worse again; benchmarks/RESULTS.md "Issue 15: why TD3 degraded
+    # its prior"); the actor learns a residual on the PD+FF tracker tuned on this plant
+    # (train.actor_prior, kept near it TD3+BC style, its pool snapshots averaged), with a reward equal
+    # to the test metric (-image error, scaled) plus a log term steep near zero error, a termination
+    # penalty of the order of the error a lost episode is charged, a LayerNorm critic; gamma and tau
+    # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (25k updates).
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
-                "prior_weight": 1.0},
+                "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005},
         "train": {"num_envs": 32, "total_env_steps": 200_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
                   "checkpoint_buffer": True},
-        "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0},
-        "curriculum": {"training_type": "FM"},
+        "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
+        "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
     },
     # The method's default CPU run as it was shipped before the residual prior (exp+ach reward,
@@ -52,12 +55,12 @@ PRESETS: dict[str, dict] = {
     # envs, 16 updates per vector step on batches of 1024, 3M env steps (47k updates).
     "gpu": {
         "td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000, "gamma": 0.97, "tau": 0.01,
-                "prior_weight": 1.0},
+                "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005},
         "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "vector_steps_per_epoch": 10, "updates_per_step": 16.0,
                   "warmup_env_steps": 20_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
                   "checkpoint_buffer": False, "snapshot_every_epochs": 10, "checkpoint_every_epochs": 100},
-        "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0},
-        "curriculum": {"training_type": "FM", "schedule": "multistage"},
+        "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
+        "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_episodes": 64},
     },
 }
