@@ -14,7 +14,6 @@ reader: uavjax/training/rundir.py.
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 import pathlib
@@ -24,6 +23,7 @@ import time
 import jax
 import numpy as np
 
+from uavjax import cli
 from uavjax.config import Config, ConfigError
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.pd_tuning import tune_pd
@@ -222,8 +222,7 @@ def main(argv=None) -> int:
     """CLI entry point."""
     if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
         enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.train", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.train", __doc__)
     parser.add_argument("--preset", help=f"one of {', '.join(PRESETS)} (default: the config file's preset, else "
                                           f"{DEFAULT_PRESET})")
     parser.add_argument("--config", help="TOML or JSON file of overrides (and its `preset`), applied after the preset")
@@ -233,39 +232,37 @@ def main(argv=None) -> int:
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its newest checkpoint")
     parser.add_argument("--overwrite", action="store_true", help="replace an existing run directory")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
-    try:
-        if args.resume:
-            run_dir = pathlib.Path(args.resume)
-            if args.set or args.config or args.devices is not None:
-                raise ConfigError("--resume continues the saved config; drop --set / --config / --devices")
-            run = RunDir(run_dir)
-            run.check_same_version()
-            config = run.config
-            if run.finished:
-                print(f"run {run_dir} finished already (summary.json); nothing to resume, nothing changed")
-                return 0
-        else:
-            config = build_config(args)
-            stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-            run_dir = pathlib.Path(args.run_dir or f"runs/{run_label(config)}-{stamp}")
-            if run_dir.exists() and not run_dir.is_dir():
-                raise ConfigError(f"--run-dir {run_dir} is a file, not a directory")
-            if not is_empty_run_dir(run_dir) and not args.overwrite:
-                raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
-        with RunLock(run_dir):  # refused here (one line, the holder's pid) while another trainer uses it
-            if args.overwrite and not args.resume:
-                clear_run_dir(run_dir)
-            apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
-            print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
-                  f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
-                  f"{sharding.device_count(config.train.devices)} device(s)")
-            summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
-    except (ConfigError, ckpt.CheckpointError, TrainingError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        return 130
+    return cli.run(parser, _train_cli, argv, errors=cli.BAD_INPUT + (TrainingError,))
+
+
+def _train_cli(args) -> int:
+    """The CLI's work on parsed arguments (Ctrl-C: exit code 130, cli.run)."""
+    if args.resume:
+        run_dir = pathlib.Path(args.resume)
+        if args.set or args.config or args.devices is not None:
+            raise ConfigError("--resume continues the saved config; drop --set / --config / --devices")
+        run = RunDir(run_dir)
+        run.check_same_version()
+        config = run.config
+        if run.finished:
+            print(f"run {run_dir} finished already (summary.json); nothing to resume, nothing changed")
+            return 0
+    else:
+        config = build_config(args)
+        stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+        run_dir = pathlib.Path(args.run_dir or f"runs/{run_label(config)}-{stamp}")
+        if run_dir.exists() and not run_dir.is_dir():
+            raise ConfigError(f"--run-dir {run_dir} is a file, not a directory")
+        if not is_empty_run_dir(run_dir) and not args.overwrite:
+            raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
+    with RunLock(run_dir):  # refused here (one line, the holder's pid) while another trainer uses it
+        if args.overwrite and not args.resume:
+            clear_run_dir(run_dir)
+        apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
+        print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
+              f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
+              f"{sharding.device_count(config.train.devices)} device(s)")
+        summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
     print(f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s "
           f"(first epoch incl. compile {summary['first_epoch_s_incl_compile']:.1f} s)")
     print(f"final agent vs the classical baselines ({config.eval.episodes} test episodes per scenario, "

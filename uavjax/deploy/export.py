@@ -20,7 +20,6 @@ Fly the export on the plain C engine with `python -m uavjax.fly_c_engine RUN_DIR
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import math
@@ -30,6 +29,7 @@ import sys
 import jax
 import numpy as np
 
+from uavjax import cli
 from uavjax.config import ConfigError, from_dict, physics_dt, policy_dt
 from uavjax.env.observation import (ACCEL_SCALE_M_S2, ACTION_SIZE, MIN_DEPTH_M, OBS_SIZE, OFFSET_RATE_CLIP,
                                      observation_spec, offset_scale_m)
@@ -259,21 +259,21 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(prog="python -m uavjax.export", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.export", __doc__)
     parser.add_argument("run_dir", metavar="RUN_DIR")
     parser.add_argument("--out", help="output folder (default RUN_DIR/export)")
     parser.add_argument("--agent", type=int, help="pool index to export (default: selection.json's choice, selecting first)")
     parser.add_argument("--no-onnx", action="store_true", help="skip policy.onnx (no onnx package needed)")
-    args = parser.parse_args(argv)
+    return cli.run(parser, _export_cli, argv)
+
+
+def _export_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
     try:
         written = export_run(pathlib.Path(args.run_dir), args.out, args.agent, onnx=not args.no_onnx)
-    except (ConfigError, ckpt.CheckpointError, OSError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
     except ImportError as error:
-        print(f"error: {error}; install the extra: pip install 'uavjax[export]' (or pass --no-onnx)", file=sys.stderr)
-        return 2
+        raise ConfigError(f"{cli.one_line(error)}; install the extra: pip install 'uavjax[export]' "
+                          "(or pass --no-onnx)") from None
     print(f"exported agent {written['agent']} ({written['how']}) of {args.run_dir}:")
     for kind in ("npz", "onnx", "onnx_signals", "json"):
         if kind in written:

@@ -18,7 +18,6 @@ MJCF, flight-stack gains with --set flight.x=v, a motor lag factor and a control
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
@@ -27,6 +26,7 @@ from types import SimpleNamespace
 import mujoco
 import numpy as np
 
+from uavjax import cli
 from uavjax.config import (MAX_SEED, SCENARIOS, Config, ConfigError, episode_steps, from_dict, override, physics_dt,
                            physics_substeps, policy_dt, visible_half_extent_m)
 from uavjax.control.flight_stack import actuator_controls, make_flight_stack_params, velocity_command
@@ -36,7 +36,7 @@ from uavjax.env.observation import ACTION_SIZE, build_observation, image_offset,
 from uavjax.env.target_paths import (RANDOM_COMPONENTS, RANGE_FIELDS, TARGET_FIELDS, load_trajectory_csv,
                                      random_path_amplitudes, target_position)
 from uavjax.evaluation.tracking_metrics import episode_metrics
-from uavjax.sim.model import ModelError, load_quadrotor
+from uavjax.sim.model import load_quadrotor
 
 DEFAULT_SCENARIOS = ("fixed", "square", "circle", "blinking", "random")
 
@@ -195,8 +195,7 @@ METRIC_NAMES = ("mean_error", "rms_error_y", "rms_error_z", "arrival_time_s", "h
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(prog="python -m uavjax.fly_c_engine", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.fly_c_engine", __doc__)
     parser.add_argument("policy", help="policy.npz written by python -m uavjax.export")
     parser.add_argument("--episodes", type=int, default=8, help="random episodes per scenario (default 8)")
     parser.add_argument("--seed", type=int, default=0)
@@ -210,48 +209,48 @@ def main(argv=None) -> int:
     parser.add_argument("--latency-steps", type=int, default=0, help="control latency in policy steps")
     parser.add_argument("--motor-lag-scale", type=float, default=1.0, help="factor on the MJCF motor time constants")
     parser.add_argument("--json", help="write the per-episode metrics to this file")
-    args = parser.parse_args(argv)
-    try:
-        if not 1 <= args.episodes <= MAX_EPISODES:
-            raise ConfigError(f"--episodes must be in [1, {MAX_EPISODES}] (episodes fly one after another on the host), "
-                              f"got {args.episodes}")
-        if not 0 <= args.seed <= MAX_SEED:
-            raise ConfigError(f"--seed must be in [0, {MAX_SEED}], got {args.seed}")
-        if not 0 <= args.latency_steps <= 1000:
-            raise ConfigError(f"--latency-steps must be whole policy steps in [0, 1000], got {args.latency_steps}")
-        if not (math.isfinite(args.motor_lag_scale) and 0 < args.motor_lag_scale <= 100):
-            raise ConfigError(f"--motor-lag-scale must be a factor in (0, 100] on the motor time constants, "
-                              f"got {args.motor_lag_scale}")
-        policy = load_policy(args.policy)
-        config = from_dict(policy.metadata["config"])
-        changes = ([f"env.mjcf_path={args.mjcf}"] if args.mjcf else []) + list(args.set)
-        config = override(config, changes) if changes else config
-        trajectory = None
-        if args.trajectory:
-            trajectory = load_trajectory_csv(args.trajectory, config.env)
-        ranges = scenario_ranges(config, trajectory)
-        if args.targets:
-            offsets = _parse_targets(args.targets)
-            limit = visible_half_extent_m(config.env)
-            if not (np.all(np.isfinite(offsets)) and np.all(np.abs(offsets) <= limit)) or len(offsets) > MAX_EPISODES:
-                raise ConfigError(f"--targets must be at most {MAX_EPISODES} finite offsets with |y| <= {limit[0]:.3g}, "
-                                  f"|z| <= {limit[1]:.3g} m (visible from inside the flight volume), got {args.targets!r}"[:300])
-            runs = {"fixed": (np.broadcast_to(np.array([0.0, config.env.hover_height_m]), (len(offsets), 2)),
-                              fixed_targets(offsets))}
-        else:
-            scenarios = args.scenario or (DEFAULT_SCENARIOS + (("csv",) if trajectory is not None else ()))
-            if "csv" in scenarios and trajectory is None:
-                raise ConfigError("scenario 'csv' needs --trajectory CSV")
-            runs = {s: draw_episodes(config, s, args.episodes, args.seed, ranges) for s in scenarios}
-        results = {}
-        for scenario, (start, targets) in runs.items():
-            metrics, trace = fly(policy, config, start, targets, ranges, latency_steps=args.latency_steps,
-                                 motor_lag_scale=args.motor_lag_scale)
-            results[scenario] = {"start_yz_m": np.asarray(start).tolist(), "target_yz_m": trace.target_yz_m[0].tolist(),
-                                 **{k: np.asarray(v).tolist() for k, v in metrics.items()}}
-    except (ConfigError, ModelError, OSError, KeyError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _fly_cli, argv, errors=cli.BAD_INPUT + (KeyError,))
+
+
+def _fly_cli(args) -> int:
+    """The CLI's work on parsed arguments (a KeyError: a policy file without the metadata it needs)."""
+    if not 1 <= args.episodes <= MAX_EPISODES:
+        raise ConfigError(f"--episodes must be in [1, {MAX_EPISODES}] (episodes fly one after another on the host), "
+                          f"got {args.episodes}")
+    if not 0 <= args.seed <= MAX_SEED:
+        raise ConfigError(f"--seed must be in [0, {MAX_SEED}], got {args.seed}")
+    if not 0 <= args.latency_steps <= 1000:
+        raise ConfigError(f"--latency-steps must be whole policy steps in [0, 1000], got {args.latency_steps}")
+    if not (math.isfinite(args.motor_lag_scale) and 0 < args.motor_lag_scale <= 100):
+        raise ConfigError(f"--motor-lag-scale must be a factor in (0, 100] on the motor time constants, "
+                          f"got {args.motor_lag_scale}")
+    policy = load_policy(args.policy)
+    config = from_dict(policy.metadata["config"])
+    changes = ([f"env.mjcf_path={args.mjcf}"] if args.mjcf else []) + list(args.set)
+    config = override(config, changes) if changes else config
+    trajectory = None
+    if args.trajectory:
+        trajectory = load_trajectory_csv(args.trajectory, config.env)
+    ranges = scenario_ranges(config, trajectory)
+    if args.targets:
+        offsets = _parse_targets(args.targets)
+        limit = visible_half_extent_m(config.env)
+        if not (np.all(np.isfinite(offsets)) and np.all(np.abs(offsets) <= limit)) or len(offsets) > MAX_EPISODES:
+            raise ConfigError(f"--targets must be at most {MAX_EPISODES} finite offsets with |y| <= {limit[0]:.3g}, "
+                              f"|z| <= {limit[1]:.3g} m (visible from inside the flight volume), got {args.targets!r}"[:300])
+        runs = {"fixed": (np.broadcast_to(np.array([0.0, config.env.hover_height_m]), (len(offsets), 2)),
+                          fixed_targets(offsets))}
+    else:
+        scenarios = args.scenario or (DEFAULT_SCENARIOS + (("csv",) if trajectory is not None else ()))
+        if "csv" in scenarios and trajectory is None:
+            raise ConfigError("scenario 'csv' needs --trajectory CSV")
+        runs = {s: draw_episodes(config, s, args.episodes, args.seed, ranges) for s in scenarios}
+    results = {}
+    for scenario, (start, targets) in runs.items():
+        metrics, trace = fly(policy, config, start, targets, ranges, latency_steps=args.latency_steps,
+                             motor_lag_scale=args.motor_lag_scale)
+        results[scenario] = {"start_yz_m": np.asarray(start).tolist(), "target_yz_m": trace.target_yz_m[0].tolist(),
+                             **{k: np.asarray(v).tolist() for k, v in metrics.items()}}
     count = len(next(iter(results.values()))["mean_error"])
     print(f"{count} episodes per scenario on the MuJoCo C engine ({config.env.mjcf_path}, "
           f"agent {policy.metadata['source']['agent']}), mean over episodes:")

@@ -22,12 +22,10 @@ as <hash>.json (+ <hash>.npz, the actions); `load_stored_bound(config, scenario,
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
 import pathlib
-import sys
 import time
 import weakref
 
@@ -37,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from uavjax import cli
 from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
@@ -368,8 +367,7 @@ def main(argv=None) -> int:
     """CLI: compute (or read from the store) the bound of each scenario and print the table."""
     if not jax.config.jax_compilation_cache_dir:
         enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.bound", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.bound", __doc__)
     parser.add_argument("--config", help="TOML or JSON file of overrides")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
     parser.add_argument("--run", help="run directory: its config.json and pd.json (warm-start gains)")
@@ -381,44 +379,44 @@ def main(argv=None) -> int:
     parser.add_argument("--verify", action="store_true",
                         help="replay the stored actions through env.step and print the largest difference to the bound")
     parser.add_argument("--json", help="write the table rows to this JSON file")
-    args = parser.parse_args(argv)
-    try:
-        config = Config()
-        if args.run:
-            config = from_dict(ckpt.read_json(pathlib.Path(args.run) / "config.json")["config"])
-        if args.config:
-            config = override(config, load_file(args.config))
-        config = override(config, list(args.set) + ([f"bound.store_dir={args.store}"] if args.store else []))
-        if args.episodes is not None and args.episodes < 1:
-            raise ConfigError(f"--episodes must be positive, got {args.episodes}")
-        episodes = args.episodes or config.bound.episodes or config.eval.episodes
-        scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
-        env = TrackingEnv(config)
-        for scenario in scenarios:
-            _scenario_params(env, scenario)  # unknown scenario / csv without a trajectory: fail before any work
-        gains = None
-        rows = []
-        for scenario in scenarios:
-            keys = scenario_keys(config.eval.seed, scenario, episodes)
-            stored = None if args.recompute else load_stored_result(config, scenario, keys)
-            if stored is None:
-                gains = warm_start_gains(args, env, config) if gains is None else gains
-                print(f"{scenario}: optimising {episodes} episodes from PD gains "
-                      f"{', '.join(f'({kp:g}, {kd:g})' for kp, kd in gains)}", flush=True)
-                result = compute_bound(env, config, scenario, keys, gains, log=lambda line: print(line, flush=True))
-                path = store_bound(config, result, keys)
-                print(f"{scenario}: compile {result['compile_s']:.1f} s, optimise {result['optimise_s']:.1f} s "
-                      f"({result['iterations']} iterations); stored {path}", flush=True)
-                stored = load_stored_result(config, scenario, keys)
-            rows.append(summary_row(stored))
-            if args.verify:
-                replayed = replay_error(env, scenario, stored["actions"], keys)
-                rows[-1]["replay_difference"] = float(np.max(np.abs(replayed - stored["bound"])))
-                print(f"{scenario}: replayed actions differ from the stored bound by at most "
-                      f"{rows[-1]['replay_difference']:.1e}", flush=True)
-    except (ConfigError, ckpt.CheckpointError, ValueError, OSError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _bound_cli, argv)
+
+
+def _bound_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
+    config = Config()
+    if args.run:
+        config = from_dict(ckpt.read_json(pathlib.Path(args.run) / "config.json")["config"])
+    if args.config:
+        config = override(config, load_file(args.config))
+    config = override(config, list(args.set) + ([f"bound.store_dir={args.store}"] if args.store else []))
+    if args.episodes is not None and args.episodes < 1:
+        raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+    episodes = args.episodes or config.bound.episodes or config.eval.episodes
+    scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+    env = TrackingEnv(config)
+    for scenario in scenarios:
+        _scenario_params(env, scenario)  # unknown scenario / csv without a trajectory: fail before any work
+    gains = None
+    rows = []
+    for scenario in scenarios:
+        keys = scenario_keys(config.eval.seed, scenario, episodes)
+        stored = None if args.recompute else load_stored_result(config, scenario, keys)
+        if stored is None:
+            gains = warm_start_gains(args, env, config) if gains is None else gains
+            print(f"{scenario}: optimising {episodes} episodes from PD gains "
+                  f"{', '.join(f'({kp:g}, {kd:g})' for kp, kd in gains)}", flush=True)
+            result = compute_bound(env, config, scenario, keys, gains, log=lambda line: print(line, flush=True))
+            path = store_bound(config, result, keys)
+            print(f"{scenario}: compile {result['compile_s']:.1f} s, optimise {result['optimise_s']:.1f} s "
+                  f"({result['iterations']} iterations); stored {path}", flush=True)
+            stored = load_stored_result(config, scenario, keys)
+        rows.append(summary_row(stored))
+        if args.verify:
+            replayed = replay_error(env, scenario, stored["actions"], keys)
+            rows[-1]["replay_difference"] = float(np.max(np.abs(replayed - stored["bound"])))
+            print(f"{scenario}: replayed actions differ from the stored bound by at most "
+                  f"{rows[-1]['replay_difference']:.1e}", flush=True)
     print_table(rows)
     if args.json:
         ckpt.write_json(pathlib.Path(args.json), {"rows": rows})

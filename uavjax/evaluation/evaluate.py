@@ -27,7 +27,6 @@ square scenario as OUT/episode_square.gif (uavjax.reporting.video; --no-video sk
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import pathlib
 import re
@@ -39,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavjax import cli
 from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import plots
 from uavjax.reporting import video as video_module
@@ -437,8 +437,7 @@ def main(argv=None) -> int:
     """CLI entry point."""
     if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
         enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.evaluate", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.evaluate", __doc__)
     parser.add_argument("run_dirs", nargs="+", metavar="RUN_DIR")
     parser.add_argument("--episodes", type=int, help="test episodes per scenario (default eval.episodes)")
     parser.add_argument("--out", help="output folder (default RUN_DIR/evaluation for one run, else ./evaluation)")
@@ -450,26 +449,26 @@ def main(argv=None) -> int:
                              "none (nominal), or a TOML/JSON file of those sections for every run")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
                         help="disturbance./randomization. overrides of explicit conditions (base: nominal or FILE)")
-    args = parser.parse_args(argv)
+    return cli.run(parser, _evaluate_cli, argv)
+
+
+def _evaluate_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
     out = pathlib.Path(args.out) if args.out else (
         pathlib.Path(args.run_dirs[0]) / "evaluation" if len(args.run_dirs) == 1 else pathlib.Path("evaluation"))
     scenarios = tuple(s.strip() for s in args.scenarios.split(",") if s.strip())
-    try:
-        if args.episodes is not None and args.episodes < 1:
-            raise ConfigError(f"--episodes must be positive, got {args.episodes}")
-        from uavjax.config import SCENARIOS
+    if args.episodes is not None and args.episodes < 1:
+        raise ConfigError(f"--episodes must be positive, got {args.episodes}")
+    from uavjax.config import SCENARIOS
 
-        unknown = [s for s in scenarios if s not in SCENARIOS]
-        if unknown:
-            raise ConfigError(f"unknown scenario(s) {', '.join(unknown)} (known: {', '.join(SCENARIOS)})")
-        if args.conditions == cond.OWN and args.set:
-            raise ConfigError("--set gives explicit conditions: add --conditions nominal (or a FILE) as their base")
-        given = None if args.conditions == cond.OWN else cond.explicit(args.conditions, args.set)
-        evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video,
-                              given_conditions=given, conditions_source=args.conditions)
-    except (ConfigError, ckpt.CheckpointError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    unknown = [s for s in scenarios if s not in SCENARIOS]
+    if unknown:
+        raise ConfigError(f"unknown scenario(s) {', '.join(unknown)} (known: {', '.join(SCENARIOS)})")
+    if args.conditions == cond.OWN and args.set:
+        raise ConfigError("--set gives explicit conditions: add --conditions nominal (or a FILE) as their base")
+    given = None if args.conditions == cond.OWN else cond.explicit(args.conditions, args.set)
+    evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video,
+                          given_conditions=given, conditions_source=args.conditions)
     print(f"conditions: {conditions_line(evaluation)}")
     print(f"{len(evaluation['controllers'])} controllers x {len(evaluation['scenarios'])} scenarios x "
           f"{evaluation['episodes']} episodes in {evaluation['seconds']:.1f} s")

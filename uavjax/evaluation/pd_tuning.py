@@ -6,7 +6,6 @@ gains tuned here on the same plant and scenarios. `python -m uavjax.pd_baseline`
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import sys
@@ -17,8 +16,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavjax import cli
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config, ConfigError
+from uavjax.config import Config
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv
@@ -66,19 +66,19 @@ def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tup
 def main(argv=None) -> int:
     """CLI: tune the PD on this plant and print default vs tuned errors per scenario."""
     enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.pd_baseline", description=__doc__)
+    parser = cli.Parser("python -m uavjax.pd_baseline", __doc__)
     parser.add_argument("--preset", help=f"one of {', '.join(PRESETS)} (default: the config file's preset, else "
                                           f"{DEFAULT_PRESET})")
     parser.add_argument("--config", help="TOML or JSON file of overrides (and its `preset`), applied after the preset")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
     parser.add_argument("--json", help="write the results to this JSON file")
-    args = parser.parse_args(argv)
-    try:
-        config = build_config(args.preset, args.config, args.set)
-        env = TrackingEnv(config)
-    except (ConfigError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _pd_baseline_cli, argv)
+
+
+def _pd_baseline_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
+    config = build_config(args.preset, args.config, args.set)
+    env = TrackingEnv(config)
     start = time.time()
     tuned, search = tune_pd(env, config)
     print(f"tuned PD gains kp={tuned[0]:.3f} kd={tuned[1]:.3f} "

@@ -12,7 +12,6 @@ nor a late one that arrives quickly but holds poorly). Writes selection.json and
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 import time
@@ -21,6 +20,7 @@ import weakref
 import jax
 import numpy as np
 
+from uavjax import cli
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
@@ -299,17 +299,16 @@ def main(argv=None) -> int:
     """CLI entry point."""
     if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
         enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.select", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.select", __doc__)
     parser.add_argument("run_dir", metavar="RUN_DIR")
     parser.add_argument("--episodes", type=int, help="validation episodes per scenario (default eval.episodes)")
     parser.add_argument("--devices", type=int, help="devices to split the pool over (0 = all; default train.devices)")
-    args = parser.parse_args(argv)
-    try:
-        result = select(pathlib.Path(args.run_dir), args.episodes, args.devices)
-    except (ConfigError, ckpt.CheckpointError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _select_cli, argv)
+
+
+def _select_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
+    result = select(pathlib.Path(args.run_dir), args.episodes, args.devices)
     s = result["scores"]
     c = result["chosen"]
     if result.get("rule") == "relative":

@@ -14,16 +14,15 @@ Writes, from the run directory's files only (no training):
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 
 import jax
 
+from uavjax import cli
 from uavjax.training import checkpoint as ckpt
 from uavjax.reporting import markdown, plots
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import ConfigError
 from uavjax.evaluation.evaluate import evaluate, write_figures_and_report
 from uavjax.evaluation.selection import ensure_selection, plot_saved_selection
 from uavjax.training.rundir import RunDir
@@ -109,17 +108,16 @@ def main(argv=None) -> int:
     """CLI entry point."""
     if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
         enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.report", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.report", __doc__)
     parser.add_argument("run_dir", metavar="RUN_DIR")
     parser.add_argument("--episodes", type=int, help="episodes per scenario where select / evaluate must run")
     parser.add_argument("--no-video", action="store_true", help="skip the episode video")
-    args = parser.parse_args(argv)
-    try:
-        written = report(args.run_dir, args.episodes, not args.no_video)
-    except (ConfigError, ckpt.CheckpointError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _report_cli, argv)
+
+
+def _report_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
+    written = report(args.run_dir, args.episodes, not args.no_video)
     print(f"wrote {len(written)} files; tables and figures: {pathlib.Path(args.run_dir) / 'report.md'}")
     return 0
 

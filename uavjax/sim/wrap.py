@@ -28,6 +28,7 @@ import sys
 
 import mujoco
 
+from uavjax import cli
 from uavjax.sim.model import BODY, CAMERA_SITE, CHASE_CAMERA, TARGET_BODY, ModelError, load_quadrotor
 
 
@@ -133,8 +134,7 @@ def write_checked(spec: mujoco.MjSpec, out: pathlib.Path):
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(prog="python -m uavjax.sim.wrap", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.sim.wrap", __doc__)
     parser.add_argument("source", help="quadrotor MJCF to start from")
     parser.add_argument("out", help="MJCF to write (same folder as the source)")
     parser.add_argument("--camera-pos", type=float, nargs=3, default=(0.1, 0.0, 0.0), metavar=("X", "Y", "Z"),
@@ -144,18 +144,18 @@ def main(argv=None) -> int:
     parser.add_argument("--ctrlrange", type=_named_values(2), action="append", default=[], metavar="NAME=LOW,HIGH")
     parser.add_argument("--gear", type=_named_values(6), action="append", default=[], metavar="NAME=G1,...,G6")
     parser.add_argument("--no-fluid", action="store_true", help="zero the medium's density and viscosity")
-    args = parser.parse_args(argv)
-    try:
-        source, out = pathlib.Path(args.source), pathlib.Path(args.out)
-        check_paths(source, out)
-        check_flags(args.camera_pos, args.motor_lag, args.ctrlrange, args.gear)
-        spec = mujoco.MjSpec.from_file(str(source))
-        wrap(spec, args.camera_pos, args.motor_lag, dict(args.ctrlrange), fluid=not args.no_fluid, gears=dict(args.gear))
-        spec.compile()
-        quad = write_checked(spec, out)
-    except (ModelError, ValueError, OSError) as error:
-        print(f"error: {str(error).strip().splitlines()[0]}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _wrap_cli, argv)
+
+
+def _wrap_cli(args) -> int:
+    """The CLI's work on parsed arguments (ModelError is a ValueError: one line, cli.BAD_INPUT)."""
+    source, out = pathlib.Path(args.source), pathlib.Path(args.out)
+    check_paths(source, out)
+    check_flags(args.camera_pos, args.motor_lag, args.ctrlrange, args.gear)
+    spec = mujoco.MjSpec.from_file(str(source))
+    wrap(spec, args.camera_pos, args.motor_lag, dict(args.ctrlrange), fluid=not args.no_fluid, gears=dict(args.gear))
+    spec.compile()
+    quad = write_checked(spec, out)
     print(f"wrote {args.out}: layout {quad.layout}, mass {quad.mass_kg:.4g} kg, hover ctrl "
           f"{[round(float(c), 6) for c in quad.hover_ctrl]}, max thrust {quad.max_thrust_n:.3g} N")
     print(f"train on it: python -m uavjax.train --set env.mjcf_path={args.out}")
