@@ -32,30 +32,16 @@ import numpy as np  # noqa: E402
 
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.evaluation.pd_tuning import TUNING_SCENARIOS, evaluate_gains, scenario_keys, tune_pd  # noqa: E402
-from uavjax.evaluation.rollout import make_evaluator  # noqa: E402
-from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, actor_evaluator  # noqa: E402
-from uavjax.presets import preset  # noqa: E402
+from uavjax.evaluation.baselines import classical_metrics, classical_policy, search_record, tune_gains  # noqa: E402
+from uavjax.evaluation.pd_tuning import TUNING_SCENARIOS, evaluate_gains, scenario_keys  # noqa: E402
+from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, score_on_keys  # noqa: E402
+from uavjax.presets import RESIDUAL_SWEEP_SIZES, sized  # noqa: E402
 from uavjax.training import checkpoint as ckpt  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.training.prior import prior_policy, tune_prior  # noqa: E402
 
 SCENARIOS = ("fixed", "square", "blinking", "circle")
-# sizes on top of preset cpu-method (the method as shipped); the variants add the rest
-SIZES = {
-    "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
-            "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "vector_steps_per_epoch": 10,
-                      "updates_per_step": 16.0, "warmup_env_steps": 20_000, "snapshot_every_epochs": 10,
-                      "checkpoint_every_epochs": 1000, "checkpoint_buffer": False},
-            "pd": {"tune_episodes": 64}},
-    "cpu": {"pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
-            "train": {"total_env_steps": 200_000}},
-    "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
-              "train": {"num_envs": 4, "total_env_steps": 800, "vector_steps_per_epoch": 10, "warmup_env_steps": 80,
-                        "snapshot_every_epochs": 5, "checkpoint_every_epochs": 1000},
-              "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2},
-              "env": {"episode_seconds": 2.0}},
-}
+# sizes: uavjax.presets.RESIDUAL_SWEEP_SIZES, on top of preset cpu-method (the method as shipped); the variants add the rest
 RESIDUAL = ["train.actor_prior=pd_ff", "reward.kind=linear", "reward.error_scale=0.05",
             "reward.termination_penalty=100", "td3.gamma=0.97", "td3.tau=0.01", "train.pd_mix_schedule=off"]
 VARIANTS = {
@@ -79,46 +65,43 @@ def parse_variant(text: str) -> tuple[str, list[str]]:
     return name, [item for item in sets.split(";") if item]
 
 
-def mean_errors(metrics) -> np.ndarray:
-    """(P,) mean image error over episodes of (P, N) metrics."""
-    return np.asarray(jax.device_get(metrics["mean_error"])).mean(axis=1)
-
-
 def baselines(env, config, episodes: int, seed: int, pd_gains, per_scenario_pd, prior_gains) -> dict:
     """Per scenario: mean error of PD tuned (average), PD tuned for the scenario, and the PD+FF prior."""
-    prior_eval = make_evaluator(env, prior_policy)
     out = {}
     for scenario in SCENARIOS:
         keys = scenario_keys(seed, scenario, episodes)
         params = env.make_params(scenario_weights={scenario: 1.0})
         pd = evaluate_gains(env, np.stack([pd_gains, per_scenario_pd[scenario]]), scenario, episodes, seed)
-        prior = mean_errors(prior_eval(jnp.asarray(prior_gains)[None], keys, params))[0]
+        prior = classical_metrics(env, np.asarray(prior_gains)[None], keys, params, policy=prior_policy)
         out[scenario] = {"pd_tuned": float(pd["mean_error"][0].mean()),
-                         "pd_per_scenario": float(pd["mean_error"][1].mean()), "pd_ff_prior": float(prior)}
+                         "pd_per_scenario": float(pd["mean_error"][1].mean()),
+                         "pd_ff_prior": float(prior["mean_error"][0].mean())}
     return out
 
 
-def per_scenario_pd_gains(search: dict) -> dict:
-    """The PD gains of tune_pd's grid that are best on each scenario alone."""
-    grid = np.asarray(search["grid"], np.float32)
-    return {s: grid[int(np.argmin(v))] for s, v in search["per_scenario"].items()}
+def tune_pds(env, config) -> tuple[np.ndarray, dict, dict]:
+    """One widening-grid search of the PD: (gains tuned on the average of the tuning scenarios, their pd.json search,
+    {scenario: gains tuned on it alone})."""
+    axes = {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd), "kff": (0.0,)}
+    tuned = tune_gains(env, config, classical_policy, axes, SCENARIOS,
+                       {"average": TUNING_SCENARIOS, **{s: (s,) for s in SCENARIOS}})
+    gains = {target: np.asarray(entry["gains"][:2], np.float32) for target, entry in tuned["targets"].items()}
+    search = search_record(tuned, TUNING_SCENARIOS)
+    search["grid"] = [point[:2] for point in search["grid"]]
+    return gains.pop("average"), search, gains
 
 
 def score_pool(env, config, actors, episodes: int, seed: int) -> np.ndarray:
-    """(S, P) validation mean error of every snapshot per scenario."""
-    evaluate = actor_evaluator(env, config)
-    rows = []
-    for scenario in SCENARIOS:
-        keys = scenario_keys(seed, scenario, episodes)
-        rows.append(mean_errors(evaluate(actors, keys, env.make_params(scenario_weights={scenario: 1.0}))))
-    return np.stack(rows)
+    """(S, P) mean error of every snapshot per scenario on scenario_keys(seed, ...), by selection's one scorer."""
+    scores = score_on_keys(env, config, actors, {s: scenario_keys(seed, s, episodes) for s in SCENARIOS})
+    return np.stack([scores[f"{s}/mean_error"] for s in SCENARIOS])
 
 
 def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work: pathlib.Path, episodes: int):
     """Train one (variant, seed), select by worst-scenario ratio to the prior, test; a result dict."""
     from uavjax.train import train
 
-    config = override(override(preset("cpu-method"), SIZES[size]), sets + [f"train.seed={seed}"])
+    config = sized(size, sets + [f"train.seed={seed}"], sizes=RESIDUAL_SWEEP_SIZES)
     run_dir = work / f"{name}-s{seed}"
     shutil.rmtree(run_dir, ignore_errors=True)
     run_dir.mkdir(parents=True)
@@ -179,7 +162,7 @@ def table(results: list[dict], reference: dict) -> str:
 def main(argv=None) -> int:
     """CLI entry point."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--size", choices=sorted(SIZES), default="gpu")
+    parser.add_argument("--size", choices=sorted(RESIDUAL_SWEEP_SIZES), default="gpu")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--variants", nargs="*", default=None, help=f"names among {', '.join(VARIANTS)}")
     parser.add_argument("--variant", action="append", default=[], help="NAME=overrides;... (your own)")
@@ -190,17 +173,14 @@ def main(argv=None) -> int:
     variants = {name: VARIANTS[name] for name in (args.variants if args.variants is not None else VARIANTS)}
     variants.update(parse_variant(text) for text in args.variant)
     episodes = args.episodes or (8 if args.size == "smoke" else 128)
-    base = override(preset("cpu-method"), SIZES[args.size])
+    base = sized(args.size, sizes=RESIDUAL_SWEEP_SIZES)
     env = TrackingEnv(base)
     start = time.time()
-    _, pd_search = tune_pd(env, base, SCENARIOS)  # every scenario's grid; "PD tuned" averages the tuning ones
-    grid = np.asarray(pd_search["grid"], np.float32)
-    pd_gains = grid[int(np.argmin(np.mean([pd_search["per_scenario"][s] for s in TUNING_SCENARIOS], axis=0)))]
+    pd_gains, pd_search, per_scenario = tune_pds(env, base)  # "PD tuned" averages the tuning scenarios
     prior_config = override(base, RESIDUAL)
     prior_gains, _ = tune_prior(env, prior_config)
     tuning_s = time.time() - start
     shared = {"pd_gains": pd_gains, "pd_search": pd_search, "prior_gains": prior_gains}
-    per_scenario = per_scenario_pd_gains(pd_search)
     validation_seed = base.eval.seed + VALIDATION_SEED_OFFSET
     shared["validation"] = baselines(env, base, episodes, validation_seed, pd_gains, per_scenario, prior_gains)
     reference = baselines(env, base, episodes, base.eval.seed, pd_gains, per_scenario, prior_gains)

@@ -28,7 +28,7 @@ def _synthetic_tuning(monkeypatch, optimum, max_extensions=6):
     target = np.log1p(np.asarray(optimum, np.float64))
     flown = []
 
-    def fake_metrics(env, gains, keys, env_params, chunk=None):
+    def fake_metrics(env, gains, keys, env_params, chunk=None, policy=bl.classical_policy):
         gains = np.asarray(gains, np.float64).reshape(-1, 3)
         flown.append(len(gains))
         error = np.sum((np.log1p(gains) - target) ** 2, axis=1) + 0.01
@@ -65,6 +65,52 @@ def test_an_optimum_beyond_the_extension_budget_is_reported_at_the_edge(monkeypa
     tuned, _ = _synthetic_tuning(monkeypatch, optimum=(1000.0, 0.2, 0.5), max_extensions=1)
     assert tuned["pd"]["average"]["at_edge"] == ["kp+"]
     assert bl.at_edge_notes(tuned, "fixed")[bl.PD_AVG] == ["kp+"]
+
+
+def _bowl(monkeypatch, optimum):
+    """classical_metrics replaced by a bowl in log-gain space with its minimum at optimum; returns the policies asked."""
+    target = np.log1p(np.asarray(optimum, np.float64))
+    policies = []
+
+    def fake_metrics(env, gains, keys, env_params, chunk=None, policy=bl.classical_policy):
+        policies.append(policy)
+        gains = np.asarray(gains, np.float64).reshape(-1, 3)
+        assert chunk is not None and chunk <= 3 * 3 * 2  # never more than the configured grid at once
+        return {"mean_error": np.repeat((np.sum((np.log1p(gains) - target) ** 2, axis=1) + 0.01)[:, None], 2, axis=1)}
+
+    class Env:
+        def make_params(self, scenario_weights):
+            return None
+
+    monkeypatch.setattr(bl, "classical_metrics", fake_metrics)
+    config = override(Config(), ["pd.tune_kp=1,2,4", "pd.tune_kd=0,0.2,0.4", "pd.tune_kff=0.5,1",
+                                 "pd.tune_max_extensions=6", "pd.tune_episodes=2"])
+    return Env(), config, policies
+
+
+def test_the_run_pd_is_tuned_on_the_widening_grid_with_kff_held_at_zero(monkeypatch):
+    from uavjax.evaluation.pd_tuning import tune_pd
+
+    env, config, policies = _bowl(monkeypatch, optimum=(20.0, 1.5, 1.0))
+    gains, search = tune_pd(env, config, ("fixed", "square"))
+    assert gains.shape == (2,) and gains[0] == 16.0 and gains[1] == pytest.approx(1.6)  # beyond the configured grid
+    grid = np.asarray(search["grid"])
+    assert grid.shape[1] == 2 and len(grid) == len(search["objective"]) == len(search["per_scenario"]["fixed"])
+    np.testing.assert_allclose(gains, grid[np.argmin(search["objective"])], rtol=1e-6)
+    assert search["extensions"] and search["at_edge"] == []
+    assert set(policies) == {bl.classical_policy}  # the clipped PD
+
+
+def test_the_prior_is_tuned_on_the_same_widening_grid_with_its_tanh_policy(monkeypatch):
+    from uavjax.training.prior import prior_policy, tune_prior
+
+    env, config, policies = _bowl(monkeypatch, optimum=(2.0, 0.2, 0.3))
+    gains, search = tune_prior(env, config, ("fixed", "square"))
+    assert set(policies) == {prior_policy}
+    assert gains.tolist() == pytest.approx([2.0, 0.2, 0.25])  # below the low edge 0.5 of kff: widened to 0.5 / 2
+    assert ["kff-"] in search["extensions"] and search["at_edge"] == []
+    assert np.asarray(search["grid"]).shape[1] == 3
+    np.testing.assert_allclose(search["objective"], np.mean([search["per_scenario"][s] for s in ("fixed", "square")], 0))
 
 
 def test_pd_ff_adds_the_observed_target_velocity_and_kff_zero_is_the_pd():

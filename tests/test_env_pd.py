@@ -1,4 +1,4 @@
-"""The PD tracker centres fixed targets in every parallel episode; tune_pd picks the best gains.
+"""The PD tracker centres fixed targets in every parallel episode; tune_pd picks the best gains (widening grid).
 
 The 256-episode check reuses the shared rollout of test_env_common; the 4096-episode version
 (slow) goes through the project's own evaluation path, uavjax.evaluation.rollout.run_episodes.
@@ -64,15 +64,19 @@ def tuned():
 def test_tune_pd_returns_the_argmin_of_its_objective(tuned):
     _, config, best, search = tuned
     grid, objective = np.asarray(search["grid"]), np.asarray(search["objective"])
-    assert grid.shape == (4, 2) and objective.shape == (4,)
-    np.testing.assert_allclose(sorted(grid.tolist()), [[0.0, 0.0], [0.0, 0.3], [6.0, 0.0], [6.0, 0.3]], rtol=1e-6)
-    np.testing.assert_array_equal(best, grid[np.argmin(objective)])
+    assert grid.shape[1] == 2 and objective.shape == (len(grid),)
+    for point in ([0.0, 0.0], [0.0, 0.3], [6.0, 0.0], [6.0, 0.3]):  # the configured grid, widened where needed
+        assert np.any(np.all(np.isclose(grid, point), axis=1)), point
+    np.testing.assert_allclose(best, grid[np.argmin(objective)], rtol=1e-6)
     per_scenario = np.array([search["per_scenario"][s] for s in ("fixed", "square")])
     np.testing.assert_allclose(objective, per_scenario.mean(axis=0), rtol=1e-6)
     assert np.all(np.isfinite(objective))
-    # with kp = 0 the UAV never moves towards the target, so any kp = 6 entry must beat both
-    assert best[0] == 6.0
-    assert objective[grid[:, 0] == 6.0].max() < objective[grid[:, 0] == 0.0].min()
+    # with kp = 0 the UAV never moves towards the target, so any kp > 0 entry must beat every kp = 0 one
+    assert best[0] >= 6.0
+    assert objective[grid[:, 0] > 0].max() < objective[grid[:, 0] == 0.0].min()
+    # kp = 6 was the grid's edge and beats kp = 0: the grid widened beyond it (or says the choice is at the edge)
+    assert "kp+" in search["extensions"][0] and grid[:, 0].max() > 6.0
+    assert search["at_edge"] == [] or len(search["extensions"]) == config.pd.tune_max_extensions
 
 
 def test_tune_pd_objective_is_the_mean_image_error(tuned):

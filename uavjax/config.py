@@ -114,7 +114,7 @@ class PDConfig:
     # feedforward gains of the PD+FF prior (training/prior.py) and of the PD+FF baseline (evaluation/baselines.py):
     # command += kff * target velocity / max speed
     tune_kff: tuple[float, ...] = (0.0, 0.5, 0.8, 1.0, 1.2)
-    tune_max_extensions: int = 4  # baseline grids: geometric extensions of an axis whose best gain sits on its edge
+    tune_max_extensions: int = 4  # every gain grid (PD, prior, baselines): geometric extensions of an axis whose best gain sits on its edge
     baseline_store: str = "~/.cache/uavjax/baselines"  # tuned baselines kept per plant and config hash; "" = off
 
 
@@ -553,7 +553,7 @@ RULES: dict[str, Rule] = {
     "pd.tune_kd": _at_least_zero(1e3, "grid of PD gains", max_items=1024),
     "pd.tune_kff": _at_least_zero(100.0, "grid of feedforward gains", max_items=1024),
     "pd.tune_episodes": Rule(1, MAX_BATCH_ENVS, "episodes per gain pair; the grid x episodes run at once"),
-    "pd.tune_max_extensions": Rule(0, 16, "geometric extensions of a baseline grid axis whose best gain sits on its edge"),
+    "pd.tune_max_extensions": Rule(0, 16, "geometric extensions of a gain grid axis whose best gain sits on its edge"),
     "pd.baseline_store": Rule(why="folder of the tuned-baseline cache, \"\" = off"),
     "td3.hidden_sizes": Rule(1, 4096, "layer widths; parameters grow with width squared", max_items=8),
     "td3.actor_lr": _positive(1.0),
@@ -753,7 +753,7 @@ def validate(config: Config) -> None:
         check_episode_batch("config pd.tune_episodes", pd.tune_episodes, env,
                             len(pd.tune_kp) * len(pd.tune_kd) * len(pd.tune_kff), "gains (pd.tune_kp x kd x kff)")
     check_episode_batch("config eval.episodes", config.eval.episodes, env)
-    for name in ("tune_kp", "tune_kd", "tune_kff"):  # the baselines widen a grid at its edge: it must be ordered
+    for name in ("tune_kp", "tune_kd", "tune_kff"):  # every gain search widens its grid at the edge: it must be ordered
         values = getattr(pd, name)
         if list(values) != sorted(set(values)):
             raise ConfigError(f"config pd.{name} must be strictly increasing, got {values}")

@@ -101,11 +101,30 @@ SIZES: dict[str, dict] = {
 }
 
 
-def sized(size: str, *changes) -> Config:
-    """The experiment size's config (preset cpu-method + SIZES[size]), then each change (dict or --set list)."""
-    if size not in SIZES:
-        raise ConfigError(f"unknown size '{size}' (known: {', '.join(SIZES)})")
-    config = override(preset("cpu-method"), SIZES[size])
+# The residual sweep's sizes (benchmarks/residual_sweep.py, issue 15's measurement), also on top of preset
+# cpu-method; the sweep's variants add the residual learning setup.
+RESIDUAL_SWEEP_SIZES: dict[str, dict] = {
+    "gpu": {"td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000},
+            "train": {"num_envs": 1024, "total_env_steps": 3_000_000, "vector_steps_per_epoch": 10,
+                      "updates_per_step": 16.0, "warmup_env_steps": 20_000, "snapshot_every_epochs": 10,
+                      "checkpoint_every_epochs": 1000, "checkpoint_buffer": False},
+            "pd": {"tune_episodes": 64}},
+    "cpu": {"pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
+            "train": {"total_env_steps": 200_000}},
+    "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
+              "train": {"num_envs": 4, "total_env_steps": 800, "vector_steps_per_epoch": 10, "warmup_env_steps": 80,
+                        "snapshot_every_epochs": 5, "checkpoint_every_epochs": 1000},
+              "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2},
+              "env": {"episode_seconds": 2.0}},
+}
+
+
+def sized(size: str, *changes, sizes: dict[str, dict] = SIZES) -> Config:
+    """The size's config (preset cpu-method + sizes[size]; SIZES or RESIDUAL_SWEEP_SIZES), then each change
+    (dict or --set list)."""
+    if size not in sizes:
+        raise ConfigError(f"unknown size '{size}' (known: {', '.join(sizes)})")
+    config = override(preset("cpu-method"), sizes[size])
     for change in changes:
         config = override(config, change)
     return config

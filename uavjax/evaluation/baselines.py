@@ -17,6 +17,10 @@ per scenario. Where a chosen gain sits on the edge of its axis (the largest valu
 where it is above 0; an axis of one value is held fixed), the axis is extended geometrically (by
 the ratio of its two outer values) and the new points are flown, up to pd.tune_max_extensions
 times; a choice still on the edge after that is reported (`at_edge`), never hidden.
+
+`widen_grid` is the one gain search of uavjax: the run's PD (evaluation/pd_tuning.tune_pd, kff held
+at 0) and the residual actor's tanh prior (training/prior.tune_prior) are tuned on it as well
+(`tune_on_average`: least mean image error averaged over the tuning scenarios).
 """
 
 from __future__ import annotations
@@ -64,18 +68,25 @@ def pd_gains3(gains) -> np.ndarray:
 _EVALUATORS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
+def gain_evaluator(env, policy=classical_policy):
+    """The env's compiled evaluator of gains (P, 3) -> metrics (P, N) for a gain policy, built once and reused."""
+    per_env = _EVALUATORS.setdefault(env, {})
+    if policy not in per_env:
+        per_env[policy] = make_evaluator(env, policy)
+    return per_env[policy]
+
+
 def classical_evaluator(env):
     """The env's compiled evaluator of classical gains (P, 3) -> metrics (P, N), built once and reused."""
-    if env not in _EVALUATORS:
-        _EVALUATORS[env] = make_evaluator(env, classical_policy)
-    return _EVALUATORS[env]
+    return gain_evaluator(env, classical_policy)
 
 
-def classical_metrics(env, gains: np.ndarray, keys: jax.Array, env_params, chunk: int | None = None) -> dict:
-    """Per-gain, per-episode metrics (P, N) of classical gains (P, 3), in padded chunks of `chunk` rows."""
+def classical_metrics(env, gains: np.ndarray, keys: jax.Array, env_params, chunk: int | None = None,
+                      policy=classical_policy) -> dict:
+    """Per-gain, per-episode metrics (P, N) of gains (P, 3) of a gain policy, in padded chunks of `chunk` rows."""
     gains = np.asarray(gains, np.float32).reshape(-1, 3)
     chunk = len(gains) if chunk is None else chunk
-    evaluate, parts = classical_evaluator(env), []
+    evaluate, parts = gain_evaluator(env, policy), []
     for start in range(0, len(gains), chunk):
         block = gains[start:start + chunk]
         padded = np.concatenate([block, np.repeat(block[-1:], chunk - len(block), axis=0)])
@@ -106,57 +117,123 @@ def edge_sides(axis_values, value: float) -> list[int]:
     return []
 
 
+def best_on_targets(errors: dict[tuple, np.ndarray], axes: dict[str, tuple], scenarios, targets: dict,
+                    allowed=None, free_axes=AXES) -> dict:
+    """{target: (gains (3,), objective, [(axis, side) on the edge])}: per target (its scenarios averaged) the
+    allowed grid point (allowed(point), default all) of least mean error; errors: per point (S,) over scenarios."""
+    scenarios = list(scenarios)
+    points = [p for p in itertools.product(*(axes[a] for a in AXES)) if p in errors]
+    table = np.stack([errors[p] for p in points])  # (P, S)
+    mask = np.array([True if allowed is None else allowed(p) for p in points])
+    chosen = {}
+    for target, names in targets.items():
+        objective = np.where(mask, table[:, [scenarios.index(n) for n in names]].mean(axis=1), np.inf)
+        best = points[int(np.argmin(objective))]
+        edges = [(a, side) for a in free_axes for side in edge_sides(axes[a], best[AXES.index(a)])]
+        chosen[target] = (np.asarray(best, np.float32), float(objective.min()), edges)
+    return chosen
+
+
 def choose_gains(errors: dict[tuple, np.ndarray], axes: dict[str, tuple], scenarios) -> dict:
     """{(family, target): (gains (3,), objective, [(axis, side) on the edge])} from per-point errors (S,).
 
     Targets: each scenario, and "average" over those of BASELINE_SCENARIOS (a CSV path is tuned on, not averaged).
     """
-    points = [p for p in itertools.product(*(axes[a] for a in AXES)) if p in errors]
-    table = np.stack([errors[p] for p in points])  # (P, S)
-    is_pd = np.array([p[2] == 0.0 for p in points])
-    averaged = [i for i, s in enumerate(scenarios) if s in BASELINE_SCENARIOS] or list(range(len(scenarios)))
-    targets = {"average": table[:, averaged].mean(axis=1), **{s: table[:, i] for i, s in enumerate(scenarios)}}
+    averaged = [s for s in scenarios if s in BASELINE_SCENARIOS] or list(scenarios)
+    targets = {"average": averaged, **{s: [s] for s in scenarios}}
     chosen = {}
-    for family, allowed, free_axes in (("pd", is_pd, ("kp", "kd")), ("ff", np.ones(len(points), bool), AXES)):
-        for target, objective in targets.items():
-            masked = np.where(allowed, objective, np.inf)
-            best = points[int(np.argmin(masked))]
-            edges = [(a, side) for a in free_axes for side in edge_sides(axes[a], best[AXES.index(a)])]
-            chosen[(family, target)] = (np.asarray(best, np.float32), float(masked.min()), edges)
+    for family, allowed, free_axes in (("pd", lambda p: p[2] == 0.0, ("kp", "kd")), ("ff", None, AXES)):
+        found = best_on_targets(errors, axes, scenarios, targets, allowed, free_axes)
+        chosen.update({(family, target): value for target, value in found.items()})
     return chosen
 
 
-def tune_baselines(env, config: Config, scenarios=BASELINE_SCENARIOS, log=None) -> dict:
-    """Tunes the PD and PD+FF on the widening grid; a JSON-ready dict (see the module docstring)."""
-    scenarios = tuple(scenarios)
-    episodes = config.pd.tune_episodes
-    axes = {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd),
-            "kff": tuple(sorted({0.0, *config.pd.tune_kff}))}
-    keys = {s: episode_keys(config, "tuning", s, episodes) for s in scenarios}
-    params = {s: env.make_params(scenario_weights={s: 1.0}) for s in scenarios}
-    errors: dict[tuple, np.ndarray] = {}
-    extensions = []
-    for round_index in range(config.pd.tune_max_extensions + 1):
+def widen_grid(score, axes: dict[str, tuple], choose, max_extensions: int, log=None):
+    """The one gain search: fly the grid kp x kd x kff, choose, extend every axis whose choice sits on its edge, repeat.
+
+    score(points (P, 3)) -> errors (P, S); choose(errors by point, axes) -> {target: (gains, objective, edges)}.
+    Every point is flown once; at most max_extensions extensions. Returns (chosen, errors, final axes, extensions).
+    """
+    axes, errors, extensions = dict(axes), {}, []
+    for round_index in range(max_extensions + 1):
         missing = [p for p in itertools.product(*(axes[a] for a in AXES)) if p not in errors]
         if missing:
-            per_scenario = [classical_metrics(env, np.asarray(missing), keys[s], params[s], GRID_CHUNK)["mean_error"]
-                            .mean(axis=1) for s in scenarios]
-            errors.update({p: np.array([e[i] for e in per_scenario]) for i, p in enumerate(missing)})
-        chosen = choose_gains(errors, axes, scenarios)
+            errors.update(zip(missing, score(np.asarray(missing, np.float32))))
+        chosen = choose(errors, axes)
         edges = sorted({edge for _, _, found in chosen.values() for edge in found})
-        if not edges or round_index == config.pd.tune_max_extensions:
+        if not edges or round_index == max_extensions:
             break
         for axis, side in edges:
             axes[axis] = extend_axis(axes[axis], side)
         extensions.append([f"{axis}{'+' if side > 0 else '-'}" for axis, side in edges])
         if log:
-            log(f"baseline grid: best gains on the edge, extended {', '.join(extensions[-1])}")
-    result = {"scenarios": list(scenarios), "episodes": episodes, "axes": {a: list(v) for a, v in axes.items()},
-              "extensions": extensions, "points": len(errors), "pd": {}, "ff": {}}
+            log(f"best gains on the edge, extended {', '.join(extensions[-1])}")
+    return chosen, errors, axes, extensions
+
+
+def tuning_scorer(env, config: Config, scenarios, chunk: int, policy=classical_policy):
+    """score(points (P, 3)) -> (P, S): mean image error of a gain policy on each scenario's tuning episodes."""
+    keys = {s: episode_keys(config, "tuning", s, config.pd.tune_episodes) for s in scenarios}
+    params = {s: env.make_params(scenario_weights={s: 1.0}) for s in scenarios}
+
+    def score(points):
+        return np.stack([classical_metrics(env, points, keys[s], params[s], chunk, policy=policy)["mean_error"]
+                         .mean(axis=1) for s in scenarios], axis=1)
+
+    return score
+
+
+def _edge_names(edges) -> list[str]:
+    return [f"{a}{'+' if s > 0 else '-'}" for a, s in edges]
+
+
+def tune_baselines(env, config: Config, scenarios=BASELINE_SCENARIOS, log=None) -> dict:
+    """Tunes the PD and PD+FF on the widening grid; a JSON-ready dict (see the module docstring)."""
+    scenarios = tuple(scenarios)
+    axes = {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd),
+            "kff": tuple(sorted({0.0, *config.pd.tune_kff}))}
+    chosen, errors, axes, extensions = widen_grid(
+        tuning_scorer(env, config, scenarios, GRID_CHUNK), axes, lambda e, a: choose_gains(e, a, scenarios),
+        config.pd.tune_max_extensions, log and (lambda line: log(f"baseline grid: {line}")))
+    result = {"scenarios": list(scenarios), "episodes": config.pd.tune_episodes,
+              "axes": {a: list(v) for a, v in axes.items()}, "extensions": extensions, "points": len(errors),
+              "pd": {}, "ff": {}}
     for (family, target), (gains, objective, edges) in chosen.items():
-        result[family][target] = {"gains": gains.tolist(), "tuning_error": objective,
-                                  "at_edge": [f"{a}{'+' if s > 0 else '-'}" for a, s in edges]}
+        result[family][target] = {"gains": gains.tolist(), "tuning_error": objective, "at_edge": _edge_names(edges)}
     return result
+
+
+def tune_gains(env, config: Config, policy, axes: dict[str, tuple], scenarios, targets: dict | None = None,
+               log=None) -> dict:
+    """A gain policy's (kp, kd, kff) tuned on the widening grid for each target ({name: scenarios averaged};
+    default {"average": scenarios}); an axis of one value is held. JSON-ready: {"targets": {name: {gains,
+    tuning_error, at_edge}}, "grid" (P, 3), "per_scenario" {scenario: (P,)}, "axes", "extensions"}."""
+    scenarios = tuple(scenarios)
+    targets = {"average": scenarios} if targets is None else targets
+    chunk = min(GRID_CHUNK, math.prod(len(v) for v in axes.values()))  # at most the configured grid at once
+    chosen, errors, axes, extensions = widen_grid(
+        tuning_scorer(env, config, scenarios, chunk, policy), axes,
+        lambda e, a: best_on_targets(e, a, scenarios, targets), config.pd.tune_max_extensions, log)
+    points = [p for p in itertools.product(*(axes[a] for a in AXES))]
+    table = np.stack([errors[p] for p in points])  # (P, S)
+    return {"targets": {t: {"gains": g.tolist(), "tuning_error": o, "at_edge": _edge_names(e)}
+                        for t, (g, o, e) in chosen.items()},
+            "grid": [list(p) for p in points], "per_scenario": {s: table[:, i].tolist() for i, s in enumerate(scenarios)},
+            "axes": {a: list(v) for a, v in axes.items()}, "extensions": extensions}
+
+
+def search_record(tuned: dict, averaged, target: str = "average") -> dict:
+    """The search as pd.json / prior.json store it, from tune_gains: grid (P, 3), objective (P,) = the mean error
+    averaged over `averaged`, per_scenario, and the target's extensions and at_edge."""
+    objective = np.mean([tuned["per_scenario"][s] for s in averaged], axis=0)
+    return {"grid": tuned["grid"], "objective": objective.tolist(), "per_scenario": tuned["per_scenario"],
+            "extensions": tuned["extensions"], "at_edge": tuned["targets"][target]["at_edge"]}
+
+
+def tune_on_average(env, config: Config, policy, axes: dict[str, tuple], scenarios) -> tuple[np.ndarray, dict]:
+    """(gains (3,), search_record): the widening-grid gains of least mean image error averaged over scenarios."""
+    tuned = tune_gains(env, config, policy, axes, scenarios)
+    return np.asarray(tuned["targets"]["average"]["gains"], np.float32), search_record(tuned, scenarios)
 
 
 def baseline_rows(tuned: dict, scenario: str, default_gains, run_gains=None) -> dict[str, np.ndarray]:

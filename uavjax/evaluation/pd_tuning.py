@@ -6,7 +6,6 @@ gains tuned here on the same plant and scenarios. `python -m uavjax.pd_baseline`
 
 from __future__ import annotations
 
-import itertools
 import json
 import sys
 import time
@@ -22,7 +21,8 @@ from uavjax.config import Config
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv
-from uavjax.evaluation.episode_keys import TUNING_SEED_OFFSET, scenario_keys
+from uavjax.evaluation.baselines import classical_policy, tune_on_average
+from uavjax.evaluation.episode_keys import scenario_keys
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.presets import DEFAULT_PRESET, PRESETS, build_config
 
@@ -52,15 +52,11 @@ def evaluate_gains(env: TrackingEnv, gains: np.ndarray, scenario: str, episodes:
 
 
 def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:
-    """Grid search over (kp, kd): the gains with the lowest mean image error averaged over scenarios."""
-    grid = np.array(list(itertools.product(config.pd.tune_kp, config.pd.tune_kd)), np.float32)
-    per_scenario = {s: evaluate_gains(env, grid, s, config.pd.tune_episodes,
-                                       config.eval.seed + TUNING_SEED_OFFSET)["mean_error"].mean(1)
-                    for s in scenarios}
-    objective = np.mean([per_scenario[s] for s in scenarios], axis=0)
-    best = int(np.argmin(objective))
-    return grid[best], {"grid": grid.tolist(), "objective": objective.tolist(),
-                        "per_scenario": {s: v.tolist() for s, v in per_scenario.items()}}
+    """The PD gains (kp, kd) of least mean image error averaged over scenarios, on the grid that widens at its edge."""
+    axes = {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd), "kff": (0.0,)}  # kff held: the PD
+    gains, search = tune_on_average(env, config, classical_policy, axes, scenarios)
+    search["grid"] = [point[:2] for point in search["grid"]]
+    return gains[:2], search
 
 
 def main(argv=None) -> int:

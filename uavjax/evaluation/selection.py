@@ -76,7 +76,15 @@ def actor_evaluator(env: TrackingEnv, config: Config):
 
 def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: int, seed: int,
                  chunk: int = AGENT_CHUNK, devices: int = 1) -> dict[str, np.ndarray]:
-    """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P).
+    """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P), on validation keys."""
+    keys = {scenario: validation_keys(seed, index, episodes) for index, scenario in enumerate(scenarios)}
+    return score_on_keys(env, config, actors, keys, chunk, devices)
+
+
+def score_on_keys(env: TrackingEnv, config: Config, actors, keys_by_scenario: dict, chunk: int = AGENT_CHUNK,
+                  devices: int = 1) -> dict[str, np.ndarray]:
+    """The one scorer of a pool: per-agent metrics (P,) on the given episode keys of each scenario, averaged over
+    episodes and scenarios, plus 'scenario/metric' entries.
 
     Each chunk of agents is split over `devices` devices (0 = all; the chunk is padded to a multiple
     of the device count by repeating its last agent, and the padding's scores are dropped).
@@ -86,8 +94,7 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
     split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
     size = split.mesh.size
     per_scenario = []
-    for index, scenario in enumerate(scenarios):
-        keys = validation_keys(seed, index, episodes)
+    for scenario, keys in keys_by_scenario.items():
         params = env.make_params(scenario_weights={scenario: 1.0})
         parts = []
         for start in range(0, count, chunk):
@@ -97,7 +104,7 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
             metrics = jax.device_get(evaluate(jax.device_put(padded, split), keys, params))
             parts.append({k: v[:taken] for k, v in metrics.items()})
         per_scenario.append({k: np.concatenate([p[k] for p in parts]).mean(axis=1) for k in parts[0]})
-    return combine_scenarios(per_scenario, scenarios)
+    return combine_scenarios(per_scenario, tuple(keys_by_scenario))
 
 
 def combine_scenarios(per_scenario: list[dict], scenarios) -> dict[str, np.ndarray]:
