@@ -45,6 +45,20 @@ def test_vmapped_scores_match_a_loop_over_agents(run_dir):
     assert scores["mean_error"].shape == (POOL_SIZE,)
 
 
+def test_score_on_keys_is_the_one_scorer_given_its_episodes(run_dir):
+    config, env = select.load_run(run_dir)
+    actors, _ = ckpt.load_pool(run_dir)
+    episodes, seed = config.eval.episodes, 99
+    validation = select.score_agents(env, config, actors, ("fixed", "square"), episodes, seed)
+    given = select.score_on_keys(env, config, actors, {"fixed": select.validation_keys(seed, 0, episodes),
+                                                       "square": select.validation_keys(seed, 1, episodes)})
+    assert set(given) == set(validation)
+    for name in validation:
+        np.testing.assert_array_equal(given[name], validation[name], err_msg=name)
+    other = select.score_on_keys(env, config, actors, {"fixed": select.validation_keys(seed + 1, 0, episodes)})
+    assert not np.array_equal(other["fixed/mean_error"], validation["fixed/mean_error"])  # the keys are used
+
+
 def test_pareto_front_on_a_hand_made_example():
     arrival = np.array([1.0, 2.0, 1.5, 1.0, 3.0, 2.0, 0.5])
     hold = np.array([0.5, 0.9, 0.5, 0.5, 0.95, 0.8, 0.1])

@@ -210,7 +210,7 @@ def tune_gains(env, config: Config, policy, axes: dict[str, tuple], scenarios, t
     tuning_error, at_edge}}, "grid" (P, 3), "per_scenario" {scenario: (P,)}, "axes", "extensions"}."""
     scenarios = tuple(scenarios)
     targets = {"average": scenarios} if targets is None else targets
-    chunk = min(GRID_CHUNK, math.prod(len(v) for v in axes.values()))  # at most the configured grid at once
+    chunk = math.prod(len(v) for v in axes.values())  # the configured grid at once (a batch config validation checks)
     chosen, errors, axes, extensions = widen_grid(
         tuning_scorer(env, config, scenarios, chunk, policy), axes,
         lambda e, a: best_on_targets(e, a, scenarios, targets), config.pd.tune_max_extensions, log)
