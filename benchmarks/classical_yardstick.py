@@ -27,7 +27,7 @@ from uavjax.evaluation.compare import compare, summarise  # noqa: E402
 from uavjax.reporting import markdown  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 
-SHIPPED_PD_GAINS = "12,1.2"  # tune_pd's result on the default plant (its grid ends at kd 1.2)
+SHIPPED_PD_GAINS = "12,1.2"  # tune_pd's result on the default plant while its grid ended at kd 1.2 (it widens now)
 
 
 def main(argv=None) -> int:

@@ -32,8 +32,9 @@ import numpy as np  # noqa: E402
 
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.evaluation.baselines import classical_metrics, classical_policy, search_record, tune_gains  # noqa: E402
-from uavjax.evaluation.pd_tuning import TUNING_SCENARIOS, evaluate_gains, scenario_keys  # noqa: E402
+from uavjax.evaluation.baselines import classical_metrics, classical_policy, tune_gains  # noqa: E402
+from uavjax.evaluation.pd_tuning import (TUNING_SCENARIOS, evaluate_gains, pd_axes, pd_search_record,  # noqa: E402
+                                         scenario_keys)
 from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, score_on_keys  # noqa: E402
 from uavjax.presets import RESIDUAL_SWEEP_SIZES, sized  # noqa: E402
 from uavjax.training import checkpoint as ckpt  # noqa: E402
@@ -41,7 +42,7 @@ from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.training.prior import prior_policy, tune_prior  # noqa: E402
 
 SCENARIOS = ("fixed", "square", "blinking", "circle")
-# sizes: uavjax.presets.RESIDUAL_SWEEP_SIZES, on top of preset cpu-method (the method as shipped); the variants add the rest
+# sizes: uavjax.presets.RESIDUAL_SWEEP_SIZES (on top of preset cpu-method); the variants add the rest
 RESIDUAL = ["train.actor_prior=pd_ff", "reward.kind=linear", "reward.error_scale=0.05",
             "reward.termination_penalty=100", "td3.gamma=0.97", "td3.tau=0.01", "train.pd_mix_schedule=off"]
 VARIANTS = {
@@ -82,13 +83,10 @@ def baselines(env, config, episodes: int, seed: int, pd_gains, per_scenario_pd, 
 def tune_pds(env, config) -> tuple[np.ndarray, dict, dict]:
     """One widening-grid search of the PD: (gains tuned on the average of the tuning scenarios, their pd.json search,
     {scenario: gains tuned on it alone})."""
-    axes = {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd), "kff": (0.0,)}
-    tuned = tune_gains(env, config, classical_policy, axes, SCENARIOS,
+    tuned = tune_gains(env, config, classical_policy, pd_axes(config), SCENARIOS,
                        {"average": TUNING_SCENARIOS, **{s: (s,) for s in SCENARIOS}})
     gains = {target: np.asarray(entry["gains"][:2], np.float32) for target, entry in tuned["targets"].items()}
-    search = search_record(tuned, TUNING_SCENARIOS)
-    search["grid"] = [point[:2] for point in search["grid"]]
-    return gains.pop("average"), search, gains
+    return gains.pop("average"), pd_search_record(tuned, TUNING_SCENARIOS), gains
 
 
 def score_pool(env, config, actors, episodes: int, seed: int) -> np.ndarray:

@@ -57,7 +57,7 @@ from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scena
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square")
-TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result on this plant (RESULTS.md); --pd-gains tune re-tunes
+TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
 
 # the benchmark's agent type (the one that beat the tuned PD on all three scenarios in the GPU experiment) and
 # its env-step budgets, on top of the experiment sizes of uavjax.presets.SIZES

@@ -114,7 +114,7 @@ class PDConfig:
     # feedforward gains of the PD+FF prior (training/prior.py) and of the PD+FF baseline (evaluation/baselines.py):
     # command += kff * target velocity / max speed
     tune_kff: tuple[float, ...] = (0.0, 0.5, 0.8, 1.0, 1.2)
-    tune_max_extensions: int = 4  # every gain grid (PD, prior, baselines): geometric extensions of an axis whose best gain sits on its edge
+    tune_max_extensions: int = 4  # every gain grid (PD, prior, baselines): extensions of an axis whose best is its edge
     baseline_store: str = "~/.cache/uavjax/baselines"  # tuned baselines kept per plant and config hash; "" = off
 
 

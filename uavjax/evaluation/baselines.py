@@ -148,6 +148,11 @@ def choose_gains(errors: dict[tuple, np.ndarray], axes: dict[str, tuple], scenar
     return chosen
 
 
+def _edge_names(edges) -> list[str]:
+    """[(axis, side)] -> ["kp+", "kff-", ...]."""
+    return [f"{a}{'+' if s > 0 else '-'}" for a, s in edges]
+
+
 def widen_grid(score, axes: dict[str, tuple], choose, max_extensions: int, log=None):
     """The one gain search: fly the grid kp x kd x kff, choose, extend every axis whose choice sits on its edge, repeat.
 
@@ -165,7 +170,7 @@ def widen_grid(score, axes: dict[str, tuple], choose, max_extensions: int, log=N
             break
         for axis, side in edges:
             axes[axis] = extend_axis(axes[axis], side)
-        extensions.append([f"{axis}{'+' if side > 0 else '-'}" for axis, side in edges])
+        extensions.append(_edge_names(edges))
         if log:
             log(f"best gains on the edge, extended {', '.join(extensions[-1])}")
     return chosen, errors, axes, extensions
@@ -181,10 +186,6 @@ def tuning_scorer(env, config: Config, scenarios, chunk: int, policy=classical_p
                          .mean(axis=1) for s in scenarios], axis=1)
 
     return score
-
-
-def _edge_names(edges) -> list[str]:
-    return [f"{a}{'+' if s > 0 else '-'}" for a, s in edges]
 
 
 def tune_baselines(env, config: Config, scenarios=BASELINE_SCENARIOS, log=None) -> dict:
@@ -214,7 +215,7 @@ def tune_gains(env, config: Config, policy, axes: dict[str, tuple], scenarios, t
     chosen, errors, axes, extensions = widen_grid(
         tuning_scorer(env, config, scenarios, chunk, policy), axes,
         lambda e, a: best_on_targets(e, a, scenarios, targets), config.pd.tune_max_extensions, log)
-    points = [p for p in itertools.product(*(axes[a] for a in AXES))]
+    points = list(itertools.product(*(axes[a] for a in AXES)))
     table = np.stack([errors[p] for p in points])  # (P, S)
     return {"targets": {t: {"gains": g.tolist(), "tuning_error": o, "at_edge": _edge_names(e)}
                         for t, (g, o, e) in chosen.items()},
@@ -225,7 +226,7 @@ def tune_gains(env, config: Config, policy, axes: dict[str, tuple], scenarios, t
 def search_record(tuned: dict, averaged, target: str = "average") -> dict:
     """The search as pd.json / prior.json store it, from tune_gains: grid (P, 3), objective (P,) = the mean error
     averaged over `averaged`, per_scenario, and the target's extensions and at_edge."""
-    objective = np.mean([tuned["per_scenario"][s] for s in averaged], axis=0)
+    objective = np.mean(np.asarray([tuned["per_scenario"][s] for s in averaged], np.float32), axis=0)
     return {"grid": tuned["grid"], "objective": objective.tolist(), "per_scenario": tuned["per_scenario"],
             "extensions": tuned["extensions"], "at_edge": tuned["targets"][target]["at_edge"]}
 

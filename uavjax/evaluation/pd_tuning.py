@@ -21,7 +21,7 @@ from uavjax.config import Config
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv
-from uavjax.evaluation.baselines import classical_policy, tune_on_average
+from uavjax.evaluation.baselines import classical_policy, search_record, tune_gains
 from uavjax.evaluation.episode_keys import scenario_keys
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.presets import DEFAULT_PRESET, PRESETS, build_config
@@ -51,12 +51,22 @@ def evaluate_gains(env: TrackingEnv, gains: np.ndarray, scenario: str, episodes:
     return jax.device_get(pd_evaluator(env)(jnp.asarray(gains, jnp.float32), keys, params))
 
 
+def pd_axes(config: Config) -> dict[str, tuple]:
+    """The PD's gain grid (pd.tune_kp x pd.tune_kd) as axes of the classical policy, kff held at 0."""
+    return {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd), "kff": (0.0,)}
+
+
+def pd_search_record(tuned: dict, averaged) -> dict:
+    """pd.json's search of a PD's tune_gains result: grid (P, 2) of (kp, kd), objective averaged over `averaged`, ..."""
+    search = search_record(tuned, averaged)
+    search["grid"] = [point[:2] for point in search["grid"]]
+    return search
+
+
 def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:
     """The PD gains (kp, kd) of least mean image error averaged over scenarios, on the grid that widens at its edge."""
-    axes = {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd), "kff": (0.0,)}  # kff held: the PD
-    gains, search = tune_on_average(env, config, classical_policy, axes, scenarios)
-    search["grid"] = [point[:2] for point in search["grid"]]
-    return gains[:2], search
+    tuned = tune_gains(env, config, classical_policy, pd_axes(config), scenarios)
+    return np.asarray(tuned["targets"]["average"]["gains"][:2], np.float32), pd_search_record(tuned, scenarios)
 
 
 def main(argv=None) -> int:
