@@ -6,8 +6,6 @@ gains tuned here on the same plant and scenarios. `python -m uavjax.pd_baseline`
 
 from __future__ import annotations
 
-import argparse
-import itertools
 import json
 import sys
 import time
@@ -17,12 +15,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from uavjax import cli
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config, ConfigError
+from uavjax.config import Config
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv
-from uavjax.evaluation.episode_keys import TUNING_SEED_OFFSET, scenario_keys
+from uavjax.evaluation.baselines import classical_policy, search_record, tune_gains
+from uavjax.evaluation.episode_keys import scenario_keys
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.presets import DEFAULT_PRESET, PRESETS, build_config
 
@@ -51,34 +51,40 @@ def evaluate_gains(env: TrackingEnv, gains: np.ndarray, scenario: str, episodes:
     return jax.device_get(pd_evaluator(env)(jnp.asarray(gains, jnp.float32), keys, params))
 
 
+def pd_axes(config: Config) -> dict[str, tuple]:
+    """The PD's gain grid (pd.tune_kp x pd.tune_kd) as axes of the classical policy, kff held at 0."""
+    return {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd), "kff": (0.0,)}
+
+
+def pd_search_record(tuned: dict, averaged) -> dict:
+    """pd.json's search of a PD's tune_gains result: grid (P, 2) of (kp, kd), objective averaged over `averaged`, ..."""
+    search = search_record(tuned, averaged)
+    search["grid"] = [point[:2] for point in search["grid"]]
+    return search
+
+
 def tune_pd(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:
-    """Grid search over (kp, kd): the gains with the lowest mean image error averaged over scenarios."""
-    grid = np.array(list(itertools.product(config.pd.tune_kp, config.pd.tune_kd)), np.float32)
-    per_scenario = {s: evaluate_gains(env, grid, s, config.pd.tune_episodes,
-                                       config.eval.seed + TUNING_SEED_OFFSET)["mean_error"].mean(1)
-                    for s in scenarios}
-    objective = np.mean([per_scenario[s] for s in scenarios], axis=0)
-    best = int(np.argmin(objective))
-    return grid[best], {"grid": grid.tolist(), "objective": objective.tolist(),
-                        "per_scenario": {s: v.tolist() for s, v in per_scenario.items()}}
+    """The PD gains (kp, kd) of least mean image error averaged over scenarios, on the grid that widens at its edge."""
+    tuned = tune_gains(env, config, classical_policy, pd_axes(config), scenarios)
+    return np.asarray(tuned["targets"]["average"]["gains"][:2], np.float32), pd_search_record(tuned, scenarios)
 
 
 def main(argv=None) -> int:
     """CLI: tune the PD on this plant and print default vs tuned errors per scenario."""
     enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.pd_baseline", description=__doc__)
+    parser = cli.Parser("python -m uavjax.pd_baseline", __doc__)
     parser.add_argument("--preset", help=f"one of {', '.join(PRESETS)} (default: the config file's preset, else "
                                           f"{DEFAULT_PRESET})")
     parser.add_argument("--config", help="TOML or JSON file of overrides (and its `preset`), applied after the preset")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
     parser.add_argument("--json", help="write the results to this JSON file")
-    args = parser.parse_args(argv)
-    try:
-        config = build_config(args.preset, args.config, args.set)
-        env = TrackingEnv(config)
-    except (ConfigError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _pd_baseline_cli, argv)
+
+
+def _pd_baseline_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
+    config = build_config(args.preset, args.config, args.set)
+    env = TrackingEnv(config)
     start = time.time()
     tuned, search = tune_pd(env, config)
     print(f"tuned PD gains kp={tuned[0]:.3f} kd={tuned[1]:.3f} "

@@ -12,7 +12,6 @@ nor a late one that arrives quickly but holds poorly). Writes selection.json and
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 import time
@@ -21,6 +20,7 @@ import weakref
 import jax
 import numpy as np
 
+from uavjax import cli
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
@@ -76,7 +76,15 @@ def actor_evaluator(env: TrackingEnv, config: Config):
 
 def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: int, seed: int,
                  chunk: int = AGENT_CHUNK, devices: int = 1) -> dict[str, np.ndarray]:
-    """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P).
+    """Per-agent metrics (P,) averaged over episodes and scenarios; also per scenario (S, P), on validation keys."""
+    keys = {scenario: validation_keys(seed, index, episodes) for index, scenario in enumerate(scenarios)}
+    return score_on_keys(env, config, actors, keys, chunk, devices)
+
+
+def score_on_keys(env: TrackingEnv, config: Config, actors, keys_by_scenario: dict, chunk: int = AGENT_CHUNK,
+                  devices: int = 1) -> dict[str, np.ndarray]:
+    """The one scorer of a pool: per-agent metrics (P,) on the given episode keys of each scenario, averaged over
+    episodes and scenarios, plus 'scenario/metric' entries.
 
     Each chunk of agents is split over `devices` devices (0 = all; the chunk is padded to a multiple
     of the device count by repeating its last agent, and the padding's scores are dropped).
@@ -86,8 +94,7 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
     split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
     size = split.mesh.size
     per_scenario = []
-    for index, scenario in enumerate(scenarios):
-        keys = validation_keys(seed, index, episodes)
+    for scenario, keys in keys_by_scenario.items():
         params = env.make_params(scenario_weights={scenario: 1.0})
         parts = []
         for start in range(0, count, chunk):
@@ -97,7 +104,7 @@ def score_agents(env: TrackingEnv, config: Config, actors, scenarios, episodes: 
             metrics = jax.device_get(evaluate(jax.device_put(padded, split), keys, params))
             parts.append({k: v[:taken] for k, v in metrics.items()})
         per_scenario.append({k: np.concatenate([p[k] for p in parts]).mean(axis=1) for k in parts[0]})
-    return combine_scenarios(per_scenario, scenarios)
+    return combine_scenarios(per_scenario, tuple(keys_by_scenario))
 
 
 def combine_scenarios(per_scenario: list[dict], scenarios) -> dict[str, np.ndarray]:
@@ -299,17 +306,16 @@ def main(argv=None) -> int:
     """CLI entry point."""
     if not jax.config.jax_compilation_cache_dir:  # keep a cache the caller (e.g. the tests) already chose
         enable_compilation_cache()
-    parser = argparse.ArgumentParser(prog="python -m uavjax.select", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python -m uavjax.select", __doc__)
     parser.add_argument("run_dir", metavar="RUN_DIR")
     parser.add_argument("--episodes", type=int, help="validation episodes per scenario (default eval.episodes)")
     parser.add_argument("--devices", type=int, help="devices to split the pool over (0 = all; default train.devices)")
-    args = parser.parse_args(argv)
-    try:
-        result = select(pathlib.Path(args.run_dir), args.episodes, args.devices)
-    except (ConfigError, ckpt.CheckpointError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
-        return 2
+    return cli.run(parser, _select_cli, argv)
+
+
+def _select_cli(args) -> int:
+    """The CLI's work on parsed arguments."""
+    result = select(pathlib.Path(args.run_dir), args.episodes, args.devices)
     s = result["scores"]
     c = result["chosen"]
     if result.get("rule") == "relative":
