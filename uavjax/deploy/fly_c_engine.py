@@ -126,9 +126,11 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
     seen, velocity_before, lost_s, held_s, alive = offset, zeros2, 0.0, 0.0, 1.0
     queue = [np.zeros(ACTION_SIZE)] * (latency_steps + 1)
     dt, substeps = policy_dt(env), physics_substeps(env)
-    records = {k: [] for k in ("image_offset", "uav_yz_m", "target_yz_m", "action", "alive", "failed", "crashed")}
+    records = {k: [] for k in ("obs", "image_offset", "uav_yz_m", "target_yz_m", "action", "alive", "failed",
+                               "crashed")}
     for _ in range(num_steps):
         action = np.clip(np.nan_to_num(policy(obs)), -1.0, 1.0)
+        records["obs"].append(obs)
         queue = [action] + queue[:-1]
         command = queue[-1] * env.max_speed_m_s
         if alive > 0:  # after termination nothing recorded is used: stop simulating
@@ -161,8 +163,8 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
 
 def fly(policy, config: Config, start_yz, targets, ranges=None, num_steps: int | None = None, latency_steps: int = 0,
         motor_lag_scale: float = 1.0) -> tuple[dict, SimpleNamespace]:
-    """Episodes (N,) on the C engine: (episode_metrics (N,), trace with (T, N, ...) fields; crashed (N,):
-    left the volume, flipped or diverged).
+    """Episodes (N,) on the C engine: (episode_metrics (N,), trace with (T, N, ...) fields, obs the one each
+    action was taken on; crashed (N,): left the volume, flipped or diverged).
 
     targets: TargetParams fields with a leading (N,) axis (draw_episodes, fixed_targets, or the
     JAX env's info["target"]); ranges: the scenario ranges (default: the config's, no trajectory);
@@ -177,7 +179,8 @@ def fly(policy, config: Config, start_yz, targets, ranges=None, num_steps: int |
     episodes = [fly_episode(policy, config, quad, flight, s, episode_target(targets, i), ranges, num_steps,
                             latency_steps) for i, s in enumerate(start_yz)]
     stacked = {k: np.stack([e[k] for e in episodes], axis=1) for k in episodes[0]}
-    trace = SimpleNamespace(**{k: stacked[k] for k in ("image_offset", "uav_yz_m", "target_yz_m", "action", "alive")},
+    trace = SimpleNamespace(**{k: stacked[k] for k in ("obs", "image_offset", "uav_yz_m", "target_yz_m", "action",
+                                                       "alive")},
                             failed=np.any(stacked["failed"] > 0, axis=0).astype(np.float32),
                             crashed=np.any(stacked["crashed"] > 0, axis=0).astype(np.float32))
     return episode_metrics(trace, env.tolerance, policy_dt(env)), trace
