@@ -26,6 +26,7 @@ from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
 from uavjax.config import Config, ConfigError, check_episode_batch
 from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation.prefix_scores import PrefixScores, pair_evaluator
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
 from uavjax.training.rundir import RunDir
@@ -201,28 +202,50 @@ def plot_relative_selection(path: pathlib.Path, worst_ratio: np.ndarray, chosen:
     plt.close(figure)
 
 
+def pair_evaluator_for(env: TrackingEnv, config: Config):
+    """One compiled (agent, episode)-pair evaluator per env and network shape (prefix_scores.pair_evaluator)."""
+    per_env = _EVALUATORS.setdefault(env, {})
+    key = ("pairs", tuple(config.td3.hidden_sizes))
+    if key not in per_env:
+        per_env[key] = pair_evaluator(env, actor_policy_for(config, env))
+    return per_env[key]
+
+
 def select_relative(env: TrackingEnv, config: Config, actors, info: list, devices: int) -> dict:
-    """Successive halving over the last snapshots of each stage by worst validation ratio to the prior."""
+    """Successive halving over the last snapshots of each stage by worst validation ratio to the prior.
+
+    Round k scores the survivors on the first n_k episodes of one validation list per scenario; the
+    episodes of earlier rounds are not flown again (prefix_scores.PrefixScores), and every round
+    reuses one compiled program of `chunk` (agent, episode) pairs.
+    """
     if "prior" not in actors["params"]:
         raise ConfigError("eval.selection=relative needs a residual run (train.actor_prior); use pareto")
     candidates = last_snapshots([row["stage"] for row in info], config.eval.selection_last_per_stage)
-    reference_actor = prior_actor(actors)
     scenarios = validation_scenarios(config)
+    total = config.eval.selection_episodes
+    batch = jax.tree.map(lambda pool, ref: np.concatenate([np.asarray(pool)[candidates], ref]), actors,
+                         prior_actor(actors))  # the candidates, then the prior (row len(candidates))
+    keys = {s: validation_keys(validation_seed(config), index, total) for index, s in enumerate(scenarios)}
+    params = {s: env.make_params(scenario_weights={s: 1.0}) for s in scenarios}
+    split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
+    chunk = max(1, len(candidates) // 2) * config.eval.selection_first_episodes
+    chunk = -(-chunk // split.mesh.size) * split.mesh.size  # a multiple of the device count
+    scores = PrefixScores(pair_evaluator_for(env, config), batch, keys, params, chunk,
+                          lambda tree: jax.device_put(tree, split))
+    reference_row = len(candidates)
 
     def score(indices, episodes):
-        batch = jax.tree.map(lambda pool, ref: np.concatenate([np.asarray(pool)[candidates[indices]], ref]),
-                             actors, reference_actor)
-        scores = score_agents(env, config, batch, scenarios, episodes, validation_seed(config), devices=devices)
-        errors = np.stack([scores[f"{s}/mean_error"] for s in scenarios])  # (S, len + 1)
+        errors = scores.mean_errors(np.append(indices, reference_row), episodes)  # (S, len + 1)
         return errors[:, :-1], errors[:, -1]
 
-    result = successive_halving(score, len(candidates), config.eval.selection_first_episodes,
-                                config.eval.selection_episodes)
+    result = successive_halving(score, len(candidates), config.eval.selection_first_episodes, total)
     return {"chosen": int(candidates[result["chosen"]]), "worst_ratio_to_prior": result["worst_ratio"],
             "beats_prior_on_validation": result["worst_ratio"] < 1.0,
-            "candidates": candidates.tolist(), "rounds": result["rounds"], "episodes": config.eval.selection_episodes,
+            "candidates": candidates.tolist(), "rounds": result["rounds"], "episodes": total,
+            "episodes_flown": int(scores.pairs_flown) * len(scenarios),
             "criterion": "the best worst-scenario ratio of validation mean image error to the run's PD+FF prior "
-                         "(successive halving over the last snapshots of each stage)"}
+                         "(successive halving over the last snapshots of each stage, on prefixes of one "
+                         "validation episode list per scenario)"}
 
 
 def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
