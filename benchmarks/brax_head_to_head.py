@@ -191,7 +191,7 @@ def main(argv=None) -> int:
         jax.config.update("jax_disable_most_optimizations", True)
     budget = args.env_steps or BUDGETS[size]
     num_evals = args.evals or EVALS[size]
-    config = tts.build_config(size, [f"train.total_env_steps={budget}"] + args.set)
+    config = tts.method_config(size, [f"train.total_env_steps={budget}"] + args.set)
     patched = ensure_brax_compat()
     print(f"# brax head to head  size {size}  budget {budget:,} env steps  jax {jax.__version__}  "
           f"{jax.devices()[0].device_kind}  device_put_replicated shim {'on' if patched else 'not needed'}", flush=True)

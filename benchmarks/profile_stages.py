@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     repeats = 1 if args.smoke else args.repeats
     if args.smoke:
         jax.config.update("jax_disable_most_optimizations", True)
-    base = tts.build_config(size, args.set)
+    base = tts.method_config(size, args.set)
     print(f"# profile stages  size {size}  jax {jax.__version__}  {jax.devices()[0].device_kind}  "
           f"{base.train.num_envs} envs x {base.train.vector_steps_per_epoch} steps, {base.train.updates_per_step} updates/step, "
           f"batch {base.td3.batch_size}, hidden {list(base.td3.hidden_sizes)}", flush=True)

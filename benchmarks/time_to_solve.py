@@ -1,23 +1,34 @@
-"""Time-to-solve: wall-clock from launch until the selected agent beats the tuned PD on fixed AND square.
+"""Time-to-solve: wall-clock from launch until the selected agent beats the strongest classical baseline on
+fixed, square AND blinking.
 
-    python benchmarks/time_to_solve.py --size gpu                  # one H100: 1024 envs, 2M env steps budget
-    python benchmarks/time_to_solve.py --size cpu --time-cap 180   # this CPU, capped
-    python benchmarks/time_to_solve.py --smoke                     # tiny, for the test suite
+    python benchmarks/time_to_solve.py --size gpu --set train.seed=0   # one H100: the gpu preset (1024 envs, 3M env steps)
+    python benchmarks/time_to_solve.py --size cpu --time-cap 300    # this CPU: the cpu preset, capped
+    python benchmarks/time_to_solve.py --smoke                      # tiny, for the test suite
 
-The training loop is uavjax's (uavjax.training.loop.run_loop over learner.make_train's compiled
-epoch of collect + TD3 updates, one host sync per epoch) over the config's curriculum (default FM-multistage, achievement reward, the
-type that beat the tuned PD on all three scenarios in the GPU experiment). Every --eval-every
-epochs of a stage, and at each stage's end (the loop's snapshot rule), the actor is snapshotted and scored in ONE compiled call on the validation episodes
-(fixed, square, blinking; uavjax.select's seeds) and on the test episodes (fixed, square; the same
-keys as the PD's). The selected agent is uavjax.evaluation.selection.choose over all snapshots so far (Pareto
-front of arrival time and hold %, then lowest mean error on validation); "solved" = its mean test
-image error is below the tuned PD's on both fixed and square.
+The config is a preset's learning setup (--size gpu: preset gpu, --size cpu: preset cpu, the residual
+actor on a tuned PD+FF prior; --smoke: preset cpu at toy sizes), then --set overrides. The training loop
+is uavjax's (uavjax.training.loop.run_loop over learner.make_train's compiled epoch of collect + TD3
+updates, one host sync per epoch). Every --eval-every epochs of a stage, and at each stage's end (the
+loop's snapshot rule), the actor is snapshotted and scored in ONE compiled call on the validation
+episodes (fixed, square, blinking; uavjax.select's keys) and on the test episodes (fixed, square,
+blinking; the keys of uavjax.evaluation.compare). The selected agent over all snapshots so far follows
+uavjax.evaluation.selection.selection_rule: residual runs (train.actor_prior != none) the relative rule
+(least worst-scenario ratio of validation mean error to the run's prior, on eval.selection_episodes
+paired episodes: select_relative's criterion without its halving), plain runs the Pareto front of
+arrival time and hold % (choose).
+
+"Solved" = the selected agent's mean test image error is below the strongest classical baseline's on
+each of fixed, square and blinking: per scenario the least test error among every classical row of
+uavjax.evaluation.baselines.baseline_rows (PD default, the run's PD, PD and PD+FF tuned on the average
+and per scenario on the widening grid), flown by uavjax.evaluation.compare on the same test keys as the
+agent. The baselines are tuned once at start-up (load_or_tune_baselines, cached in pd.baseline_store).
 
 Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, in
---compile-threads threads (XLA compiles with the GIL released), together with the PD baseline's
-test episodes (its own compile + run), so the report splits the wall-clock into start-up, PD
-tuning (only with --pd-gains tune), compile (+ PD baseline), training epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock, test errors
-of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
+--compile-threads threads (XLA compiles with the GIL released), together with the baselines' test
+episodes, so the report splits the wall-clock into start-up, PD tuning (only with --pd-gains tune),
+prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
+epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock,
+test errors of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
 """
 
 from __future__ import annotations
@@ -41,34 +52,53 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-from uavjax.config import Config  # noqa: E402
+from uavjax.config import Config, ConfigError, override  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.rollout import run_episodes  # noqa: E402
 from uavjax.evaluation.tracking_metrics import episode_metrics  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
-from uavjax.evaluation.baselines import PD_TUNED, pd_gains3  # noqa: E402
+from uavjax.training.prior import prior_matrix  # noqa: E402
+from uavjax.evaluation.baselines import PD_TUNED, baseline_rows, load_or_tune_baselines, pd_gains3  # noqa: E402
 from uavjax.evaluation.compare import compare, summarise  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
-from uavjax.presets import SIZES, sized  # noqa: E402, F401  (SIZES: the --size choices, also of the scripts built on this)
-from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scenarios, validation_keys,  # noqa: E402
-                                         validation_scenarios, validation_seed)
+from uavjax.evaluation.relative_choice import worst_ratio  # noqa: E402
+from uavjax.presets import SIZES, preset, sized  # noqa: E402, F401  (SIZES: the --size choices, also of the scripts built on this)
+from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scenarios, prior_actor,  # noqa: E402
+                                         selection_rule, validation_keys, validation_scenarios, validation_seed)
+from uavjax.train import tuned_prior_gains  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
 
-TEST_SCENARIOS = ("fixed", "square")
+TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
 
-# the benchmark's agent type (the one that beat the tuned PD on all three scenarios in the GPU experiment) and
-# its env-step budgets, on top of the experiment sizes of uavjax.presets.SIZES
+# the benchmark's config per size: a preset's learning setup (residual actor on the PD+FF prior), then changes
+PRESET_OF_SIZE = {"gpu": "gpu", "cpu": "cpu", "smoke": "cpu"}
+SIZE_CHANGES = {"gpu": {}, "cpu": {},
+                "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
+                          "train": {"num_envs": 4, "total_env_steps": 240, "vector_steps_per_epoch": 10,
+                                    "warmup_env_steps": 40, "snapshot_every_epochs": 1},
+                          "env": {"episode_seconds": 2.0},
+                          "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2,
+                                 "tune_max_extensions": 1},
+                          "eval": {"episodes": 3, "selection_episodes": 4, "selection_first_episodes": 2}}}
+EVAL_EVERY = {"gpu": 5, "cpu": 20, "smoke": 1}  # epochs between snapshots (gpu: 51k env steps)
+
+# the method's agent type (plain TD3, FM-multistage, achievement reward) on the experiment sizes of
+# uavjax.presets.SIZES: what brax_head_to_head and profile_stages measure (method_config), also run-able here
 AGENT_TYPE = {"curriculum": {"training_type": "FM", "schedule": "multistage"}, "reward": {"kind": "achievement"}}
 BUDGETS = {"gpu": {"train": {"total_env_steps": 2_000_000}}, "cpu": {"eval": {"episodes": 16}},
            "smoke": {"train": {"total_env_steps": 240}}}
-EVAL_EVERY = {"gpu": 5, "cpu": 20, "smoke": 1}  # gpu: the GPU experiment's snapshot cadence
 
 
 def build_config(size: str, sets: list[str]) -> Config:
-    """The experiment size's config with this benchmark's agent type and budget, then --set overrides."""
+    """The size's preset (gpu / cpu; smoke: cpu at toy sizes) with the size's changes, then --set overrides."""
+    return override(override(preset(PRESET_OF_SIZE[size]), SIZE_CHANGES[size]), list(sets))
+
+
+def method_config(size: str, sets: list[str]) -> Config:
+    """The method's agent type at an experiment size (no prior), then --set overrides."""
     return sized(size, AGENT_TYPE, BUDGETS[size], sets)
 
 
@@ -90,24 +120,69 @@ def make_set_evaluator(env: TrackingEnv, policy):
     return evaluate
 
 
+def make_group_evaluator(env: TrackingEnv, policy):
+    """fn(policy_params (P, ...), (keys (K_g, N_g), ...), (env_params (K_g,), ...)) -> (metrics (K_g, P, N_g), ...):
+    several groups of episode sets (each its own episode count) in one compiled call."""
+    evaluate = make_set_evaluator(env, policy)
+    return lambda params, key_groups, param_groups: tuple(
+        evaluate(params, keys, env_params) for keys, env_params in zip(key_groups, param_groups))
+
+
+def _stacked(params: list):
+    """Env params stacked along a new leading axis."""
+    return jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+
+
+def validation_sets(env: TrackingEnv, config: Config, episodes: int) -> tuple[jax.Array, object]:
+    """Keys (S, episodes) and stacked env params of the validation scenarios (uavjax.select's keys)."""
+    scenarios = validation_scenarios(config)
+    keys = [validation_keys(validation_seed(config), index, episodes) for index in range(len(scenarios))]
+    return jnp.stack(keys), _stacked([env.make_params(scenario_weights={s: 1.0}) for s in scenarios])
+
+
+def heldout_sets(env: TrackingEnv, config: Config) -> tuple[jax.Array, object]:
+    """Keys (len(TEST_SCENARIOS), eval.episodes) and stacked env params of the test sets (compare's keys)."""
+    keys = [episode_keys(config, "test", s) for s in TEST_SCENARIOS]
+    return jnp.stack(keys), _stacked([env.make_params(scenario_weights={s: 1.0}) for s in TEST_SCENARIOS])
+
+
 def episode_sets(env: TrackingEnv, config: Config) -> tuple[list[str], jax.Array, object]:
-    """Names, keys (K, N) and stacked env params of the validation sets, then the test sets."""
-    names, keys, params = [], [], []
-    for index, scenario in enumerate(validation_scenarios(config)):  # uavjax.select's validation keys
-        names.append(f"val/{scenario}")
-        keys.append(validation_keys(validation_seed(config), index, config.eval.episodes))
-        params.append(env.make_params(scenario_weights={scenario: 1.0}))
-    for scenario in TEST_SCENARIOS:  # the PD's test keys
-        names.append(f"test/{scenario}")
-        keys.append(episode_keys(config, "test", scenario))
-        params.append(env.make_params(scenario_weights={scenario: 1.0}))
-    return names, jnp.stack(keys), jax.tree.map(lambda *xs: jnp.stack(xs), *params)
+    """Names, keys (K, eval.episodes) and stacked env params of the validation sets, then the test sets."""
+    val_keys, val_params = validation_sets(env, config, config.eval.episodes)
+    keys, params = heldout_sets(env, config)
+    names = [f"val/{s}" for s in validation_scenarios(config)] + [f"test/{s}" for s in TEST_SCENARIOS]
+    return (names, jnp.concatenate([val_keys, keys]),
+            jax.tree.map(lambda a, b: jnp.concatenate([a, b]), val_params, params))
+
+
+def baseline_test_errors(env: TrackingEnv, config: Config, rows: dict) -> dict[str, dict[str, float]]:
+    """{scenario: {baseline: mean test image error}} of classical rows {scenario: {name: gains (3,)}}, flown by
+    uavjax.evaluation.compare on the test keys."""
+    comparison = compare(env, config, list(rows), {}, lambda scenario: rows[scenario])
+    return {s: {name: value["mean_error"] for name, value in entry["controllers"].items()}
+            for s, entry in summarise(comparison, config, env.dt).items()}
+
+
+def strongest_baselines(errors: dict[str, dict[str, float]]) -> dict[str, dict]:
+    """{scenario: {"name", "mean_error"}}: the classical baseline of least test error on each scenario."""
+    best = {}
+    for scenario, table in errors.items():
+        name = min(table, key=table.get)
+        best[scenario] = {"name": name, "mean_error": float(table[name])}
+    return best
+
+
+def verdict(agent_errors: dict[str, float], best: dict[str, dict]) -> tuple[bool, dict[str, bool]]:
+    """(solved, {scenario: beats}): the agent beats the strongest baseline on a scenario when its mean test error is
+    lower; solved = it does on every one of TEST_SCENARIOS."""
+    beats = {s: bool(agent_errors[s] < best[s]["mean_error"]) for s in TEST_SCENARIOS}
+    return all(beats.values()), beats
 
 
 def pd_test_errors(env: TrackingEnv, config: Config, gains: np.ndarray) -> dict:
     """Mean test image error of PD gains on each test scenario (uavjax.evaluation.compare on the test keys)."""
-    comparison = compare(env, config, TEST_SCENARIOS, {}, lambda _: {PD_TUNED: pd_gains3(gains)})
-    return {s: entry["controllers"][PD_TUNED]["mean_error"] for s, entry in summarise(comparison, config, env.dt).items()}
+    errors = baseline_test_errors(env, config, {s: {PD_TUNED: pd_gains3(gains)} for s in TEST_SCENARIOS})
+    return {s: table[PD_TUNED] for s, table in errors.items()}
 
 
 def pd_gains_from(env: TrackingEnv, config: Config, gains_arg: str) -> np.ndarray:
@@ -144,31 +219,43 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     env = TrackingEnv(config)
     plan = stages(config)
     epochs = epochs_per_stage(config, plan)
-    trainer = make_train(config, env)
     clock.add("startup_s", time.perf_counter() - tick)
 
     tick = time.perf_counter()
     pd_gains = pd_gains_from(env, config, pd_gains_arg)  # given gains: instant; 'tune': the grid search
-    clock.add("pd_baseline_s", time.perf_counter() - tick)
+    clock.add("pd_tuning_s", time.perf_counter() - tick)
+    tick = time.perf_counter()
+    prior_gains = tuned_prior_gains(env, config, None)  # residual runs: the PD+FF prior's grid search; else None
+    clock.add("prior_tuning_s", time.perf_counter() - tick)
+    tick = time.perf_counter()
+    tuned = load_or_tune_baselines(env, config, None, TEST_SCENARIOS, log)  # pd.baseline_store caches it
+    rows = {s: baseline_rows(tuned, s, (config.pd.kp, config.pd.kd), pd_gains) for s in TEST_SCENARIOS}
+    clock.add("baseline_tuning_s", time.perf_counter() - tick)
 
+    tick = time.perf_counter()
+    trainer = make_train(config, env, None, None if prior_gains is None else prior_matrix(prior_gains))
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
-    names, key_sets, param_sets = episode_sets(env, config)
-    td3 = trainer.td3
+    key0 = jax.random.PRNGKey(config.train.seed)
+    state_shape = jax.eval_shape(trainer.init, key0, stage_params[0])
+    rule = selection_rule(config, state_shape.td3.actor_params)
+    validation_episodes = config.eval.selection_episodes if rule == "relative" else config.eval.episodes
+    groups = (validation_sets(env, config, validation_episodes), heldout_sets(env, config))
+    key_groups, param_groups = tuple(g[0] for g in groups), tuple(g[1] for g in groups)
     policy = actor_policy_for(config, env)
+    clock.add("startup_s", time.perf_counter() - tick)
 
     # ---- AOT compile of everything the loop calls (timed apart); in threads: XLA compiles with the GIL released
     tick = time.perf_counter()
-    key0 = jax.random.PRNGKey(config.train.seed)
-    state_shape = jax.eval_shape(trainer.init, key0, stage_params[0])
     actor_shape = jax.eval_shape(lambda p: jax.tree.map(lambda x: x[None], p), state_shape.td3.actor_params)
     jobs = {
         "epoch": lambda: jax.jit(trainer.epoch, donate_argnums=0).lower(state_shape, stage_params[0]).compile(),
-        "evaluate": lambda: jax.jit(make_set_evaluator(env, policy)).lower(actor_shape, key_sets, param_sets).compile(),
+        "evaluate": lambda: jax.jit(make_group_evaluator(env, policy)).lower(actor_shape, key_groups,
+                                                                             param_groups).compile(),
         "init": lambda: jax.jit(trainer.init).lower(key0, stage_params[0]).compile(),
         "restart": lambda: jax.jit(functools.partial(trainer.restart, clear_buffer=not config.curriculum.keep_buffer)
                                    ).lower(state_shape, stage_params[0]).compile(),
+        "baselines": lambda: baseline_test_errors(env, config, rows),  # every classical row's test errors
     }
-    jobs["pd"] = lambda: pd_test_errors(env, config, pd_gains)  # the PD's test errors (compile + run)
     if compile_threads > 1:
         with concurrent.futures.ThreadPoolExecutor(compile_threads) as pool:
             futures = {name: pool.submit(job) for name, job in jobs.items()}
@@ -176,21 +263,33 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     else:
         compiled = {name: job() for name, job in jobs.items()}
     init, epoch, restart, evaluate = (compiled[k] for k in ("init", "epoch", "restart", "evaluate"))
-    pd_errors = compiled.pop("pd")
+    baseline_errors = compiled.pop("baselines")
+    best = strongest_baselines(baseline_errors)
+    pd_errors = {s: baseline_errors[s][PD_TUNED] for s in TEST_SCENARIOS}
     clock.add("compile_s", time.perf_counter() - tick)
-    log(f"compiled init, epoch, restart, evaluator and ran the PD baseline in {clock.totals['compile_s']:.1f} s "
-        f"({compile_threads} threads); PD kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f} test error "
-        + ", ".join(f"{s} {e:.4f}" for s, e in pd_errors.items()))
-    del td3
+    log(f"compiled init, epoch, restart, evaluator and flew the classical baselines in {clock.totals['compile_s']:.1f} s "
+        f"({compile_threads} threads); strongest classical test error "
+        + ", ".join(f"{s} {b['mean_error']:.4f} ({b['name']})" for s, b in best.items()))
 
     state = init(key0, stage_params[0])
     scenarios = validation_scenarios(config)
-    validation = [names.index(f"val/{s}") for s in scenarios]
-    tests = {s: names.index(f"test/{s}") for s in TEST_SCENARIOS}
-    scores: dict[str, list] = {"arrival_time_s": [], "hold_fraction": [], "mean_error": []}
+
+    def score(actor) -> tuple[dict, dict]:
+        """(validation metrics {name: (S, N)}, test errors {scenario: mean}) of one actor (1, ...)."""
+        val, test = jax.device_get(evaluate(actor, key_groups, param_groups))
+        val = {k: np.asarray(v)[:, 0] for k, v in val.items()}
+        return val, {s: float(np.mean(np.asarray(test["mean_error"])[i, 0])) for i, s in enumerate(TEST_SCENARIOS)}
+
+    prior = {}
+    if rule == "relative":  # the prior alone (output layer zeroed) on the same validation and test episodes
+        tick = time.perf_counter()
+        val, test = score(prior_actor(jax.tree.map(lambda x: np.asarray(x)[None], state.td3.actor_params)))
+        prior = {"validation_errors": val["mean_error"].mean(axis=1).tolist(), "test_errors": test}
+        clock.add("eval_s", time.perf_counter() - tick)
+    scores: dict[str, list] = {"arrival_time_s": [], "hold_fraction": [], "mean_error": [], "worst_ratio_to_prior": []}
     test_errors: list[dict] = []
     curve: list[dict] = []
-    outcome = {"solved": None, "hindsight": None}  # hindsight: the first snapshot beating the PD, selected or not
+    outcome = {"solved": None, "hindsight": None}  # hindsight: the first snapshot beating them all, selected or not
     per_epoch = config.train.num_envs * config.train.vector_steps_per_epoch
 
     def on_epoch(record: EpochRecord) -> None:
@@ -199,33 +298,42 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     def on_snapshot(snapshot: Snapshot, record: EpochRecord) -> bool:
         tick = time.perf_counter()
         actor = jax.tree.map(lambda x: x[None], record.state.td3.averaged_actor_params)  # evaluated where it lives
-        result = {k: np.asarray(v)[:, 0] for k, v in jax.device_get(evaluate(actor, key_sets, param_sets)).items()}
+        val, test = score(actor)
         clock.add("eval_s", time.perf_counter() - tick)
         tick = time.perf_counter()
-        per_scenario = [{name: result[name][i].mean() for name in scores} for i in validation]
+        per_scenario = [{name: val[name][i].mean() for name in ("arrival_time_s", "hold_fraction", "mean_error")}
+                        for i in range(len(scenarios))]
         for name, value in combine_scenarios(per_scenario, scenarios).items():
             if name in scores:
                 scores[name].append(float(value))
-        test_errors.append({s: float(np.mean(result["mean_error"][i])) for s, i in tests.items()})
-        chosen, _ = choose({k: np.asarray(v) for k, v in scores.items()})
+        test_errors.append(test)
+        if rule == "relative":
+            errors = val["mean_error"].mean(axis=1)  # (S,)
+            scores["worst_ratio_to_prior"].append(float(worst_ratio(errors[:, None], prior["validation_errors"])[0]))
+            chosen = int(np.argmin(scores["worst_ratio_to_prior"]))  # first of the least on a tie
+        else:
+            chosen, _ = choose({k: np.asarray(v) for k, v in scores.items() if k != "worst_ratio_to_prior"})
         selected = test_errors[chosen]
         wall = time.perf_counter() - LAUNCH
         epoch = record.position.epoch
+        solved, beats = verdict(selected, best)
         entry = {"epoch": epoch, "stage": record.stage.name, "env_steps": epoch * per_epoch, "wall_s": wall,
                  "train_wall_s": clock.totals["compile_s"] + clock.totals["epochs_s"],
                  "train_image_error": float(record.metrics["image_error"]), "latest": test_errors[-1],
-                 "selected": selected, "selected_index": chosen,
-                 "beats_pd": {s: selected[s] < pd_errors[s] for s in TEST_SCENARIOS}}
+                 "selected": selected, "selected_index": chosen, "beats_best_classical": beats}
+        if rule == "relative":
+            entry["latest_worst_ratio_to_prior"] = scores["worst_ratio_to_prior"][-1]
+            entry["selected_worst_ratio_to_prior"] = scores["worst_ratio_to_prior"][chosen]
         curve.append(entry)
-        if outcome["hindsight"] is None and all(test_errors[-1][s] < pd_errors[s] for s in TEST_SCENARIOS):
+        if outcome["hindsight"] is None and verdict(test_errors[-1], best)[0]:
             outcome["hindsight"] = entry
-        if outcome["solved"] is None and all(entry["beats_pd"].values()):
+        if outcome["solved"] is None and solved:
             outcome["solved"] = entry
             log(f"SOLVED at epoch {epoch} ({entry['env_steps']} env steps): {wall:.1f} s from launch")
         clock.add("host_s", time.perf_counter() - tick)
-        log(f"epoch {epoch:4d} {record.stage.name:14s} {entry['env_steps']:9d} steps  {wall:7.1f} s  "
-            f"latest fixed {entry['latest']['fixed']:.4f} square {entry['latest']['square']:.4f}  "
-            f"selected #{chosen} fixed {selected['fixed']:.4f} square {selected['square']:.4f}")
+        log(f"epoch {epoch:4d} {record.stage.name:14s} {entry['env_steps']:9d} steps  {wall:7.1f} s  latest "
+            + " ".join(f"{s} {entry['latest'][s]:.4f}" for s in TEST_SCENARIOS) + f"  selected #{chosen} "
+            + " ".join(f"{s} {selected[s]:.4f}" for s in TEST_SCENARIOS))
         return (outcome["solved"] is not None and stop_when_solved) or (time_cap_s is not None and wall > time_cap_s)
 
     # the training loop's snapshot rule: every eval_every epochs of a stage and at each stage's end
@@ -237,41 +345,62 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     accounted = sum(clock.totals.values())
     clock.add("other_host_s", max(0.0, total - accounted))
     return {"label": run_label(config), "device": jax.devices()[0].device_kind, "backend": jax.default_backend(),
-            "jax": jax.__version__, "pd_gains": pd_gains.tolist(), "pd_errors": pd_errors,
-            "solved": solved, "first_snapshot_beating_pd": hindsight, "epochs_run": count, "env_steps_run": count * per_epoch,
-            "total_wall_s": total, "timing": clock.totals, "curve": curve,
+            "jax": jax.__version__, "seed": config.train.seed, "selection_rule": rule,
+            "validation_episodes": validation_episodes, "test_scenarios": list(TEST_SCENARIOS),
+            "pd_gains": pd_gains.tolist(), "pd_errors": pd_errors,
+            "prior_gains": None if prior_gains is None else np.asarray(prior_gains).tolist(), "prior": prior,
+            "baseline_errors": baseline_errors, "best_classical": best,
+            "solved": solved, "first_snapshot_beating_best_classical": hindsight, "epochs_run": count,
+            "env_steps_run": count * per_epoch, "total_wall_s": total, "timing": clock.totals, "curve": curve,
             "config": {"num_envs": config.train.num_envs, "total_env_steps": config.train.total_env_steps,
                        "vector_steps_per_epoch": config.train.vector_steps_per_epoch,
                        "updates_per_step": config.train.updates_per_step, "batch_size": config.td3.batch_size,
-                       "hidden_sizes": list(config.td3.hidden_sizes), "eval_every_epochs": eval_every,
+                       "hidden_sizes": list(config.td3.hidden_sizes), "actor_prior": config.train.actor_prior,
+                       "schedule": config.curriculum.schedule, "eval_every_epochs": eval_every,
                        "eval_episodes": config.eval.episodes, "compile_threads": compile_threads}}
+
+
+def _errors(values: dict) -> str:
+    """'a / b / c': errors on the test scenarios."""
+    return " / ".join(f"{values[k]:.4f}" for k in TEST_SCENARIOS)
 
 
 def summary_table(result: dict) -> str:
     """Markdown: the outcome and the wall-clock split."""
-    s, t, h = result["solved"], result["timing"], result.get("first_snapshot_beating_pd")
-    hindsight = ("-" if "first_snapshot_beating_pd" not in result else "none") if h is None else (f"{h['env_steps']:,} env steps, {h['wall_s']:.1f} s from launch: "
-                                          + " / ".join(f"{h['latest'][k]:.4f}" for k in TEST_SCENARIOS))
+    s, t, h = result["solved"], result["timing"], result.get("first_snapshot_beating_best_classical")
+    names = " / ".join(TEST_SCENARIOS)
+    best = result["best_classical"]
+    hindsight = "none" if h is None else f"{h['env_steps']:,} env steps, {h['wall_s']:.1f} s from launch: {_errors(h['latest'])}"
     rows = [("agent type", result["label"]), ("device", f"{result['device']} ({result['backend']}, jax {result['jax']})"),
             ("config", ", ".join(f"{k} {v}" for k, v in result["config"].items())),
-            ("tuned PD test error fixed / square", " / ".join(f"{result['pd_errors'][k]:.4f}" for k in TEST_SCENARIOS)),
-            ("solved", "no" if s is None else f"yes, at {s['env_steps']:,} env steps (epoch {s['epoch']})"),
-            ("time to solve from launch s", "-" if s is None else f"{s['wall_s']:.1f}"),
-            ("selected agent test error fixed / square at solve",
-             "-" if s is None else " / ".join(f"{s['selected'][k]:.4f}" for k in TEST_SCENARIOS)),
-            ("first snapshot beating the PD on both (hindsight on the test episodes; selected or not)", hindsight),
-            ("env steps run", f"{result['env_steps_run']:,}"), ("total wall s", f"{result['total_wall_s']:.1f}")]
+            ("seed", str(result["seed"])),
+            ("selection", f"{result['selection_rule']} on {result['validation_episodes']} validation episodes per scenario"),
+            (f"strongest classical test error {names}",
+             " / ".join(f"{best[k]['mean_error']:.4f} ({best[k]['name']})" for k in TEST_SCENARIOS)),
+            (f"run's PD test error {names}", _errors(result["pd_errors"]))]
+    if result["prior"]:
+        rows.append((f"prior (PD+FF) alone test error {names}", _errors(result["prior"]["test_errors"])))
+    rows += [("solved (beats the strongest classical on every one)",
+              "no" if s is None else f"yes, at {s['env_steps']:,} env steps (epoch {s['epoch']})"),
+             ("time to solve from launch s", "-" if s is None else f"{s['wall_s']:.1f}"),
+             (f"selected agent test error {names} at solve", "-" if s is None else _errors(s["selected"])),
+             (f"selected agent test error {names} at the end", _errors(result["curve"][-1]["selected"])
+              if result["curve"] else "-"),
+             ("first snapshot beating the strongest classical on all (hindsight on the test episodes; selected or not)",
+              hindsight),
+             ("env steps run", f"{result['env_steps_run']:,}"), ("total wall s", f"{result['total_wall_s']:.1f}")]
     rows += [(f"  {name}", f"{value:.1f}") for name, value in t.items()]
     return "\n".join(["| quantity | value |", "|---|---|"] + [f"| {a} | {b} |" for a, b in rows])
 
 
 def curve_table(result: dict) -> str:
     """Markdown: the learning curve (test errors of the latest and the selected snapshot)."""
-    lines = ["| env steps | wall s | train-only wall s | latest fixed | latest square | selected fixed | selected square |",
-             "|---|---|---|---|---|---|---|"]
+    columns = [f"{who} {s}" for who in ("latest", "selected") for s in TEST_SCENARIOS]
+    lines = ["| env steps | wall s | train-only wall s | " + " | ".join(columns) + " |",
+             "|---" * (3 + len(columns)) + "|"]
     for r in result["curve"]:
-        lines.append(f"| {r['env_steps']:,} | {r['wall_s']:.1f} | {r['train_wall_s']:.1f} | {r['latest']['fixed']:.4f} "
-                     f"| {r['latest']['square']:.4f} | {r['selected']['fixed']:.4f} | {r['selected']['square']:.4f} |")
+        cells = [f"{r[who][s]:.4f}" for who in ("latest", "selected") for s in TEST_SCENARIOS]
+        lines.append(f"| {r['env_steps']:,} | {r['wall_s']:.1f} | {r['train_wall_s']:.1f} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -280,6 +409,8 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--size", choices=sorted(SIZES), default=None, help="default: gpu on a GPU, else cpu")
     parser.add_argument("--smoke", action="store_true", help="size smoke, XLA optimisations off")
+    parser.add_argument("--method", action="store_true", help="the method's agent type (plain TD3, FM-multistage, "
+                        "achievement reward) at the experiment size instead of the size's preset")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE")
     parser.add_argument("--eval-every", type=int, default=None, help="epochs between evaluations")
     parser.add_argument("--pd-gains", default=",".join(map(str, TUNED_PD_GAINS)), help="'kp,kd' or 'tune'")
@@ -299,7 +430,11 @@ def main(argv=None) -> int:
         jax.config.update("jax_compilation_cache_dir", args.compile_cache)
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-    config = build_config(size, args.set)
+    try:
+        config = (method_config if args.method else build_config)(size, args.set)
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
     print(f"# time to solve  size {size}  {run_label(config)}  jax {jax.__version__}  {jax.devices()[0].device_kind}",
           flush=True)
     result = run(config, args.pd_gains, args.eval_every or EVAL_EVERY[size], not args.no_stop, args.time_cap,

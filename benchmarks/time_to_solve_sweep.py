@@ -8,7 +8,7 @@
 Each launch is its own process (so "from launch" includes imports and compile, as a user sees it)
 and shares one persistent XLA cache with the others, so only the first launch of each shape
 compiles. Prints one row per launch: solved or not, seconds from launch to the solve, the env
-steps it took, the selected agent's test errors at the end and the tuned PD's.
+steps it took, the selected agent's test errors at the end and the strongest classical baseline's.
 """
 
 from __future__ import annotations
@@ -22,7 +22,8 @@ import tempfile
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-# name -> --set overrides on top of time_to_solve's gpu size (1024 envs, 2M env steps, stage 1 = half)
+# name -> --set overrides on top of time_to_solve's gpu size (preset gpu: 1024 envs, 3M env steps, one stage;
+# the stage1_fraction of the multistage variants matters only with curriculum.schedule=multistage)
 VARIANTS = {
     "base-2M": [],
     # the same 1M-step stage 1, then 5M steps of moving targets (more snapshots to choose from)
@@ -59,15 +60,19 @@ def launch(variant: str, sets: list[str], seed: int, time_cap: float, cache: str
 
 def row(result: dict) -> str:
     """One markdown row of the sweep table."""
-    solved, pd = result["solved"], result["pd_errors"]
-    last = result["curve"][-1]["selected"] if result["curve"] else {"fixed": float("nan"), "square": float("nan")}
+    solved = result["solved"]
+    scenarios = result.get("test_scenarios", ["fixed", "square"])
+    best = result.get("best_classical") or {s: {"mean_error": e} for s, e in result["pd_errors"].items()}
+    last = result["curve"][-1]["selected"] if result["curve"] else {s: float("nan") for s in scenarios}
     to_solve = f"yes | {solved['wall_s']:.1f} | {solved['env_steps']:,}" if solved else "no | - | -"
-    hindsight = result.get("first_snapshot_beating_pd")
+    key = next((k for k in ("first_snapshot_beating_best_classical", "first_snapshot_beating_pd") if k in result), None)
+    hindsight = result.get(key) if key else None
     unselected = f"{hindsight['env_steps']:,} / {hindsight['wall_s']:.1f} s" if hindsight else (
-        "none" if "first_snapshot_beating_pd" in result else "-")  # "-": a result from before the field
+        "none" if key else "-")  # "-": a result from before the field
+    selected = " / ".join(f"{last[s]:.4f}" for s in scenarios)
+    classical = " / ".join(f"{best[s]['mean_error']:.4f}" for s in scenarios)
     return (f"| {result['variant']} | {result['seed']} | {to_solve} | {result['env_steps_run']:,} "
-            f"| {result['total_wall_s']:.1f} | {last['fixed']:.4f} / {last['square']:.4f} "
-            f"| {pd['fixed']:.4f} / {pd['square']:.4f} | {unselected} |")
+            f"| {result['total_wall_s']:.1f} | {selected} | {classical} | {unselected} |")
 
 
 def main(argv=None) -> int:
@@ -110,8 +115,8 @@ def main(argv=None) -> int:
     print(f"\n# time to solve sweep  time cap {args.time_cap:.0f} s from launch  "
           f"{results[0]['device'] if results else '-'}\n")
     print("| variant | seed | solved | s from launch | env steps to solve | env steps run | wall s "
-          "| selected fixed / square at end | tuned PD fixed / square | any snapshot beating the PD on both: "
-          "env steps / s from launch |")
+          "| selected fixed / square / blinking at end | strongest classical fixed / square / blinking "
+          "| any snapshot beating it on all: env steps / s from launch |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     for result in results:
         print(row(result))

@@ -55,19 +55,72 @@ def _table_header(stdout: str, first: str) -> list[str]:
     return [c.strip() for c in line.strip("|").split("|")]
 
 
-@pytest.mark.slow  # ~50 s; the GPU session runs the real thing
+def _time_to_solve_module():
+    """benchmarks/time_to_solve.py imported as a module (its heavy imports, no run)."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import time_to_solve
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    return time_to_solve
+
+
+def test_time_to_solve_solved_needs_the_strongest_baseline_on_every_scenario():
+    tts = _time_to_solve_module()
+    assert tts.TEST_SCENARIOS == ("fixed", "square", "blinking")
+    table = {"fixed": {"PD tuned": 0.030, "PD+FF avg": 0.031, "PD per-scenario": 0.029},
+             "square": {"PD tuned": 0.050, "PD+FF per-scenario": 0.035},
+             "blinking": {"PD tuned": 0.110, "PD+FF avg": 0.112}}
+    best = tts.strongest_baselines(table)
+    assert {s: b["name"] for s, b in best.items()} == {"fixed": "PD per-scenario", "square": "PD+FF per-scenario",
+                                                       "blinking": "PD tuned"}
+    beats_pd_everywhere = {"fixed": 0.025, "square": 0.045, "blinking": 0.100}  # loses to the PD+FF on square
+    solved, beats = tts.verdict(beats_pd_everywhere, best)
+    assert all(beats_pd_everywhere[s] < table[s]["PD tuned"] for s in table)
+    assert not solved and beats == {"fixed": True, "square": False, "blinking": True}
+    assert tts.verdict({**beats_pd_everywhere, "square": 0.034}, best) == (True, dict.fromkeys(table, True))
+    assert not tts.verdict({**beats_pd_everywhere, "square": 0.034, "blinking": 0.110}, best)[0]  # a tie is no win
+
+
+def test_time_to_solve_configs_are_the_presets():
+    tts = _time_to_solve_module()
+    from uavjax.presets import preset
+
+    for size in ("gpu", "cpu"):
+        assert tts.build_config(size, []) == preset(size)
+    smoke = tts.build_config("smoke", ["train.seed=3"])
+    assert smoke.train.actor_prior == "pd_ff" and smoke.td3.critic_layer_norm and smoke.train.seed == 3
+    assert tts.method_config("smoke", []).train.actor_prior == "none"
+
+
+@pytest.mark.slow  # ~2 min on 2 cores (baseline and prior tuning + the loop's compiles); the GPU session runs the real thing
 def test_time_to_solve_smoke(tmp_path):
     out = tmp_path / "tts.json"
-    stdout = _run_script("time_to_solve.py", "--no-stop", "--json", str(out))
+    stdout = _run_script("time_to_solve.py", "--no-stop", "--json", str(out), "--set",
+                         f"pd.baseline_store={tmp_path / 'store'}")
     assert "| quantity | value |" in stdout and "| env steps | wall s |" in stdout
     result = json.loads(out.read_text())
+    assert result["selection_rule"] == "relative" and result["validation_episodes"] == 4  # the residual smoke run
+    assert list((tmp_path / "store").glob("*.json"))  # the baselines were tuned once and cached
     assert result["env_steps_run"] == 240 and len(result["curve"]) == result["epochs_run"] == 6
-    assert set(result["timing"]) >= {"startup_s", "pd_baseline_s", "compile_s", "epochs_s", "eval_s"}
-    for point in result["curve"]:  # finite errors of the latest and the selected snapshot on both test scenarios
-        assert all(0.0 <= point[w][s] < 10 for w in ("latest", "selected") for s in ("fixed", "square"))
+    assert set(result["timing"]) >= {"startup_s", "pd_tuning_s", "prior_tuning_s", "baseline_tuning_s", "compile_s",
+                                     "epochs_s", "eval_s", "host_s"}
+    scenarios = ("fixed", "square", "blinking")
+    best = result["best_classical"]
+    for s in scenarios:  # the strongest classical row is the least of every baseline flown on the test keys
+        assert best[s]["mean_error"] == min(result["baseline_errors"][s].values())
+        assert {"PD tuned", "PD+FF avg", "PD+FF per-scenario"} <= set(result["baseline_errors"][s])
+    for point in result["curve"]:  # finite errors of the latest and the selected snapshot on the test scenarios
+        assert all(0.0 <= point[w][s] < 10 for w in ("latest", "selected") for s in scenarios)
+        ratios = [p["latest_worst_ratio_to_prior"] for p in result["curve"][:result["curve"].index(point) + 1]]
+        assert point["selected_index"] == ratios.index(min(ratios))  # the best ratio over the snapshots so far
+        assert point["selected"] == result["curve"][point["selected_index"]]["latest"]
+        assert point["beats_best_classical"] == {s: point["selected"][s] < best[s]["mean_error"] for s in scenarios}
     assert [p["env_steps"] for p in result["curve"]] == [40 * (i + 1) for i in range(6)]
-    hindsight = result["first_snapshot_beating_pd"]  # None, or a curve point beating the PD on both
-    assert hindsight is None or all(hindsight["latest"][s] < result["pd_errors"][s] for s in ("fixed", "square"))
+    solved = result["solved"]
+    assert solved is None or all(solved["selected"][s] < best[s]["mean_error"] for s in scenarios)
+    hindsight = result["first_snapshot_beating_best_classical"]  # None, or a curve point beating them on all
+    assert hindsight is None or all(hindsight["latest"][s] < best[s]["mean_error"] for s in scenarios)
 
 
 @pytest.mark.slow  # 35 s; the GPU session runs the real thing
