@@ -48,6 +48,8 @@ part() {
 }
 
 if [[ -z "$smoke" ]]; then
+  # (time_to_solve --size gpu is the gpu preset's residual learning setup since issue 15; add --method for the
+  #  plain-TD3 agent type the brax head to head below was written against)
   # 2. time to solve (target < 60 s on one H100), cold: every function compiled (4 threads), the persistent
   #    cache filled; --no-stop trains the whole 2M budget so the same run is our curve for part 3
   part time_to_solve_cold 130 $PY benchmarks/time_to_solve.py --size gpu --no-stop --compile-cache /tmp/xla-tts \

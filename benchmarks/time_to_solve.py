@@ -383,6 +383,8 @@ def summary_table(result: dict) -> str:
     rows += [("solved (beats the strongest classical on every one)",
               "no" if s is None else f"yes, at {s['env_steps']:,} env steps (epoch {s['epoch']})"),
              ("time to solve from launch s", "-" if s is None else f"{s['wall_s']:.1f}"),
+             ("  the same less the baselines' tuning (the yardstick, cached) s",
+              "-" if s is None else f"{s['wall_s'] - t.get('baseline_tuning_s', 0.0):.1f}"),
              (f"selected agent test error {names} at solve", "-" if s is None else _errors(s["selected"])),
              (f"selected agent test error {names} at the end", _errors(result["curve"][-1]["selected"])
               if result["curve"] else "-"),
