@@ -6,9 +6,12 @@
 
 For every (variant, seed): train (uavjax.train.train, evaluation off), score every pool snapshot
 on validation episodes (their own seed stream) per scenario relative to the PD+FF prior on the same
-episodes, choose the snapshot with the best worst-scenario ratio, and test it on the test episodes
-(the seed stream of uavjax.evaluate) against the PD tuned on the average, the PD tuned per
-scenario and the PD+FF (tanh) prior, all on the same episodes. One table row per launch and
+episodes, choose the snapshot with the best worst-scenario ratio, and test it and the final agent
+on the test episodes (the seed stream of uavjax.evaluate; also on random paths, which no agent
+trains on) against every classical baseline of uavjax.evaluation.baselines (PD and PD+FF, tuned on
+the average and per scenario on a widening grid) through the one comparison (evaluation/compare.py),
+plus the PD tuned on the average, the PD tuned per scenario and the PD+FF (tanh) prior of the run.
+"best classical" is the lowest classical test error on the scenario. One table row per launch and
 scenario; the spread over seeds last. Training, selection and test seconds are reported apart.
 """
 
@@ -27,12 +30,13 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
-from uavjax.evaluation.baselines import classical_metrics, classical_policy, tune_gains  # noqa: E402
+from uavjax.evaluation.baselines import (baseline_rows, classical_metrics, classical_policy,  # noqa: E402
+                                         load_or_tune_baselines, tune_gains)
+from uavjax.evaluation.compare import compare, summarise  # noqa: E402
 from uavjax.evaluation.pd_tuning import (TUNING_SCENARIOS, evaluate_gains, pd_axes, pd_search_record,  # noqa: E402
                                          scenario_keys)
 from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, score_on_keys  # noqa: E402
@@ -41,7 +45,8 @@ from uavjax.training import checkpoint as ckpt  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.training.prior import prior_policy, tune_prior  # noqa: E402
 
-SCENARIOS = ("fixed", "square", "blinking", "circle")
+SCENARIOS = ("fixed", "square", "blinking", "circle")  # validation (the training scenarios)
+TEST_SCENARIOS = SCENARIOS + ("random",)  # test: random paths no agent trained on
 # sizes: uavjax.presets.RESIDUAL_SWEEP_SIZES (on top of preset cpu-method); the variants add the rest
 RESIDUAL = ["train.actor_prior=pd_ff", "reward.kind=linear", "reward.error_scale=0.05",
             "reward.termination_penalty=100", "td3.gamma=0.97", "td3.tau=0.01", "train.pd_mix_schedule=off"]
@@ -149,29 +154,35 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
     chosen = int(np.argmin(worst_ratio))
     select_s = time.time() - start
     start = time.time()
-    chosen_actor = jax.tree.map(lambda x: x[chosen:chosen + 1], actors)
-    final_actor = jax.tree.map(lambda x: x[-1:], actors)
-    both = jax.tree.map(lambda a, b: jnp.concatenate([a, b]), chosen_actor, final_actor)
-    test = score_pool(env, config, both, episodes, config.eval.seed)  # (S, 2)
+    agents = {"selected": jax.tree.map(lambda x: x[chosen], actors), "final": jax.tree.map(lambda x: x[-1], actors)}
+    rows_of = lambda scenario: baseline_rows(shared["tuned"], scenario, (config.pd.kp, config.pd.kd),  # noqa: E731
+                                             shared["pd_gains"])
+    summary = summarise(compare(env, config, TEST_SCENARIOS, agents, rows_of, episodes), config, env.dt)
     test_s = time.time() - start
     return {"variant": name, "seed": seed, "train_s": train_s, "select_s": select_s, "test_s": test_s,
             "env_steps": summary["env_steps"], "updates": summary["updates"], "agents": len(info),
             "chosen": chosen, "chosen_info": info[chosen], "chosen_worst_ratio_validation": float(worst_ratio[chosen]),
             "validation_ratio": {s: (scores[i] / reference[i]).round(4).tolist() for i, s in enumerate(SCENARIOS)},
-            "test": {s: {"selected": float(test[i, 0]), "final": float(test[i, 1])} for i, s in enumerate(SCENARIOS)}}
+            "test": {s: {"selected": entry["controllers"]["selected"]["mean_error"],
+                         "final": entry["controllers"]["final"]["mean_error"],
+                         "best_classical": entry["controllers"][entry["pd_best"]]["mean_error"],
+                         "best_classical_name": entry["pd_best"],
+                         "classical": {name: entry["controllers"][name]["mean_error"] for name in entry["classical"]}}
+                     for s, entry in summary.items()}}
 
 
 def table(results: list[dict], reference: dict) -> str:
     """Markdown: per launch and scenario the selected / final agent's test error and the baselines."""
-    lines = ["| variant | seed | scenario | selected | final | PD tuned | PD per scen. | PD+FF prior | sel./best classical |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| variant | seed | scenario | selected | final | PD tuned | PD per scen. | PD+FF prior | best classical "
+             "| sel./best classical |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
-        for s in SCENARIOS:
-            b = reference[s]
-            best = min(b.values())
-            lines.append(f"| {r['variant']} | {r['seed']} | {s} | {r['test'][s]['selected']:.4f} | "
-                         f"{r['test'][s]['final']:.4f} | {b['pd_tuned']:.4f} | {b['pd_per_scenario']:.4f} | "
-                         f"{b['pd_ff_prior']:.4f} | {r['test'][s]['selected'] / best:.3f} |")
+        for s in TEST_SCENARIOS:
+            b = reference.get(s, {})
+            cells = [f"{b[k]:.4f}" if k in b else "-" for k in ("pd_tuned", "pd_per_scenario", "pd_ff_prior")]
+            test = r["test"][s]
+            lines.append(f"| {r['variant']} | {r['seed']} | {s} | {test['selected']:.4f} | {test['final']:.4f} | "
+                         f"{' | '.join(cells)} | {test['best_classical']:.4f} ({test['best_classical_name']}) | "
+                         f"{test['selected'] / test['best_classical']:.3f} |")
     lines += ["", "| variant | seed | train s | select s | agents | chosen (stage, epoch) | env steps | updates |",
               "|---|---|---|---|---|---|---|---|"]
     for r in results:
@@ -182,10 +193,10 @@ def table(results: list[dict], reference: dict) -> str:
               "|---|---|---|---|"]
     for name in dict.fromkeys(r["variant"] for r in results):
         rows = [r for r in results if r["variant"] == name]
-        for s in SCENARIOS:
+        for s in TEST_SCENARIOS:
             values = np.array([r["test"][s]["selected"] for r in rows])
-            best = min(reference[s].values())
-            lines.append(f"| {name} | {s} | {values.mean():.4f} +- {values.std():.4f} | {values.max() / best:.3f} |")
+            ratios = values / np.array([r["test"][s]["best_classical"] for r in rows])
+            lines.append(f"| {name} | {s} | {values.mean():.4f} +- {values.std():.4f} | {ratios.max():.3f} |")
     return "\n".join(lines)
 
 
@@ -209,8 +220,9 @@ def main(argv=None) -> int:
     pd_gains, pd_search, per_scenario = tune_pds(env, base)  # "PD tuned" averages the tuning scenarios
     prior_config = override(base, RESIDUAL)
     prior_gains, _ = tune_prior(env, prior_config)
+    shared = {"pd_gains": pd_gains, "pd_search": pd_search, "prior_gains": prior_gains,
+              "tuned": load_or_tune_baselines(env, base, None, TEST_SCENARIOS)}  # the strongest classical trackers
     tuning_s = time.time() - start
-    shared = {"pd_gains": pd_gains, "pd_search": pd_search, "prior_gains": prior_gains}
     validation_seed = base.eval.seed + VALIDATION_SEED_OFFSET
     shared["validation"] = baselines(env, base, episodes, validation_seed, pd_gains, per_scenario, prior_gains)
     reference = baselines(env, base, episodes, base.eval.seed, pd_gains, per_scenario, prior_gains)
