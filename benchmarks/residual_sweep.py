@@ -157,7 +157,7 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
     agents = {"selected": jax.tree.map(lambda x: x[chosen], actors), "final": jax.tree.map(lambda x: x[-1], actors)}
     rows_of = lambda scenario: baseline_rows(shared["tuned"], scenario, (config.pd.kp, config.pd.kd),  # noqa: E731
                                              shared["pd_gains"])
-    summary = summarise(compare(env, config, TEST_SCENARIOS, agents, rows_of, episodes), config, env.dt)
+    comparison = summarise(compare(env, config, TEST_SCENARIOS, agents, rows_of, episodes), config, env.dt)
     test_s = time.time() - start
     return {"variant": name, "seed": seed, "train_s": train_s, "select_s": select_s, "test_s": test_s,
             "env_steps": summary["env_steps"], "updates": summary["updates"], "agents": len(info),
@@ -168,7 +168,7 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
                          "best_classical": entry["controllers"][entry["pd_best"]]["mean_error"],
                          "best_classical_name": entry["pd_best"],
                          "classical": {name: entry["controllers"][name]["mean_error"] for name in entry["classical"]}}
-                     for s, entry in summary.items()}}
+                     for s, entry in comparison.items()}}
 
 
 def table(results: list[dict], reference: dict) -> str:
