@@ -50,45 +50,33 @@ TEST_SCENARIOS = SCENARIOS + ("random",)  # test: random paths no agent trained 
 # sizes: uavjax.presets.RESIDUAL_SWEEP_SIZES (on top of preset cpu-method); the variants add the rest
 RESIDUAL = ["train.actor_prior=pd_ff", "reward.kind=linear", "reward.error_scale=0.05",
             "reward.termination_penalty=100", "td3.gamma=0.97", "td3.tau=0.01", "train.pd_mix_schedule=off"]
+# the pieces the variant names are made of (benchmarks/RESULTS.md "Issue 15: why TD3 degraded its prior")
+FM = ["curriculum.training_type=FM"]  # fixed then moving (multistage); no FM: fixed targets only (preset cpu-method)
+ONE = FM + ["curriculum.schedule=one-stage"]  # all training scenarios from the start
+BC1, LOG, LN = ["td3.prior_weight=1.0"], ["reward.precision_weight=1.0"], ["td3.critic_layer_norm=true"]
+EMA = ["td3.actor_ema_rate=0.005"]
 VARIANTS = {
-    "method-default": ["curriculum.training_type=FM"],  # the method as shipped: exp+ach reward, PD-mixed exploration, gamma 0.99
-    "residual-FM": RESIDUAL + ["curriculum.training_type=FM"],
-    "residual-onestage": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage"],
-    "residual-FM-bc1": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=1.0"],
-    "residual-FM-bc0.2-warm": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=0.2",
-                                          "td3.actor_start_updates=10000"],
-    "residual-FM-slow-warm": RESIDUAL + ["curriculum.training_type=FM", "td3.actor_lr=3e-5",
-                                         "td3.actor_start_updates=10000"],
-    "residual-FM-bc1-quiet": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=1.0",
-                                         "td3.exploration_noise=0.05", "td3.policy_noise=0.05", "td3.noise_clip=0.15"],
-    "residual-F-bc1": RESIDUAL + ["td3.prior_weight=1.0"],
-    "residual-F-bc1-log": RESIDUAL + ["td3.prior_weight=1.0",
-                                        "reward.precision_weight=1.0"],
-    "residual-F-bc1-log-ln": RESIDUAL + ["td3.prior_weight=1.0",
-                                           "reward.precision_weight=1.0", "td3.critic_layer_norm=true"],
-    "residual-FM-bc1-loud": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=1.0",
-                                        "td3.exploration_noise=0.25"],
-    "residual-FM-bc1-split": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=1.0", "td3.critic_split=true"],
-    "residual-FM-bc1-log-ln": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=1.0",
-                                          "reward.precision_weight=1.0", "td3.critic_layer_norm=true"],
-    "residual-one-bc1-log-ln": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage",
-                                           "td3.prior_weight=1.0", "reward.precision_weight=1.0",
-                                           "td3.critic_layer_norm=true"],
-    "residual-FM-bc1-log-ln-split": RESIDUAL + ["curriculum.training_type=FM", "td3.prior_weight=1.0",
-                                                "reward.precision_weight=1.0", "td3.critic_layer_norm=true",
-                                                "td3.critic_split=true"],
-    "residual-one-bc0.2-log-ln": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage",
-                                             "td3.prior_weight=0.2", "reward.precision_weight=1.0",
-                                             "td3.critic_layer_norm=true"],
-    "residual-one-bc0-log-ln": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage",
-                                           "reward.precision_weight=1.0", "td3.critic_layer_norm=true"],
-    "residual-one-bc1-log3-ln": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage",
-                                            "td3.prior_weight=1.0", "reward.precision_weight=3.0",
-                                            "td3.critic_layer_norm=true"],
-    "residual-one-bc1-log-ln-ema": RESIDUAL + ["curriculum.training_type=FM", "curriculum.schedule=one-stage",
-                                               "td3.prior_weight=1.0", "reward.precision_weight=1.0",
-                                               "td3.critic_layer_norm=true", "td3.actor_ema_rate=0.005"],
-    "plain-FM": [item for item in RESIDUAL if "actor_prior" not in item] + ["curriculum.training_type=FM"],
+    "method-default": FM,  # the method as shipped: exp+ach reward, PD-mixed exploration, gamma 0.99
+    "residual-FM": RESIDUAL + FM,
+    "residual-onestage": RESIDUAL + ONE,
+    "residual-FM-bc1": RESIDUAL + FM + BC1,
+    "residual-FM-bc0.2-warm": RESIDUAL + FM + ["td3.prior_weight=0.2", "td3.actor_start_updates=10000"],
+    "residual-FM-slow-warm": RESIDUAL + FM + ["td3.actor_lr=3e-5", "td3.actor_start_updates=10000"],
+    "residual-FM-bc1-quiet": RESIDUAL + FM + BC1 + ["td3.exploration_noise=0.05", "td3.policy_noise=0.05",
+                                                    "td3.noise_clip=0.15"],
+    "residual-FM-bc1-loud": RESIDUAL + FM + BC1 + ["td3.exploration_noise=0.25"],
+    "residual-F-bc1": RESIDUAL + BC1,
+    "residual-F-bc1-log": RESIDUAL + BC1 + LOG,
+    "residual-F-bc1-log-ln": RESIDUAL + BC1 + LOG + LN,
+    "residual-FM-bc1-split": RESIDUAL + FM + BC1 + ["td3.critic_split=true"],
+    "residual-FM-bc1-log-ln": RESIDUAL + FM + BC1 + LOG + LN,
+    "residual-FM-bc1-log-ln-split": RESIDUAL + FM + BC1 + LOG + LN + ["td3.critic_split=true"],
+    "residual-one-bc1-log-ln": RESIDUAL + ONE + BC1 + LOG + LN,
+    "residual-one-bc0.2-log-ln": RESIDUAL + ONE + ["td3.prior_weight=0.2"] + LOG + LN,
+    "residual-one-bc0-log-ln": RESIDUAL + ONE + LOG + LN,
+    "residual-one-bc1-log3-ln": RESIDUAL + ONE + BC1 + ["reward.precision_weight=3.0"] + LN,
+    "residual-one-bc1-log-ln-ema": RESIDUAL + ONE + BC1 + LOG + LN + EMA,
+    "plain-FM": [item for item in RESIDUAL if "actor_prior" not in item] + FM,
 }
 
 VARIANTS["default"] = VARIANTS["residual-one-bc1-log-ln-ema"]  # the learning setup of presets cpu and gpu
