@@ -23,9 +23,6 @@ CLIS = {
     "uavjax.evaluation.bound": ("python -m uavjax.bound", [], "--episodes"),
     "uavjax.sim.wrap": ("python -m uavjax.sim.wrap", ["in.xml", "out.xml"], "--motor-lag"),
 }
-CASES = [(module, kind) for module in CLIS for kind in ("bad flag", "bad number", "missing value", "missing argument")]
-
-
 def _argv(module: str, kind: str) -> list[str] | None:
     _, positionals, number_flag = CLIS[module]
     if kind == "bad flag":
@@ -37,11 +34,14 @@ def _argv(module: str, kind: str) -> list[str] | None:
     return positionals + ([number_flag, "abc"] if kind == "bad number" else [number_flag])
 
 
+# every (CLI, kind of failure) the CLI can have: no CLI without positionals gets a "missing argument" case
+CASES = [(module, kind) for module in CLIS for kind in ("bad flag", "bad number", "missing value", "missing argument")
+         if _argv(module, kind) is not None]
+
+
 @pytest.mark.parametrize("module_name,kind", CASES, ids=[f"{m.split('.')[-1]}-{k}" for m, k in CASES])
 def test_argparse_failure_is_one_line_and_exit_code_2(module_name, kind, capsys, monkeypatch):
     argv = _argv(module_name, kind)
-    if argv is None:
-        pytest.skip("this CLI has no such argument")
     module = importlib.import_module(module_name)
     monkeypatch.setattr(module, "enable_compilation_cache", lambda *a, **k: None, raising=False)
     assert module.main(argv) == 2
