@@ -94,3 +94,18 @@ def test_bound_is_feasible_and_never_above_the_pd(tmp_path):
     path = bound.store_bound(config, result, keys)
     assert path.is_file()
     np.testing.assert_allclose(bound.load_stored_bound(config, "fixed", keys), result["bound"])
+
+
+def test_warm_start_gains_take_pd_and_pd_ff_rows_and_refuse_other_shapes():
+    """--gains kp,kd is a PD (kff 0), kp,kd,kff a PD+FF; the config's default PD is always added; else one line."""
+    import argparse
+
+    from uavjax.config import Config, ConfigError
+    from uavjax.evaluation.bound import warm_start_gains
+
+    config = Config()
+    rows = warm_start_gains(argparse.Namespace(gains=["8,1.2", "8,0.8,1"], run=None), None, config)
+    np.testing.assert_allclose(rows, [[8, 1.2, 0], [8, 0.8, 1], [config.pd.kp, config.pd.kd, 0]], rtol=1e-6)
+    for bad in ("1,2,3,4", "8", "8,nan", "a,b"):
+        with pytest.raises(ConfigError, match="kp,kd or kp,kd,kff"):
+            warm_start_gains(argparse.Namespace(gains=[bad], run=None), None, config)

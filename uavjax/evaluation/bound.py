@@ -38,7 +38,8 @@ import optax
 from uavjax import cli
 from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
 from uavjax.env.tracking import TrackingEnv
-from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys
+from uavjax.evaluation.baselines import classical_policy
+from uavjax.evaluation.pd_tuning import scenario_keys
 from uavjax.evaluation.rollout import run_episodes
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics
 from uavjax.sim.model import resolve_mjcf
@@ -64,11 +65,12 @@ def _scenario_params(env: TrackingEnv, scenario: str):
 
 
 def make_pd_warm_start(env: TrackingEnv):
-    """jit(fn(gains (G, 2), keys (N,), params) -> (actions (G, N, T, 2), mean_error (G, N))): the PDs' episodes."""
+    """jit(fn(gains (G, 3), keys (N,), params) -> (actions (G, N, T, 2), mean_error (G, N))): the classical
+    trackers' episodes (kp, kd, kff: the PD where kff = 0, else the PD+FF; baselines.classical_policy)."""
 
     def warm_start(gains, keys, params):
         def one(g):
-            trace = run_episodes(env, pd_policy, g, keys, params)
+            trace = run_episodes(env, classical_policy, g, keys, params)
             metrics = episode_metrics(trace, env.config.env.tolerance, env.dt)
             return jnp.swapaxes(trace.action, 0, 1), metrics["mean_error"]
 
@@ -198,13 +200,15 @@ def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params,
 
 
 def compute_bound(env: TrackingEnv, config: Config, scenario: str, keys, warm_gains, log=None) -> dict:
-    """The bound of each episode (keys (N,)) of a scenario, warm-started from the best of warm_gains (G, 2).
+    """The bound of each episode (keys (N,)) of a scenario, warm-started from the best of warm_gains (G, 2 or 3).
 
     Per episode: the lower of the optimised actions' error (evaluation's metric of those actions run
     through env.step, in the optimiser's program) and the best warm-start PD's closed-loop error.
     """
     params = _scenario_params(env, scenario)
-    gains = np.asarray(warm_gains, np.float32).reshape(-1, 2)
+    gains = np.asarray(warm_gains, np.float32)
+    gains = gains.reshape(-1, gains.shape[-1] if gains.ndim else 2)
+    gains = np.concatenate([gains, np.zeros((len(gains), 3 - gains.shape[1]), np.float32)], axis=1)  # kff 0: a PD
     pd_actions, pd_errors = jax.device_get(make_pd_warm_start(env)(jnp.asarray(gains), keys, params))
     pd_errors = np.asarray(pd_errors, np.float64)
     best_gain = np.argmin(pd_errors, axis=0)  # (N,)
@@ -345,22 +349,25 @@ def print_table(rows: list[dict]) -> None:
 
 
 def warm_start_gains(args, env: TrackingEnv, config: Config) -> np.ndarray:
-    """--gains pairs, else the run's pd.json, else pd_tuning.tune_pd; the default PD is always added."""
-    pairs = []
+    """(G, 3) kp, kd, kff: --gains (kp,kd for a PD, kp,kd,kff for a PD+FF), else the run's pd.json, else
+    pd_tuning.tune_pd; the default PD is always added."""
+    rows = []
     for text in args.gains or []:
         try:
-            kp, kd = (float(v) for v in text.split(","))
+            values = [float(v) for v in text.split(",")]
         except ValueError:
-            raise ConfigError(f"--gains takes kp,kd, got {text!r}") from None
-        pairs.append((kp, kd))
+            values = []
+        if len(values) not in (2, 3) or not np.all(np.isfinite(values)):
+            raise ConfigError(f"--gains takes kp,kd or kp,kd,kff (finite numbers), got {text!r}")
+        rows.append(values + [0.0] * (3 - len(values)))
     if args.run:
-        pairs.append(tuple(ckpt.read_json(pathlib.Path(args.run) / "pd.json")["tuned_gains"]))
-    if not pairs:
+        rows.append(list(ckpt.read_json(pathlib.Path(args.run) / "pd.json")["tuned_gains"])[:2] + [0.0])
+    if not rows:
         from uavjax.evaluation.pd_tuning import tune_pd
 
-        pairs.append(tuple(float(g) for g in tune_pd(env, config)[0]))
-    pairs.append((config.pd.kp, config.pd.kd))
-    return np.asarray(pairs, np.float32)
+        rows.append([float(g) for g in tune_pd(env, config)[0]][:2] + [0.0])
+    rows.append([config.pd.kp, config.pd.kd, 0.0])
+    return np.asarray(rows, np.float32)
 
 
 def main(argv=None) -> int:
@@ -373,7 +380,8 @@ def main(argv=None) -> int:
     parser.add_argument("--run", help="run directory: its config.json and pd.json (warm-start gains)")
     parser.add_argument("--scenarios", default="fixed,square,blinking,circle", help="comma-separated scenarios")
     parser.add_argument("--episodes", type=int, help="episodes per scenario (default bound.episodes or eval.episodes)")
-    parser.add_argument("--gains", action="append", metavar="KP,KD", help="warm-start PD gains (repeatable)")
+    parser.add_argument("--gains", action="append", metavar="KP,KD[,KFF]",
+                        help="warm-start PD (or PD+FF with KFF) gains (repeatable)")
     parser.add_argument("--store", help="store directory (default bound.store_dir or ~/.cache/uavjax/bounds)")
     parser.add_argument("--recompute", action="store_true", help="optimise even where a bound is stored")
     parser.add_argument("--verify", action="store_true",
@@ -404,8 +412,8 @@ def _bound_cli(args) -> int:
         stored = None if args.recompute else load_stored_result(config, scenario, keys)
         if stored is None:
             gains = warm_start_gains(args, env, config) if gains is None else gains
-            print(f"{scenario}: optimising {episodes} episodes from PD gains "
-                  f"{', '.join(f'({kp:g}, {kd:g})' for kp, kd in gains)}", flush=True)
+            print(f"{scenario}: optimising {episodes} episodes from classical gains (kp, kd, kff) "
+                  f"{', '.join(f'({kp:g}, {kd:g}, {kff:g})' for kp, kd, kff in gains)}", flush=True)
             result = compute_bound(env, config, scenario, keys, gains, log=lambda line: print(line, flush=True))
             path = store_bound(config, result, keys)
             print(f"{scenario}: compile {result['compile_s']:.1f} s, optimise {result['optimise_s']:.1f} s "
