@@ -325,11 +325,11 @@ def store_bound(config: Config, result: dict, keys) -> pathlib.Path:
 
 def summary_row(result: dict) -> dict:
     """Means over episodes and the convergence flag of one scenario's bound."""
-    pd_first = float(np.mean(result["pd_errors"][0]))
+    best_warm = float(np.min(np.mean(result["pd_errors"], axis=1)))  # the best warm-start tracker on average
     bound = float(np.mean(result["bound"]))
     converged = np.asarray(result["converged"], bool)
-    return {"scenario": result["scenario"], "episodes": int(result["episodes"]), "pd": pd_first, "bound": bound,
-            "reduction_percent": 100 * (pd_first - bound) / pd_first if pd_first > 0 else float("nan"),
+    return {"scenario": result["scenario"], "episodes": int(result["episodes"]), "pd": best_warm, "bound": bound,
+            "reduction_percent": 100 * (best_warm - bound) / best_warm if best_warm > 0 else float("nan"),
             "iterations": int(result["iterations"]),
             "last_relative_improvement": float(np.max(result["relative_improvement"])),
             "converged_episodes": int(converged.sum()), "pd_kept_episodes": int(np.sum(result["pd_kept"])),
@@ -340,6 +340,7 @@ def print_table(rows: list[dict]) -> None:
     """The bound table: an upper bound on the optimum (a feasible trajectory), non-causal."""
     print("bound = lowest mean image error found with the target path known (a feasible trajectory: an upper "
           "bound on the optimum; non-causal)")
+    print("PD = the best warm-start tracker (--gains) on average over the episodes")
     print(f"{'scenario':9s} {'N':>4s} {'PD':>8s} {'bound':>8s} {'red. %':>7s} {'iters':>6s} {'last rel':>9s} "
           f"{'conv.':>6s} {'PD kept':>7s}  flag")
     for r in rows:
