@@ -13,7 +13,6 @@ Sizes are skipped, and the table says so, once --budget-s seconds have passed.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import pathlib
@@ -23,6 +22,7 @@ import time
 import jax
 import jax.numpy as jnp
 
+from uavjax import cli
 from uavjax.config import Config, override
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation import bound
@@ -60,7 +60,7 @@ def save(path: str | None, table: dict) -> None:
 
 def main(argv=None) -> int:
     """CLI: the cost table of the bound."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/bound_cost.py", __doc__)
     parser.add_argument("--sizes", default="8,64,256", help="comma-separated episode counts")
     parser.add_argument("--episode-seconds", type=float, default=Config().env.episode_seconds)
     parser.add_argument("--iterations", type=int, default=10, help="timed optimiser steps per size (one chunk)")

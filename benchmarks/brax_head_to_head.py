@@ -22,7 +22,6 @@ which the policy's test error is below the tuned PD's on fixed, on square, and o
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import pathlib
@@ -39,6 +38,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import time_to_solve as tts  # noqa: E402
+from uavjax import cli  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.interop.brax_training import StageEnv, brax_policy, ensure_brax_compat  # noqa: E402
 
@@ -175,7 +175,7 @@ def curves_table(results: dict) -> str:
 
 def main(argv=None) -> int:
     """CLI: runs the algorithms in turn, prints the tables, writes --json after each."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = cli.Parser("python benchmarks/brax_head_to_head.py", __doc__.split("\n\n")[0])
     parser.add_argument("--size", choices=sorted(tts.SIZES), default=None)
     parser.add_argument("--smoke", action="store_true")
     parser.add_argument("--env-steps", type=int, default=None, help="env-step budget of every algorithm")

@@ -10,7 +10,6 @@ gain sits on its edge), then flies every baseline on the same test episodes of e
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
@@ -20,6 +19,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from uavjax import cli  # noqa: E402
 from uavjax.config import Config, override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.baselines import BASELINE_SCENARIOS, baseline_rows, tune_baselines  # noqa: E402
@@ -32,7 +32,7 @@ SHIPPED_PD_GAINS = "12,1.2"  # tune_pd's result on the default plant while its g
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/classical_yardstick.py", __doc__)
     parser.add_argument("--episodes", type=int, default=64, help="test episodes per scenario")
     parser.add_argument("--pd-gains", default=SHIPPED_PD_GAINS, help="the shipped tuned PD's kp,kd")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE")

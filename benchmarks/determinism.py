@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 import jax  # noqa: E402
 
+from uavjax import cli  # noqa: E402
 from uavjax.training import checkpoint as ckpt  # noqa: E402
 from uavjax.training.rundir import read_metrics  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
@@ -81,7 +82,7 @@ def compare(first: list[dict], second: list[dict]) -> dict:
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/determinism.py", __doc__)
     parser.add_argument("--preset", default="cpu")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE")
     parser.add_argument("--smoke", action="store_true", help="tiny preset, 120 env steps")

@@ -22,7 +22,6 @@ that many seconds have passed, so a device run ends inside its lease.
 
 from __future__ import annotations
 
-import argparse
 import datetime
 import json
 import os
@@ -44,6 +43,7 @@ import numpy as np  # noqa: E402
 from mujoco import mjx  # noqa: E402
 from mujoco import rollout as mj_rollout  # noqa: E402
 
+from uavjax import cli  # noqa: E402
 from uavjax.config import Config, override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 
@@ -228,7 +228,7 @@ def meta() -> dict:
 # ---------------------------------------------------------------------------------------- main
 
 def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p = cli.Parser("python benchmarks/env_throughput.py", __doc__.split("\n\n")[0])
     p.add_argument("--sizes", default=None, help="comma-separated batch sizes (default: by backend)")
     p.add_argument("--steps", type=int, default=None, help="env steps per scan (default 50 on CPU, 20 on GPU)")
     p.add_argument("--repeats", type=int, default=3, help="timed calls after two warm-ups; the median is reported")

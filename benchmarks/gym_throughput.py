@@ -5,11 +5,11 @@
 
 from __future__ import annotations
 
-import argparse
 import time
 
 import numpy as np
 
+from uavjax import cli
 from uavjax.training.compile_cache import enable_compilation_cache
 
 
@@ -27,7 +27,7 @@ def steps_per_s(vec, num_envs: int, steps: int) -> float:
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/gym_throughput.py", __doc__)
     parser.add_argument("--num-envs", type=int, default=16)
     parser.add_argument("--steps", type=int, default=100)
     args = parser.parse_args(argv)

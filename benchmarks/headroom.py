@@ -12,7 +12,6 @@ on the optimum, flagged where the optimiser had not converged) and the room betw
 
 from __future__ import annotations
 
-import argparse
 import pathlib
 import sys
 
@@ -21,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+from uavjax import cli  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.baselines import baseline_rows, classical_metrics, load_or_tune_baselines  # noqa: E402
@@ -33,7 +33,7 @@ SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/headroom.py", __doc__)
     parser.add_argument("--episodes", type=int, default=8)
     parser.add_argument("--set", nargs="*", default=[], help="config overrides (on preset cpu)")
     args = parser.parse_args(argv)

@@ -13,7 +13,6 @@ scaling). Each row is compiled once (reported apart), warmed up, then timed over
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -21,6 +20,7 @@ import time
 import jax
 import numpy as np
 
+from uavjax import cli
 from uavjax.training import sharding
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
@@ -74,7 +74,7 @@ def plan(counts, per_device_envs: int, per_device_batch: int, global_envs: int, 
 
 def main(argv=None) -> int:
     """CLI: prints a markdown table per series, optionally writes JSON."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/multi_gpu_scaling.py", __doc__)
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, 1 and all devices, one epoch (tests)")
     parser.add_argument("--per-device-envs", type=int, default=4096)
     parser.add_argument("--per-device-batch", type=int, default=1024)

@@ -16,7 +16,6 @@ Stages, each compiled apart (AOT) and timed as the median of --repeats calls aft
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import statistics
@@ -32,6 +31,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import time_to_solve as tts  # noqa: E402
+from uavjax import cli  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
@@ -121,7 +121,7 @@ def table(rows: dict) -> str:
 
 def main(argv=None) -> int:
     """CLI: profile the base config and any --variants; prints the markdown table."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = cli.Parser("python benchmarks/profile_stages.py", __doc__.split("\n\n")[0])
     parser.add_argument("--size", choices=sorted(tts.SIZES), default=None)
     parser.add_argument("--smoke", action="store_true")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE")

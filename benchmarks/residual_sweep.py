@@ -17,7 +17,6 @@ scenario; the spread over seeds last. Training, selection and test seconds are r
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import pathlib
@@ -32,6 +31,7 @@ sys.path.insert(0, str(ROOT))
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
+from uavjax import cli  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.baselines import (baseline_rows, classical_metrics, classical_policy,  # noqa: E402
@@ -190,7 +190,7 @@ def table(results: list[dict], reference: dict) -> str:
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/residual_sweep.py", __doc__)
     parser.add_argument("--size", choices=sorted(RESIDUAL_SWEEP_SIZES), default="gpu")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--variants", nargs="*", default=None, help=f"names among {', '.join(VARIANTS)}")

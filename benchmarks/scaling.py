@@ -19,7 +19,6 @@ point's peak unless an earlier one was bigger). Compile time apart; run time the
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import statistics
@@ -33,6 +32,7 @@ if str(ROOT) not in sys.path:
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
+from uavjax import cli  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.presets import preset  # noqa: E402
@@ -185,7 +185,7 @@ def table(part: str, rows: list[dict]) -> str:
 
 def main(argv=None) -> int:
     """CLI: runs the parts, prints one markdown table each, writes --json after every point."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = cli.Parser("python benchmarks/scaling.py", __doc__.split("\n\n")[0])
     parser.add_argument("--parts", default="batch,buffer,pool")
     parser.add_argument("--smoke", action="store_true")
     parser.add_argument("--repeats", type=int, default=3)

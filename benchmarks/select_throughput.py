@@ -9,12 +9,12 @@ timing is of uavjax.evaluation.selection.score_agents (compile included, then a 
 
 from __future__ import annotations
 
-import argparse
 import sys
 import time
 
 import jax
 
+from uavjax import cli
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
 from uavjax.presets import preset
@@ -26,7 +26,7 @@ SCENARIOS = ("fixed", "square", "blinking")
 
 def main(argv=None) -> int:
     """CLI: prints the time to score a pool."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = cli.Parser("python benchmarks/select_throughput.py", __doc__)
     parser.add_argument("--agents", type=int, default=1000)
     parser.add_argument("--episodes", type=int, default=64)
     parser.add_argument("--chunk", type=int, default=256, help="agents per vmapped call")

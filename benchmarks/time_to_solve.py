@@ -37,7 +37,6 @@ import time
 
 LAUNCH = time.perf_counter()  # before the heavy imports: "from launch" includes them
 
-import argparse  # noqa: E402
 import concurrent.futures  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
@@ -52,6 +51,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
+from uavjax import cli  # noqa: E402
 from uavjax.config import Config, ConfigError, override  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
@@ -408,7 +408,7 @@ def curve_table(result: dict) -> str:
 
 def main(argv=None) -> int:
     """CLI: run, print the tables, write --json."""
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = cli.Parser("python benchmarks/time_to_solve.py", __doc__.split("\n\n")[0])
     parser.add_argument("--size", choices=sorted(SIZES), default=None, help="default: gpu on a GPU, else cpu")
     parser.add_argument("--smoke", action="store_true", help="size smoke, XLA optimisations off")
     parser.add_argument("--method", action="store_true", help="the method's agent type (plain TD3, FM-multistage, "

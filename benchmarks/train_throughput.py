@@ -10,7 +10,6 @@ timed over several epochs; a learner-only and a collect-only variant show where 
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -18,6 +17,7 @@ import time
 import jax
 import numpy as np
 
+from uavjax import cli
 from uavjax.config import override
 from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import make_stage, make_train
@@ -69,7 +69,7 @@ def measure(num_envs: int, batch: int, steps_per_epoch: int, updates_per_step: f
 
 def main(argv=None) -> int:
     """CLI: prints a markdown table of the training loop's throughput."""
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = cli.Parser("python benchmarks/train_throughput.py", __doc__)
     parser.add_argument("--smoke", action="store_true", help="tiny sizes, few epochs (test suite)")
     parser.add_argument("--steps-per-epoch", type=int, default=10)
     parser.add_argument("--updates-per-step", type=float, default=4.0)

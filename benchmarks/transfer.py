@@ -28,7 +28,6 @@ which it commands full scale), saturated fraction and action rate (uavjax.evalua
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
@@ -40,6 +39,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from uavjax import cli  # noqa: E402
 from uavjax.config import ConfigError, from_dict, override  # noqa: E402
 from uavjax.control.pd import pd_action, pd_ff_action  # noqa: E402
 from uavjax.deploy.fly_c_engine import DEFAULT_SCENARIOS, draw_episodes, fly, scenario_ranges  # noqa: E402
@@ -178,7 +178,7 @@ def gain_table(report: dict) -> str:
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/transfer.py", __doc__)
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, default=16, help="episodes per scenario and variant (default 16)")
     parser.add_argument("--seed", type=int, default=0)

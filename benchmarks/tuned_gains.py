@@ -10,7 +10,6 @@ extensions made (an axis whose best gain sat on its edge) and any gain still on 
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
@@ -21,6 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
+from uavjax import cli  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
 from uavjax.presets import PRESETS, preset  # noqa: E402
@@ -29,7 +29,7 @@ from uavjax.training.prior import tune_prior  # noqa: E402
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python benchmarks/tuned_gains.py", __doc__)
     parser.add_argument("--preset", default="cpu", choices=sorted(PRESETS))
     parser.add_argument("--json", help="write the results here")
     args = parser.parse_args(argv)

@@ -13,7 +13,6 @@ camera bias direction and the pitch error sign are drawn per episode.
 
 from __future__ import annotations
 
-import argparse
 import json
 import pathlib
 import sys
@@ -24,6 +23,7 @@ import jax.numpy as jnp
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from uavjax import cli  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import SCENARIOS, ConfigError, check_episode_batch  # noqa: E402
 from uavjax.evaluation import conditions  # noqa: E402
@@ -123,7 +123,7 @@ def write(result: dict, out: pathlib.Path) -> None:
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python experiments/robustness.py", __doc__)
     parser.add_argument("run_dir")
     parser.add_argument("--episodes", type=int, default=16)
     parser.add_argument("--scenario", default="fixed")

@@ -16,7 +16,6 @@ and random targets, the same episode keys for every controller. Writes results.j
 
 from __future__ import annotations
 
-import argparse
 import functools
 import json
 import pathlib
@@ -30,6 +29,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from experiments.report import write_report  # noqa: E402
+from uavjax import cli  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import REWARDS, Config, override, to_dict  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
@@ -168,7 +168,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
 
 def main(argv=None) -> int:
     """CLI entry point."""
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = cli.Parser("python experiments/run_experiment.py", __doc__)
     parser.add_argument("--out", default="experiments/report")
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--size", choices=sorted(SIZES), help="default: gpu on a GPU, else cpu")

@@ -96,8 +96,9 @@ def test_agent_choice_selection_or_given(tmp_path, micro_run):
         export.choose_agent(tmp_path, 5, 7)
 
 
-def test_residual_actor_exports_its_prior():
-    """A residual actor (tanh(MLP(obs) + obs @ prior)): numpy and ONNX exports carry the prior."""
+@pytest.mark.parametrize("squash", ["tanh", "soft_clip"])
+def test_residual_actor_exports_its_prior(squash):
+    """A residual actor (squash(MLP(obs) + obs @ prior)): numpy and ONNX exports carry the prior and the squash."""
     from uavjax.deploy.numpy_policy import forward
     from uavjax.td3.networks import actor_apply, actor_init
 
@@ -106,15 +107,15 @@ def test_residual_actor_exports_its_prior():
     params = actor_init((8, 8), OBS_SIZE, 2, jax.random.PRNGKey(0), prior)
     params = {"params": {**jax.tree.map(lambda x: x + 0.05, {k: v for k, v in params["params"].items() if k != "prior"}),
                          "prior": params["params"]["prior"]}}  # a non-zero residual
-    obs = rng.normal(size=(32, OBS_SIZE)).astype(np.float32)
-    expected = np.asarray(actor_apply((8, 8), 2, params, jnp.asarray(obs)))
+    obs = (3 * rng.normal(size=(32, OBS_SIZE))).astype(np.float32)  # large: both sides of the soft_clip knee
+    expected = np.asarray(actor_apply((8, 8), 2, params, jnp.asarray(obs), squash))
     kernels, biases = export.actor_layers(params)
     np.testing.assert_allclose(export.actor_prior(params), prior)
-    np.testing.assert_allclose(forward(kernels, biases, obs, export.actor_prior(params)), expected, atol=1e-5)
-    assert np.abs(forward(kernels, biases, obs) - expected).max() > 1e-2  # the prior matters
+    np.testing.assert_allclose(forward(kernels, biases, obs, export.actor_prior(params), squash), expected, atol=1e-5)
+    assert np.abs(forward(kernels, biases, obs, None, squash) - expected).max() > 1e-2  # the prior matters
     ort = pytest.importorskip("onnxruntime")
     pytest.importorskip("onnx")
-    model = export.onnx_model(kernels, biases, 1.0, prior=export.actor_prior(params))
+    model = export.onnx_model(kernels, biases, 1.0, prior=export.actor_prior(params), squash_kind=squash)
     session = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
     np.testing.assert_allclose(session.run(["action"], {"obs": obs})[0], expected, atol=1e-5)
 

@@ -14,6 +14,7 @@ import pytest
 
 from uavjax.config import TD3Config
 from uavjax.training.replay import replay_init, replay_insert, replay_sample
+from uavjax.td3 import losses
 from uavjax.td3 import NUM_CRITICS, TD3State, Transition, example_transition, make_optimizer, make_td3
 
 OBS, ACT = 3, 2  # sizes of the non-probe tests
@@ -408,6 +409,41 @@ def test_fresh_residual_actor_is_its_prior_and_the_prior_never_trains():
     assert not np.allclose(np.asarray(td3.act(state.actor_params, obs)), np.tanh(np.asarray(obs) @ PRIOR))
 
 
+def test_soft_clip_is_the_identity_inside_its_knee_smooth_at_it_and_bounded():
+    """soft_clip: x on [-0.9, 0.9], slope 1 at the knee (no kink), monotone, within [-1, 1]; numpy == jax.numpy."""
+    from uavjax.deploy.numpy_policy import SOFT_CLIP_KNEE, squash
+
+    x = np.linspace(-6, 6, 2401)
+    y = squash(x, "soft_clip")
+    inside = np.abs(x) <= SOFT_CLIP_KNEE
+    np.testing.assert_array_equal(y[inside], x[inside])
+    assert np.all(np.diff(y) >= 0) and np.all(np.abs(y) <= 1.0) and y[-1] > 0.999
+    slope = np.gradient(y, x)
+    knee = np.argmin(np.abs(x - SOFT_CLIP_KNEE))
+    np.testing.assert_allclose(slope[knee - 2:knee + 3], 1.0, atol=0.02)
+    np.testing.assert_allclose(np.asarray(squash(jnp.asarray(x, jnp.float32), "soft_clip", jnp)), y, atol=1e-6)
+    with pytest.raises(ValueError, match="unknown actor squash 'relu'"):
+        squash(x, "relu")
+
+
+def test_a_fresh_soft_clip_residual_actor_is_the_clipped_pd_ff_below_the_knee():
+    """Under soft_clip the prior is the classical PD+FF baseline itself wherever its command is within 0.9."""
+    from uavjax.env.observation import OBS_SIZE
+    from uavjax.evaluation.baselines import classical_policy
+    from uavjax.training.prior import prior_matrix
+
+    gains = np.array([8.0, 1.2, 1.0], np.float32)
+    td3 = make_td3(dataclasses.replace(BASE, actor_squash="soft_clip"), OBS_SIZE, 2, actor_prior=prior_matrix(gains))
+    state = td3.init(jax.random.PRNGKey(0))
+    obs = jnp.asarray(0.05 * np.random.default_rng(6).normal(size=(512, OBS_SIZE)), jnp.float32)
+    actor, classical = np.asarray(td3.act(state.actor_params, obs)), np.asarray(classical_policy(gains, obs))
+    inside = np.all(np.abs(classical) < 0.9, axis=-1)
+    assert 50 < inside.sum() < len(obs)  # both regimes present
+    np.testing.assert_allclose(actor[inside], classical[inside], atol=1e-6)
+    outside = ~inside
+    assert np.all(np.abs(actor[outside] - classical[outside]) <= 0.1 + 1e-6)
+
+
 def test_actor_start_updates_holds_the_actor_while_the_critic_learns():
     """Before actor_start_updates critic steps the actor is unchanged; after them it moves."""
     config = dataclasses.replace(BASE, policy_delay=1, actor_start_updates=3, prior_weight=0.5)
@@ -439,6 +475,37 @@ def test_prior_weight_pulls_the_actor_back_to_its_prior():
         distances.append(float(np.mean((np.asarray(td3.act(state.actor_params, obs))
                                         - np.tanh(np.asarray(obs) @ PRIOR)) ** 2)))
     assert distances[1] < 0.5 * distances[0], distances
+
+
+# ----------------------------------------------------------------------------- CAPS smoothness
+
+
+def test_smoothness_penalties_of_a_linear_actor_match_hand_computation():
+    """For pi(s) = s @ W the temporal term is mean |(s - s') @ W|^2, the spatial term ~ std^2 |W|_F^2."""
+    weights = jnp.asarray(PRIOR)
+    linear = lambda params, obs: obs @ params  # noqa: E731
+    rng = np.random.default_rng(5)
+    obs, next_obs = (jnp.asarray(rng.normal(size=(4096, OBS)), jnp.float32) for _ in range(2))
+    temporal, spatial = losses.smoothness_penalties(linear, weights, obs, next_obs, jax.random.PRNGKey(0), 0.1)
+    expected_temporal = np.mean(np.sum((np.asarray(obs - next_obs) @ PRIOR) ** 2, axis=-1))
+    np.testing.assert_allclose(float(temporal), expected_temporal, rtol=1e-5)
+    np.testing.assert_allclose(float(spatial), 0.01 * np.sum(PRIOR ** 2), rtol=0.05)  # sampling error ~2%
+
+
+def test_temporal_smoothness_makes_the_actor_change_less_between_consecutive_observations():
+    """Trained on the same batches, a large temporal weight leaves a smaller |pi(s) - pi(s')| than none."""
+    batch = _random_batch(11, 256)
+    changes = []
+    for weight in (0.0, 30.0):
+        config = dataclasses.replace(BASE, policy_delay=1, actor_lr=3e-3, temporal_smoothness_weight=weight)
+        td3 = make_td3(config, OBS, ACT)
+        state = td3.init(jax.random.PRNGKey(3))
+        update = jax.jit(td3.update)
+        for step in range(60):
+            state, _ = update(state, _random_batch(step, 32), jax.random.PRNGKey(step))
+        change = td3.act(state.actor_params, batch.obs) - td3.act(state.actor_params, batch.next_obs)
+        changes.append(float(jnp.mean(jnp.sum(jnp.square(change), axis=-1))))
+    assert changes[1] < 0.5 * changes[0], changes
 
 
 @pytest.mark.slow  # ~25k updates of the cpu preset's networks: a minute or more on a 2-core CPU

@@ -17,6 +17,8 @@ import tomllib
 import typing
 from dataclasses import dataclass, field
 
+from uavjax.deploy.numpy_policy import SQUASHES as ACTOR_SQUASHES  # numpy only: the export's one definition
+
 SCENARIOS = ("fixed", "square", "circle", "blinking", "csv", "random")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
 PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
@@ -149,6 +151,15 @@ class TD3Config:
     # the pool's actor: a Polyak average of the online actor, updated at this rate on every actor step
     # (0 = the online actor itself); it smooths the snapshot-to-snapshot noise of SGD on the actor
     actor_ema_rate: float = 0.0
+    # CAPS smoothness of the noise-free actor (Mysore et al. 2021), added to the actor loss; 0 = off.
+    # temporal: weight * mean |pi(s) - pi(s')|^2 over each sampled transition's two observations;
+    # spatial: weight * mean |pi(s) - pi(s + N(0, spatial_smoothness_std^2))|^2
+    temporal_smoothness_weight: float = 0.0
+    spatial_smoothness_weight: float = 0.0
+    spatial_smoothness_std: float = 0.05  # observation units (the fields are normalised to about [-1, 1])
+    # the actor's output into (-1, 1): "tanh", or "soft_clip" (identity on [-0.9, 0.9], then a tanh knee), under
+    # which a residual actor's linear prior is the clipped PD+FF itself (uavjax/deploy/numpy_policy.squash)
+    actor_squash: str = "tanh"
 
 
 @dataclass(frozen=True)
@@ -585,6 +596,10 @@ RULES: dict[str, Rule] = {
     "td3.critic_layer_norm": Rule(),
     "td3.critic_split": Rule(),
     "td3.actor_ema_rate": Rule(0, 1, "Polyak rate per actor step; 0 = off (the pool snapshots the online actor)"),
+    "td3.temporal_smoothness_weight": _at_least_zero(1e6, "CAPS temporal term of the actor loss; 0 = off"),
+    "td3.spatial_smoothness_weight": _at_least_zero(1e6, "CAPS spatial term of the actor loss; 0 = off"),
+    "td3.spatial_smoothness_std": _positive(10.0, "observation units; the fields lie in about [-1, 1]"),
+    "td3.actor_squash": Rule(choices=ACTOR_SQUASHES),
     "curriculum.training_type": Rule(choices=("F", "FM")),
     "curriculum.schedule": Rule(choices=SCHEDULES),
     "curriculum.staged_reward": Rule(),

@@ -33,6 +33,7 @@ from uavjax import cli
 from uavjax.config import ConfigError, from_dict, physics_dt, policy_dt
 from uavjax.env.observation import (ACCEL_SCALE_M_S2, ACTION_SIZE, MIN_DEPTH_M, OBS_SIZE, OFFSET_RATE_CLIP,
                                      observation_spec, offset_scale_m)
+from uavjax.deploy.numpy_policy import SOFT_CLIP_KNEE
 from uavjax.evaluation.selection import ensure_selection
 from uavjax.sim.model import CAMERA_SITE, load_quadrotor
 from uavjax.training import checkpoint as ckpt
@@ -101,11 +102,19 @@ def camera_section(config, quad) -> dict:
     }
 
 
+SQUASH_FORMULAS = {  # numpy_policy.squash in words, for a re-implementation from policy.json alone
+    "tanh": "action = tanh(pre)",
+    "soft_clip": f"c = clip(pre, -{SOFT_CLIP_KNEE}, {SOFT_CLIP_KNEE}); "
+                 f"action = c + {1 - SOFT_CLIP_KNEE:.1f} * tanh((pre - c) / {1 - SOFT_CLIP_KNEE:.1f})",
+}
+
+
 def command_section(config) -> dict:
     """The action -> velocity command mapping and the flight-stack limits the policy must be flown behind."""
     env, flight = config.env, config.flight
     return {
         "action": {"size": ACTION_SIZE, "range": [-1.0, 1.0], "max_speed_m_s": env.max_speed_m_s,
+                   "squash": config.td3.actor_squash, "squash_formula": SQUASH_FORMULAS[config.td3.actor_squash],
                    "meaning": "world velocity command (y, z) = action * max_speed_m_s",
                    "preprocess": "nan -> 0, then clip to [-1, 1]; the clipped action is next step's previous_action",
                    "velocity_command_world_m_s": "(forward_position_gain * (x_start - x), action[0] * max_speed_m_s, "
@@ -139,7 +148,7 @@ def export_metadata(config_dict: dict, run_dir: pathlib.Path, agent: int, how: s
     camera = camera_section(config, quad)
     chosen_scores = ({k: float(v[agent]) for k, v in selection.get("scores", {}).items()} if selection else {})
     return {
-        "format": "uavjax actor MLP: x -> relu(x @ kernel_i + bias_i) ..., tanh on the last layer",
+        "format": "uavjax actor MLP: x -> relu(x @ kernel_i + bias_i) ..., action.squash on the last layer",
         "observation": {
             "size": OBS_SIZE,
             "rule": "field = clip(signal / scale, -clip, clip) (clip null: none); fields concatenated in order; "
@@ -182,7 +191,24 @@ def _onnx_observation(fields, helper, numpy_helper):
     return nodes, initializers
 
 
-def onnx_model(kernels, biases, max_speed_m_s: float, fields=None, metadata: dict | None = None, prior=None):
+def _onnx_squash(kind: str, pre: str, out: str, helper, numpy_helper):
+    """ONNX nodes of numpy_policy.squash: Tanh, or soft_clip = c + (1 - knee) tanh((x - c) / (1 - knee)), c = clip(x)."""
+    if kind == "tanh":
+        return [helper.make_node("Tanh", [pre], [out])], []
+    width = 1.0 - SOFT_CLIP_KNEE
+    initializers = [numpy_helper.from_array(np.asarray(v, np.float32), name) for name, v in
+                    (("knee_low", -SOFT_CLIP_KNEE), ("knee_high", SOFT_CLIP_KNEE), ("knee_width", width))]
+    nodes = [helper.make_node("Clip", [pre, "knee_low", "knee_high"], ["squash_inner"]),
+             helper.make_node("Sub", [pre, "squash_inner"], ["squash_excess"]),
+             helper.make_node("Div", ["squash_excess", "knee_width"], ["squash_scaled"]),
+             helper.make_node("Tanh", ["squash_scaled"], ["squash_tanh"]),
+             helper.make_node("Mul", ["squash_tanh", "knee_width"], ["squash_knee"]),
+             helper.make_node("Add", ["squash_inner", "squash_knee"], [out])]
+    return nodes, initializers
+
+
+def onnx_model(kernels, biases, max_speed_m_s: float, fields=None, metadata: dict | None = None, prior=None,
+               squash_kind: str = "tanh"):
     """The actor as an onnx.ModelProto (batch dimension free); with fields (observation_spec) it also builds obs.
 
     Without fields the input is obs (N, OBS_SIZE); with fields the inputs are the raw signals, one
@@ -212,7 +238,12 @@ def onnx_model(kernels, biases, max_speed_m_s: float, fields=None, metadata: dic
                       helper.make_node("Add", [pre, "prior_out"], ["pre_with_prior"])]
             pre = "pre_with_prior"
         x = "action" if last else f"hidden_{index}"
-        nodes.append(helper.make_node("Tanh" if last else "Relu", [pre], [x]))
+        if last:
+            squash_nodes, squash_initializers = _onnx_squash(squash_kind, pre, x, helper, numpy_helper)
+            nodes += squash_nodes
+            initializers += squash_initializers
+        else:
+            nodes.append(helper.make_node("Relu", [pre], [x]))
     initializers.append(numpy_helper.from_array(np.asarray(max_speed_m_s, np.float32), "max_speed_m_s"))
     nodes.append(helper.make_node("Mul", ["action", "max_speed_m_s"], ["velocity_command_m_s"]))
     action_size = int(kernels[-1].shape[1])
@@ -242,7 +273,7 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
     paths = {"npz": out_dir / "policy.npz", "json": out_dir / "policy.json"}
     arrays = {f"kernel_{i}": k for i, k in enumerate(kernels)} | {f"bias_{i}": b for i, b in enumerate(biases)}
     arrays |= {} if prior is None else {"prior": prior}
-    metadata["format"] += "" if prior is None else "; residual actor: + obs @ prior before the tanh (npz 'prior')"
+    metadata["format"] += "" if prior is None else "; residual actor: + obs @ prior before the squash (npz 'prior')"
     np.savez(paths["npz"], metadata=np.asarray(json.dumps(metadata)), **arrays)
     ckpt.write_json(paths["json"], metadata)
     if onnx:
@@ -250,10 +281,12 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
 
         speed, fields = metadata["action"]["max_speed_m_s"], metadata["observation"]["fields"]
         props = {"observation": metadata["observation"], "action": metadata["action"]}
+        kind = metadata["action"]["squash"]
         paths["onnx"] = out_dir / "policy.onnx"
-        onnx_package.save(onnx_model(kernels, biases, speed, metadata=props, prior=prior), str(paths["onnx"]))
+        onnx_package.save(onnx_model(kernels, biases, speed, metadata=props, prior=prior, squash_kind=kind),
+                          str(paths["onnx"]))
         paths["onnx_signals"] = out_dir / "policy_from_signals.onnx"
-        onnx_package.save(onnx_model(kernels, biases, speed, fields, props, prior), str(paths["onnx_signals"]))
+        onnx_package.save(onnx_model(kernels, biases, speed, fields, props, prior, kind), str(paths["onnx_signals"]))
     return {"agent": agent, "how": how, **{k: str(v) for k, v in paths.items()}}
 
 

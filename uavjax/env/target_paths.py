@@ -98,7 +98,7 @@ def _check_trajectory_fits(path: pathlib.Path, data: np.ndarray, env: EnvConfig)
         raise ConfigError(f"trajectory CSV {path}: line {line} (y, z) = {data[line - 2, 1:].tolist()} m is outside "
                           f"what the camera sees from inside the flight volume at the standoff: |y| <= {limit[0]:.3g}, "
                           f"|z| <= {limit[1]:.3g} m (env.flight_half_extent_m + standoff x tan(fov / 2))")
-    start, end = float(data[0, 0]), float(data[-1, 0])
+    start, end = (float(np.float32(t)) for t in (data[0, 0], data[-1, 0]))  # as the env reads them (1e-125 -> 0)
     if start >= env.episode_seconds or end <= 0:
         raise ConfigError(f"trajectory CSV {path}: the path runs from t = {start:g} to {end:g} s, outside the "
                           f"episode (0 to {env.episode_seconds:g} s): the target would stand still the whole episode")

@@ -7,7 +7,7 @@ Every baseline is one policy, `classical_policy(gains, obs)` with gains = (kp, k
 
 kff = 0 is the PD; kff > 0 adds the target velocity estimated from the observation only (the
 offset rate, the own velocity and the nominal camera depth d; uavjax.env.observation), the PD+FF.
-The residual actor's prior (uavjax.training.prior) is the same tracker behind a tanh. All baselines are rows of the
+The residual actor's prior (uavjax.training.prior) is the same tracker behind td3.actor_squash. All baselines are rows of the
 same vmapped batch, like the PD gains.
 
 Tuning (`tune_baselines`): one grid kp x kd x kff (config pd.tune_kp, tune_kd, tune_kff; kff = 0
@@ -19,7 +19,7 @@ the ratio of its two outer values) and the new points are flown, up to pd.tune_m
 times; a choice still on the edge after that is reported (`at_edge`), never hidden.
 
 `widen_grid` is the one gain search of uavjax: the run's PD (evaluation/pd_tuning.tune_pd, kff held
-at 0) and the residual actor's tanh prior (training/prior.tune_prior) are tuned on it as well
+at 0) and the residual actor's squashed prior (training/prior.tune_prior) are tuned on it as well
 (`tune_on_average`: least mean image error averaged over the tuning scenarios).
 """
 

@@ -52,7 +52,8 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
     residual on (networks.Actor); None for a plain actor.
     """
     hidden = tuple(config.hidden_sizes)
-    actor_fn = functools.partial(networks.actor_apply, hidden, act_dim)
+    actor_fn = functools.partial(networks.actor_apply, hidden, act_dim, squash_kind=config.actor_squash)
+    prior_fn = functools.partial(networks.prior_apply, squash_kind=config.actor_squash)
     critic_shape = {"layer_norm": config.critic_layer_norm, "split": config.critic_split}
     critic_fn = functools.partial(networks.critic_apply, hidden, **critic_shape)
     q1_fn = functools.partial(networks.first_critic_apply, hidden, **critic_shape)
@@ -99,17 +100,26 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
             config.gamma, config.policy_noise, config.noise_clip,
         )
 
-    def actor_objective(actor_params: Any, critic_params: Any, obs: jax.Array) -> jax.Array:
-        """The actor's loss: plain TD3, or regularised towards the prior (config.prior_weight > 0)."""
-        if config.prior_weight > 0 and actor_prior is not None:  # static choice from config
-            return losses.prior_regularized_actor_loss(actor_fn, networks.prior_apply, q1_fn, actor_params,
-                                                       critic_params, obs, config.prior_weight)
-        return losses.actor_loss(actor_fn, q1_fn, actor_params, critic_params, obs)
+    smoothing = config.temporal_smoothness_weight > 0 or config.spatial_smoothness_weight > 0
 
-    def actor_step(critic_params: Any, obs: jax.Array, count: jax.Array, operand: tuple) -> tuple:
+    def actor_objective(actor_params: Any, critic_params: Any, batch: Transition, key: jax.Array) -> jax.Array:
+        """The actor's loss: plain TD3, or regularised towards the prior (config.prior_weight > 0), plus the
+        CAPS smoothness terms when their weights are > 0 (key: the spatial term's observation noise)."""
+        if config.prior_weight > 0 and actor_prior is not None:  # static choice from config
+            loss = losses.prior_regularized_actor_loss(actor_fn, prior_fn, q1_fn, actor_params,
+                                                       critic_params, batch.obs, config.prior_weight)
+        else:
+            loss = losses.actor_loss(actor_fn, q1_fn, actor_params, critic_params, batch.obs)
+        if smoothing:  # static choice from config
+            temporal, spatial = losses.smoothness_penalties(actor_fn, actor_params, batch.obs, batch.next_obs, key,
+                                                            config.spatial_smoothness_std)
+            loss = loss + config.temporal_smoothness_weight * temporal + config.spatial_smoothness_weight * spatial
+        return loss
+
+    def actor_step(critic_params: Any, batch: Transition, key: jax.Array, count: jax.Array, operand: tuple) -> tuple:
         """Actor gradient step (once count > actor_start_updates), Polyak update of both targets and the average."""
         actor_params, actor_opt_state, target_actor, target_critic, averaged = operand
-        loss, grads = jax.value_and_grad(actor_objective)(actor_params, critic_params, obs)
+        loss, grads = jax.value_and_grad(actor_objective)(actor_params, critic_params, batch, key)
         updates, new_opt_state = actor_opt.update(grads, actor_opt_state, actor_params)
         started = count > config.actor_start_updates
         keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(started, a, b), new, old)  # noqa: E731
@@ -121,12 +131,15 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
                     if config.actor_ema_rate > 0 else actor_params)  # static choice from config
         return (actor_params, actor_opt_state, target_actor, target_critic, averaged), loss
 
-    def skip_step(critic_params: Any, obs: jax.Array, operand: tuple) -> tuple:
+    def skip_step(critic_params: Any, batch: Transition, key: jax.Array, operand: tuple) -> tuple:
         """No actor or target change; only the current actor loss is evaluated."""
-        return operand, actor_objective(operand[0], critic_params, obs)
+        return operand, actor_objective(operand[0], critic_params, batch, key)
 
     def update(state: TD3State, batch: Transition, key: jax.Array) -> tuple[TD3State, dict]:
         """One critic step, plus the delayed actor and target step every policy_delay calls."""
+        smooth_key = key  # unused unless smoothing; then the target noise gets its own key
+        if smoothing:  # static choice from config: runs without it keep their random streams
+            key, smooth_key = jax.random.split(key)
         target = critic_target(state.target_actor_params, state.target_critic_params, batch, key)
         (c_loss, q), grads = jax.value_and_grad(losses.critic_loss, argnums=1, has_aux=True)(
             critic_fn, state.critic_params, batch, target
@@ -138,8 +151,8 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
                    state.target_actor_params, state.target_critic_params, state.averaged_actor_params)
         (actor_params, actor_opt_state, target_actor, target_critic, averaged), a_loss = jax.lax.cond(
             count % config.policy_delay == 0,
-            functools.partial(actor_step, critic_params, batch.obs, count),
-            functools.partial(skip_step, critic_params, batch.obs),
+            functools.partial(actor_step, critic_params, batch, smooth_key, count),
+            functools.partial(skip_step, critic_params, batch, smooth_key),
             operand,
         )
         new_state = TD3State(

@@ -64,3 +64,15 @@ def prior_regularized_actor_loss(
     scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) + 1e-6
     distance = jnp.mean(jnp.sum(jnp.square(action - prior_fn(actor_params, obs)), axis=-1))
     return -jnp.mean(q) / scale + prior_weight * distance
+
+
+def smoothness_penalties(
+    actor_fn: Callable, actor_params: Any, obs: jax.Array, next_obs: jax.Array, key: jax.Array, spatial_std: float,
+) -> tuple[jax.Array, jax.Array]:
+    """CAPS terms (Mysore et al. 2021) of the noise-free actor: temporal mean |pi(s) - pi(s')|^2 and spatial
+    mean |pi(s) - pi(s + N(0, spatial_std^2))|^2 over the batch (B, obs_dim); scalars."""
+    action = actor_fn(actor_params, obs)
+    temporal = jnp.mean(jnp.sum(jnp.square(action - actor_fn(actor_params, next_obs)), axis=-1))
+    nearby_obs = obs + spatial_std * jax.random.normal(key, obs.shape, obs.dtype)
+    spatial = jnp.mean(jnp.sum(jnp.square(action - actor_fn(actor_params, nearby_obs)), axis=-1))
+    return temporal, spatial

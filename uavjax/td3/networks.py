@@ -1,9 +1,11 @@
 """Actor and twin-critic MLPs (flax.linen) with pure init/apply functions.
 
-An actor may carry a fixed linear prior policy: action = tanh(obs @ prior + MLP(obs)), with the
+An actor may carry a fixed linear prior policy: action = squash(obs @ prior + MLP(obs)), with the
 prior an (obs_dim, act_dim) matrix held in its parameters (params["params"]["prior"]) but never
 trained (its gradient is stopped) and the MLP's output layer initialised to zero, so that a fresh
-actor *is* the prior and learning adds a residual to it (residual policy learning).
+actor *is* the prior and learning adds a residual to it (residual policy learning). The squash is
+tanh, or soft_clip (td3.actor_squash; uavjax/deploy/numpy_policy.squash, the one definition the
+export shares), under which a linear prior is exactly the clipped classical tracker below |0.9|.
 
 The twin critics are one Q network: two independent inits stacked on a leading ensemble axis
 (every critic parameter leaf has shape (2, ...)) and an apply vmapped over that axis.
@@ -16,6 +18,8 @@ from typing import Any, Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+
+from uavjax.deploy.numpy_policy import squash
 
 NUM_CRITICS = 2
 
@@ -46,15 +50,16 @@ class Actor(nn.Module):
     hidden_sizes: Sequence[int]
     act_dim: int
     linear_prior: bool = False
+    squash: str = "tanh"
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
         """(..., obs_dim) -> (..., act_dim)."""
-        pre_tanh = MLP(self.hidden_sizes, self.act_dim, zero_output=self.linear_prior)(obs)
+        pre_squash = MLP(self.hidden_sizes, self.act_dim, zero_output=self.linear_prior)(obs)
         if self.linear_prior:  # static network shape, not a traced value
             prior = self.param("prior", nn.initializers.zeros, (obs.shape[-1], self.act_dim))
-            pre_tanh = pre_tanh + obs @ jax.lax.stop_gradient(prior)
-        return jnp.tanh(pre_tanh)
+            pre_squash = pre_squash + obs @ jax.lax.stop_gradient(prior)
+        return squash(pre_squash, self.squash, jnp)
 
 
 class QNetwork(nn.Module):
@@ -84,9 +89,10 @@ def actor_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax
     return {"params": {**params["params"], "prior": prior}}
 
 
-def actor_apply(hidden_sizes: Sequence[int], act_dim: int, params: Any, obs: jax.Array) -> jax.Array:
+def actor_apply(hidden_sizes: Sequence[int], act_dim: int, params: Any, obs: jax.Array,
+                squash_kind: str = "tanh") -> jax.Array:
     """Deterministic actions (..., act_dim) for obs (..., obs_dim) (a residual actor if params hold a prior)."""
-    return Actor(tuple(hidden_sizes), act_dim, "prior" in params["params"]).apply(params, obs)
+    return Actor(tuple(hidden_sizes), act_dim, "prior" in params["params"], squash_kind).apply(params, obs)
 
 
 def critic_init(hidden_sizes: Sequence[int], obs_dim: int, act_dim: int, key: jax.Array,
@@ -114,6 +120,6 @@ def first_critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array,
     return QNetwork(tuple(hidden_sizes), layer_norm, split).apply(q1_params, obs, action)
 
 
-def prior_apply(params: Any, obs: jax.Array) -> jax.Array:
-    """The residual actor's prior alone: tanh(obs @ prior) (..., act_dim)."""
-    return jnp.tanh(obs @ jax.lax.stop_gradient(params["params"]["prior"]))
+def prior_apply(params: Any, obs: jax.Array, squash_kind: str = "tanh") -> jax.Array:
+    """The residual actor's prior alone: squash(obs @ prior) (..., act_dim)."""
+    return squash(obs @ jax.lax.stop_gradient(params["params"]["prior"]), squash_kind, jnp)
