@@ -43,7 +43,7 @@ from uavjax.evaluation.selection import VALIDATION_SEED_OFFSET, score_on_keys  #
 from uavjax.presets import RESIDUAL_SWEEP_SIZES, sized  # noqa: E402
 from uavjax.training import checkpoint as ckpt  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
-from uavjax.training.prior import prior_policy, tune_prior  # noqa: E402
+from uavjax.training.prior import PRIOR_POLICIES, tune_prior  # noqa: E402
 
 SCENARIOS = ("fixed", "square", "blinking", "circle")  # validation (the training scenarios)
 TEST_SCENARIOS = SCENARIOS + ("random",)  # test: random paths no agent trained on
@@ -55,6 +55,7 @@ FM = ["curriculum.training_type=FM"]  # fixed then moving (multistage); no FM: f
 ONE = FM + ["curriculum.schedule=one-stage"]  # all training scenarios from the start
 BC1, LOG, LN = ["td3.prior_weight=1.0"], ["reward.precision_weight=1.0"], ["td3.critic_layer_norm=true"]
 EMA = ["td3.actor_ema_rate=0.005"]
+SOFT = ["td3.actor_squash=soft_clip"]  # the prior is then the clipped PD+FF itself below |0.9|
 VARIANTS = {
     "method-default": FM,  # the method as shipped: exp+ach reward, PD-mixed exploration, gamma 0.99
     "residual-FM": RESIDUAL + FM,
@@ -76,10 +77,11 @@ VARIANTS = {
     "residual-one-bc0-log-ln": RESIDUAL + ONE + LOG + LN,
     "residual-one-bc1-log3-ln": RESIDUAL + ONE + BC1 + ["reward.precision_weight=3.0"] + LN,
     "residual-one-bc1-log-ln-ema": RESIDUAL + ONE + BC1 + LOG + LN + EMA,
+    "residual-one-bc1-log-ln-ema-soft": RESIDUAL + ONE + BC1 + LOG + LN + EMA + SOFT,
     "plain-FM": [item for item in RESIDUAL if "actor_prior" not in item] + FM,
 }
 
-VARIANTS["default"] = VARIANTS["residual-one-bc1-log-ln-ema"]  # the learning setup of presets cpu and gpu
+VARIANTS["default"] = VARIANTS["residual-one-bc1-log-ln-ema-soft"]  # the learning setup of preset cpu
 
 
 def parse_variant(text: str) -> tuple[str, list[str]]:
@@ -90,14 +92,14 @@ def parse_variant(text: str) -> tuple[str, list[str]]:
     return name, [item for item in sets.split(";") if item]
 
 
-def baselines(env, config, episodes: int, seed: int, pd_gains, per_scenario_pd, prior_gains) -> dict:
-    """Per scenario: mean error of PD tuned (average), PD tuned for the scenario, and the PD+FF prior."""
+def baselines(env, config, episodes: int, seed: int, pd_gains, per_scenario_pd, prior_gains, squash: str) -> dict:
+    """Per scenario: mean error of PD tuned (average), PD tuned for the scenario, and the PD+FF prior (its squash)."""
     out = {}
     for scenario in SCENARIOS:
         keys = scenario_keys(seed, scenario, episodes)
         params = env.make_params(scenario_weights={scenario: 1.0})
         pd = evaluate_gains(env, np.stack([pd_gains, per_scenario_pd[scenario]]), scenario, episodes, seed)
-        prior = classical_metrics(env, np.asarray(prior_gains)[None], keys, params, policy=prior_policy)
+        prior = classical_metrics(env, np.asarray(prior_gains)[None], keys, params, policy=PRIOR_POLICIES[squash])
         out[scenario] = {"pd_tuned": float(pd["mean_error"][0].mean()),
                          "pd_per_scenario": float(pd["mean_error"][1].mean()),
                          "pd_ff_prior": float(prior["mean_error"][0].mean())}
@@ -124,11 +126,12 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
     from uavjax.train import train
 
     config = sized(size, sets + [f"train.seed={seed}"], sizes=RESIDUAL_SWEEP_SIZES)
+    prior = shared["priors"][config.td3.actor_squash]
     run_dir = work / f"{name}-s{seed}"
     shutil.rmtree(run_dir, ignore_errors=True)
     run_dir.mkdir(parents=True)
     ckpt.write_json(run_dir / "pd.json", {"tuned_gains": shared["pd_gains"].tolist(), "search": shared["pd_search"]})
-    ckpt.write_json(run_dir / "prior.json", {"kind": "pd_ff", "gains": shared["prior_gains"].tolist()})
+    ckpt.write_json(run_dir / "prior.json", {"kind": "pd_ff", "gains": prior["gains"].tolist()})
     start = time.time()
     summary = train(config, run_dir, progress=False, evaluate=False)
     train_s = time.time() - start
@@ -137,7 +140,7 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
     start = time.time()
     validation_seed = config.eval.seed + VALIDATION_SEED_OFFSET
     scores = score_pool(env, config, actors, episodes, validation_seed)  # (S, P)
-    reference = np.array([[shared["validation"][s]["pd_ff_prior"]] for s in SCENARIOS])
+    reference = np.array([[prior["validation"][s]["pd_ff_prior"]] for s in SCENARIOS])
     worst_ratio = (scores / reference).max(axis=0)
     chosen = int(np.argmin(worst_ratio))
     select_s = time.time() - start
@@ -147,7 +150,7 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
                                              shared["pd_gains"])
     comparison = summarise(compare(env, config, TEST_SCENARIOS, agents, rows_of, episodes), config, env.dt)
     test_s = time.time() - start
-    return {"variant": name, "seed": seed, "train_s": train_s, "select_s": select_s, "test_s": test_s,
+    return {"variant": name, "seed": seed, "squash": config.td3.actor_squash, "train_s": train_s, "select_s": select_s, "test_s": test_s,
             "env_steps": summary["env_steps"], "updates": summary["updates"], "agents": len(info),
             "chosen": chosen, "chosen_info": info[chosen], "chosen_worst_ratio_validation": float(worst_ratio[chosen]),
             "validation_ratio": {s: (scores[i] / reference[i]).round(4).tolist() for i, s in enumerate(SCENARIOS)},
@@ -159,13 +162,13 @@ def run_one(name: str, sets: list[str], seed: int, size: str, shared: dict, work
                      for s, entry in comparison.items()}}
 
 
-def table(results: list[dict], reference: dict) -> str:
-    """Markdown: per launch and scenario the selected / final agent's test error and the baselines."""
+def table(results: list[dict], references: dict) -> str:
+    """Markdown: per launch and scenario the selected / final agent's test error and the baselines ({squash: ...})."""
     lines = ["| variant | seed | scenario | selected | final | PD tuned | PD per scen. | PD+FF prior | best classical "
              "| sel./best classical |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         for s in TEST_SCENARIOS:
-            b = reference.get(s, {})
+            b = references[r["squash"]].get(s, {})
             cells = [f"{b[k]:.4f}" if k in b else "-" for k in ("pd_tuned", "pd_per_scenario", "pd_ff_prior")]
             test = r["test"][s]
             lines.append(f"| {r['variant']} | {r['seed']} | {s} | {test['selected']:.4f} | {test['final']:.4f} | "
@@ -206,16 +209,22 @@ def main(argv=None) -> int:
     env = TrackingEnv(base)
     start = time.time()
     pd_gains, pd_search, per_scenario = tune_pds(env, base)  # "PD tuned" averages the tuning scenarios
-    prior_config = override(base, RESIDUAL)
-    prior_gains, _ = tune_prior(env, prior_config)
-    shared = {"pd_gains": pd_gains, "pd_search": pd_search, "prior_gains": prior_gains,
+    shared = {"pd_gains": pd_gains, "pd_search": pd_search, "priors": {},
               "tuned": load_or_tune_baselines(env, base, None, TEST_SCENARIOS)}  # the strongest classical trackers
-    tuning_s = time.time() - start
     validation_seed = base.eval.seed + VALIDATION_SEED_OFFSET
-    shared["validation"] = baselines(env, base, episodes, validation_seed, pd_gains, per_scenario, prior_gains)
-    reference = baselines(env, base, episodes, base.eval.seed, pd_gains, per_scenario, prior_gains)
+    squashes = dict.fromkeys(sized(args.size, sets, sizes=RESIDUAL_SWEEP_SIZES).td3.actor_squash
+                             for sets in variants.values())
+    for squash in squashes:  # the prior of each actor squash the variants use, tuned and flown once
+        prior_gains, _ = tune_prior(env, override(base, RESIDUAL + [f"td3.actor_squash={squash}"]))
+        shared["priors"][squash] = {
+            "gains": prior_gains,
+            "validation": baselines(env, base, episodes, validation_seed, pd_gains, per_scenario, prior_gains, squash),
+            "reference": baselines(env, base, episodes, base.eval.seed, pd_gains, per_scenario, prior_gains, squash)}
+    tuning_s = time.time() - start
+    references = {squash: prior["reference"] for squash, prior in shared["priors"].items()}
+    prior_gains = {squash: prior["gains"].tolist() for squash, prior in shared["priors"].items()}
     print(f"# {jax.devices()[0].device_kind}  size {args.size}  tuning {tuning_s:.1f} s  PD {pd_gains.tolist()}  "
-          f"PD+FF prior {prior_gains.tolist()}  {episodes} episodes per scenario", flush=True)
+          f"PD+FF priors {prior_gains}  {episodes} episodes per scenario", flush=True)
     results = []
     with tempfile.TemporaryDirectory() as work:
         for (name, sets), seed in itertools.product(variants.items(), args.seeds):
@@ -224,10 +233,10 @@ def main(argv=None) -> int:
             print(f"{name} seed {seed}: train {r['train_s']:.1f} s, select {r['select_s']:.1f} s, chosen {r['chosen']}"
                   f"/{r['agents']}: " + ", ".join(f"{s} {r['test'][s]['selected']:.4f}" for s in SCENARIOS), flush=True)
             if args.json:
-                pathlib.Path(args.json).write_text(json.dumps({"reference": reference, "results": results,
+                pathlib.Path(args.json).write_text(json.dumps({"reference": references, "results": results,
                                                                "pd_gains": pd_gains.tolist(),
-                                                               "prior_gains": prior_gains.tolist()}, indent=1))
-    print(table(results, reference))
+                                                               "prior_gains": prior_gains}, indent=1))
+    print(table(results, references))
     return 0
 
 

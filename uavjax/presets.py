@@ -14,10 +14,12 @@ PRESETS: dict[str, dict] = {
     # (train.actor_prior, kept near it TD3+BC style, its pool snapshots averaged), with a reward equal
     # to the test metric (-image error, scaled) plus a log term steep near zero error, a termination
     # penalty of the order of the error a lost episode is charged, a LayerNorm critic; gamma and tau
-    # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (25k updates).
+    # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (25k updates);
+    # the soft_clip output squash, under which the prior is the clipped PD+FF itself below |0.9| (3 seeds:
+    # -4..-8% on square, circle, random against tanh, +0.4% / +0.9% on fixed / blinking; RESULTS.md "soft_clip").
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
-                "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005},
+                "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
         "train": {"num_envs": 32, "total_env_steps": 200_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
                   "checkpoint_buffer": True},
@@ -52,7 +54,8 @@ PRESETS: dict[str, dict] = {
         "reward": {"kind": "exponential+achievement"},
     },
     # One GPU: the cpu preset's learning setup with updates bought instead of envs (issue 15): 1024
-    # envs, 16 updates per vector step on batches of 1024, 3M env steps (47k updates).
+    # envs, 16 updates per vector step on batches of 1024, 3M env steps (47k updates). Its actor keeps
+    # the tanh squash: soft_clip was measured on CPU only (td3.actor_squash=soft_clip to try it here).
     "gpu": {
         "td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005},
