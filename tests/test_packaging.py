@@ -146,4 +146,5 @@ def test_non_editable_install_works_outside_the_checkout(tmp_path):
     command("uavjax-evaluate", "run", "--episodes", "2", "--scenarios", "fixed", "--no-video")
     assert (work / "run" / "evaluation" / "evaluation.json").is_file()
     command("uavjax-export", "run", "--no-onnx")
-    assert "fixed-target episodes" in command("uavjax-fly-c-engine", "run/export/policy.npz", "--episodes", "2")
+    flown = command("uavjax-fly-c-engine", "run/export/policy.npz", "--episodes", "2")
+    assert "episodes per scenario on the MuJoCo C engine" in flown and "fixed" in flown and "random" in flown
