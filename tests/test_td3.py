@@ -486,7 +486,8 @@ def test_smoothness_penalties_of_a_linear_actor_match_hand_computation():
     linear = lambda params, obs: obs @ params  # noqa: E731
     rng = np.random.default_rng(5)
     obs, next_obs = (jnp.asarray(rng.normal(size=(4096, OBS)), jnp.float32) for _ in range(2))
-    temporal, spatial = losses.smoothness_penalties(linear, weights, obs, next_obs, jax.random.PRNGKey(0), 0.1)
+    temporal = losses.temporal_smoothness(linear, weights, obs, next_obs)
+    spatial = losses.spatial_smoothness(linear, weights, obs, jax.random.PRNGKey(0), 0.1)
     expected_temporal = np.mean(np.sum((np.asarray(obs - next_obs) @ PRIOR) ** 2, axis=-1))
     np.testing.assert_allclose(float(temporal), expected_temporal, rtol=1e-5)
     np.testing.assert_allclose(float(spatial), 0.01 * np.sum(PRIOR ** 2), rtol=0.05)  # sampling error ~2%

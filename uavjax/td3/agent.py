@@ -110,10 +110,12 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
                                                        critic_params, batch.obs, config.prior_weight)
         else:
             loss = losses.actor_loss(actor_fn, q1_fn, actor_params, critic_params, batch.obs)
-        if smoothing:  # static choice from config
-            temporal, spatial = losses.smoothness_penalties(actor_fn, actor_params, batch.obs, batch.next_obs, key,
-                                                            config.spatial_smoothness_std)
-            loss = loss + config.temporal_smoothness_weight * temporal + config.spatial_smoothness_weight * spatial
+        if config.temporal_smoothness_weight > 0:  # static choices from config: a term at weight 0 is not computed
+            loss = loss + config.temporal_smoothness_weight * losses.temporal_smoothness(
+                actor_fn, actor_params, batch.obs, batch.next_obs)
+        if config.spatial_smoothness_weight > 0:
+            loss = loss + config.spatial_smoothness_weight * losses.spatial_smoothness(
+                actor_fn, actor_params, batch.obs, key, config.spatial_smoothness_std)
         return loss
 
     def actor_step(critic_params: Any, batch: Transition, key: jax.Array, count: jax.Array, operand: tuple) -> tuple:

@@ -66,13 +66,16 @@ def prior_regularized_actor_loss(
     return -jnp.mean(q) / scale + prior_weight * distance
 
 
-def smoothness_penalties(
-    actor_fn: Callable, actor_params: Any, obs: jax.Array, next_obs: jax.Array, key: jax.Array, spatial_std: float,
-) -> tuple[jax.Array, jax.Array]:
-    """CAPS terms (Mysore et al. 2021) of the noise-free actor: temporal mean |pi(s) - pi(s')|^2 and spatial
-    mean |pi(s) - pi(s + N(0, spatial_std^2))|^2 over the batch (B, obs_dim); scalars."""
-    action = actor_fn(actor_params, obs)
-    temporal = jnp.mean(jnp.sum(jnp.square(action - actor_fn(actor_params, next_obs)), axis=-1))
+
+def temporal_smoothness(actor_fn: Callable, actor_params: Any, obs: jax.Array, next_obs: jax.Array) -> jax.Array:
+    """CAPS temporal term (Mysore et al. 2021) of the noise-free actor: mean |pi(s) - pi(s')|^2 over the batch."""
+    change = actor_fn(actor_params, obs) - actor_fn(actor_params, next_obs)
+    return jnp.mean(jnp.sum(jnp.square(change), axis=-1))
+
+
+def spatial_smoothness(actor_fn: Callable, actor_params: Any, obs: jax.Array, key: jax.Array,
+                       spatial_std: float) -> jax.Array:
+    """CAPS spatial term of the noise-free actor: mean |pi(s) - pi(s + N(0, spatial_std^2))|^2 over the batch."""
     nearby_obs = obs + spatial_std * jax.random.normal(key, obs.shape, obs.dtype)
-    spatial = jnp.mean(jnp.sum(jnp.square(action - actor_fn(actor_params, nearby_obs)), axis=-1))
-    return temporal, spatial
+    change = actor_fn(actor_params, obs) - actor_fn(actor_params, nearby_obs)
+    return jnp.mean(jnp.sum(jnp.square(change), axis=-1))
