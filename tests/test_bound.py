@@ -109,3 +109,28 @@ def test_warm_start_gains_take_pd_and_pd_ff_rows_and_refuse_other_shapes():
     for bad in ("1,2,3,4", "8", "8,nan", "a,b"):
         with pytest.raises(ConfigError, match="kp,kd or kp,kd,kff"):
             warm_start_gains(argparse.Namespace(gains=[bad], run=None), None, config)
+
+
+def test_time_budget_shortens_the_schedule_to_the_chunks_that_fit(monkeypatch):
+    """bound.time_budget_s: the first chunk's time decides how many chunks run, and the step schedule ends with them."""
+    import types
+
+    import jax.numpy as jnp
+
+    schedules, clock = [], [0.0]
+
+    def fake_chunk(carry, keys, params, schedule):  # 50 ms (of a fake clock) per chunk of 2 steps, always improving
+        clock[0] += 0.05
+        schedules.append(float(schedule[2]))
+        iteration = carry.iteration + 2
+        error = jnp.full(carry.error.shape, 1.0) / (iteration + 1.0)
+        return carry.replace(iteration=iteration, error=error, best_error=error)
+
+    monkeypatch.setattr(bound, "compiled_chunk", lambda *args: (fake_chunk, 0.0))
+    monkeypatch.setattr(bound, "time", types.SimpleNamespace(perf_counter=lambda: clock[0]))
+    settings = override(Config(), ["bound.iterations=20", "bound.check_every=2", "bound.time_budget_s=0.13"]).bound
+    found = bound.optimise_actions(None, settings, np.zeros((3, 5, 2), np.float32), None, None)
+    assert found["iterations"] == 4  # 0.13 s // 0.05 s per chunk = 2 chunks, not the 10 of bound.iterations
+    assert schedules == [20.0, 4.0]  # the cosine decay ends at the shortened total
+    unbounded = override(Config(), ["bound.iterations=6", "bound.check_every=2"]).bound
+    assert bound.optimise_actions(None, unbounded, np.zeros((3, 5, 2), np.float32), None, None)["iterations"] == 6

@@ -256,6 +256,8 @@ class BoundConfig:
     tolerance: float = 2e-3  # converged: best error improved < this fraction over the last chunk, last iterate near it
     episodes: int = 0  # test episodes per scenario; 0 = eval.episodes
     store_dir: str = ""  # where bounds are stored; "" = ~/.cache/uavjax/bounds
+    time_budget_s: float = 0.0  # optimisation seconds per scenario (compile excluded); 0 = none. The first
+    # chunk's time decides how many chunks fit, and the step schedule is shortened to them
 
 
 @dataclass(frozen=True)
@@ -641,6 +643,7 @@ RULES: dict[str, Rule] = {
     "bound.tolerance": _positive(1.0, "relative improvement per chunk"),
     "bound.episodes": Rule(0, MAX_BATCH_ENVS, "test episodes per scenario, 0 = eval.episodes"),
     "bound.store_dir": Rule(why="folder of stored bounds, '' = ~/.cache/uavjax/bounds"),
+    "bound.time_budget_s": Rule(0, 1e6, "optimisation seconds per scenario, 0 = none"),
     "randomization.mass_scale": _FACTOR,
     "randomization.inertia_scale": _FACTOR,
     "randomization.motor_time_constant_scale": _FACTOR,

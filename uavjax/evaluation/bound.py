@@ -158,6 +158,13 @@ def compiled_chunk(env: TrackingEnv, check_every: int, carry: Carry, keys, param
     return cache[signature], time.perf_counter() - start
 
 
+def _schedule(bound_config, chunks: int):
+    """(learning rate, final fraction, total iterations, warm-up iterations) of `chunks` compiled chunks."""
+    total = chunks * bound_config.check_every
+    return jnp.array([bound_config.learning_rate, bound_config.final_lr_fraction, total,
+                      max(1.0, bound_config.warmup_fraction * total)], jnp.float32)
+
+
 def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params, log=None) -> dict:
     """Adam from warm_actions (N, T, 2): best actions, their error, iterations, last relative improvement, timing.
 
@@ -165,17 +172,27 @@ def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params,
     over the last chunk and its last iterate is within 10 x tolerance of the best (not oscillating).
     """
     chunks = max(1, math.ceil(bound_config.iterations / bound_config.check_every))
-    total = chunks * bound_config.check_every
-    schedule = jnp.array([bound_config.learning_rate, bound_config.final_lr_fraction, total,
-                          max(1.0, bound_config.warmup_fraction * total)], jnp.float32)
+    schedule = _schedule(bound_config, chunks)
     warm = jnp.arctanh(jnp.clip(jnp.asarray(warm_actions, jnp.float32), -WARM_START_LIMIT, WARM_START_LIMIT))
     carry = init_carry(warm)
     compiled, compile_s = compiled_chunk(env, bound_config.check_every, carry, keys, params, schedule)
     start = time.perf_counter()
     previous, converged = None, np.zeros(len(warm), bool)
     relative = np.full(len(warm), np.inf)
-    for index in range(chunks):
+    index = 0
+    while index < chunks:
         carry = compiled(carry, keys, params, schedule)
+        index += 1
+        if index == 1 and bound_config.time_budget_s > 0:  # the first chunk's time says how many fit the budget
+            jax.block_until_ready(carry.best_error)
+            chunk_s = time.perf_counter() - start
+            fitting = max(1, int(bound_config.time_budget_s // max(chunk_s, 1e-9)))
+            if fitting < chunks:
+                chunks = fitting
+                schedule = _schedule(bound_config, chunks)
+                if log is not None:
+                    log(f"  time budget {bound_config.time_budget_s:g} s: {chunks * bound_config.check_every} "
+                        f"iterations fit ({chunk_s:.1f} s per {bound_config.check_every}); schedule shortened")
         best, last = (np.asarray(x, np.float64) for x in jax.device_get((carry.best_error, carry.error)))
         if previous is not None:
             relative = np.where(np.isfinite(previous), (previous - best) / np.maximum(previous, 1e-12), np.inf)
