@@ -49,7 +49,7 @@ from uavjax.env.tracking import TrackingEnv  # noqa: E402
 
 CPU_SIZES = (1, 16, 64, 256, 1024)
 GPU_SIZES = tuple(4**k for k in range(11) if k != 1)  # 1, 16, 64, ..., 1048576
-SMOKE_SIZES = (1, 4)
+SMOKE_SIZES = (4,)  # one batch: the smoke checks that every column is measured, not how they scale
 COLUMNS = ("batch", "env compile s", "env steps/s", "env physics steps/s", "bare mjx physics steps/s",
            "ratio env/bare", "C rollout physics steps/s", "bare compile s")
 

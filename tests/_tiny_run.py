@@ -4,7 +4,7 @@
 changed: select and evaluate are tested that way (a run directory is self-contained).
 
 Preset tiny, fixed-target training (F), 480 env steps = 12 epochs -> 6 pool snapshots, PD gains
-prewritten to pd.json (skips the PD search), no final evaluation. Built on first use and reused.
+prewritten to pd.json (skips the PD search), no final evaluation, baseline grids not widened. Built on first use and reused.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ _BUILT: dict[str | None, pathlib.Path] = {}
 
 def tiny_config(mjcf: str | None = None):
     """The tiny run's config (on another MJCF when given)."""
-    changes = {"curriculum": {"training_type": "F"}, "train": {"total_env_steps": 480}}
+    changes = {"curriculum": {"training_type": "F"}, "train": {"total_env_steps": 480},
+               "pd": {"tune_max_extensions": 0}}  # evaluate tunes the baselines on the grid as given (widening: test_baselines)
     if mjcf is not None:
         changes["env"] = {"mjcf_path": mjcf}
     return override(preset("tiny"), changes)

@@ -33,11 +33,11 @@ def test_env_throughput_smoke(tmp_path):
     for column in COLUMNS:
         assert column in cells, (column, header)
     rows = [line for line in lines if line.startswith("| ") and not line.startswith("| batch")]
-    assert [row.split("|")[1].strip() for row in rows] == ["1", "4"]
-    for row in rows:  # every column filled for these small batches (C rollout included)
+    assert [row.split("|")[1].strip() for row in rows] == ["4"]
+    for row in rows:  # every column filled for this small batch (C rollout included)
         assert "-" not in [c.strip() for c in row.strip("|").split("|")], row
     result = json.loads(out.read_text())
-    assert [r["batch"] for r in result["rows"]] == [1, 4] and not result["errors"]
+    assert [r["batch"] for r in result["rows"]] == [4] and not result["errors"]
     assert all(r["env_finite"] and r["bare_finite"] and r["c_finite"] for r in result["rows"])
 
 
