@@ -38,6 +38,11 @@ def critic_target(
     return jax.lax.stop_gradient(y)
 
 
+def mean_squared_distance(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Batch mean of the squared Euclidean distance |a - b|^2 between actions (B, act_dim); a scalar."""
+    return jnp.mean(jnp.sum(jnp.square(a - b), axis=-1))
+
+
 def critic_loss(
     critic_fn: Callable, critic_params: Any, batch: Transition, target: jax.Array
 ) -> tuple[jax.Array, jax.Array]:
@@ -62,20 +67,17 @@ def prior_regularized_actor_loss(
     action = actor_fn(actor_params, obs)
     q = q1_fn(critic_params, obs, action)
     scale = jax.lax.stop_gradient(jnp.mean(jnp.abs(q))) + 1e-6
-    distance = jnp.mean(jnp.sum(jnp.square(action - prior_fn(actor_params, obs)), axis=-1))
+    distance = mean_squared_distance(action, prior_fn(actor_params, obs))
     return -jnp.mean(q) / scale + prior_weight * distance
-
 
 
 def temporal_smoothness(actor_fn: Callable, actor_params: Any, obs: jax.Array, next_obs: jax.Array) -> jax.Array:
     """CAPS temporal term (Mysore et al. 2021) of the noise-free actor: mean |pi(s) - pi(s')|^2 over the batch."""
-    change = actor_fn(actor_params, obs) - actor_fn(actor_params, next_obs)
-    return jnp.mean(jnp.sum(jnp.square(change), axis=-1))
+    return mean_squared_distance(actor_fn(actor_params, obs), actor_fn(actor_params, next_obs))
 
 
 def spatial_smoothness(actor_fn: Callable, actor_params: Any, obs: jax.Array, key: jax.Array,
                        spatial_std: float) -> jax.Array:
     """CAPS spatial term of the noise-free actor: mean |pi(s) - pi(s + N(0, spatial_std^2))|^2 over the batch."""
     nearby_obs = obs + spatial_std * jax.random.normal(key, obs.shape, obs.dtype)
-    change = actor_fn(actor_params, obs) - actor_fn(actor_params, nearby_obs)
-    return jnp.mean(jnp.sum(jnp.square(change), axis=-1))
+    return mean_squared_distance(actor_fn(actor_params, obs), actor_fn(actor_params, nearby_obs))
