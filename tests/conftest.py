@@ -1,13 +1,16 @@
-"""Shared test set-up: one persistent XLA cache for the session (the env step compiles once), and XLA's
-LLVM optimisation off (tests check behaviour, not speed: it cuts the CPU compile time, which is most of
-the suite's time; subprocesses inherit it through XLA_FLAGS)."""
+"""Shared test set-up: one persistent XLA cache for the session (the env step compiles once), and XLA
+flags for a fast CPU compile (tests check behaviour, not speed: compiling is most of the suite's time;
+subprocesses inherit the flags through XLA_FLAGS)."""
 
 import os
 import pathlib
 
 import pytest
 
-os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+# LLVM optimisation off, and XLA's older elemental emitters instead of the fusion emitters (MLIR): together
+# they halve the CPU compile time of the env step (11.4 s -> 5.3 s for 4 envs; a tiny train 38 s -> 27 s).
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
+os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402 (after XLA_FLAGS)
 
