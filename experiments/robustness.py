@@ -28,7 +28,7 @@ from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import SCENARIOS, ConfigError, check_episode_batch  # noqa: E402
 from uavjax.evaluation import conditions  # noqa: E402
 from uavjax.evaluation.pd_tuning import pd_evaluator, scenario_keys  # noqa: E402
-from uavjax.env.tracking import TrackingEnv  # noqa: E402
+from uavjax.env.tracking import make_env  # noqa: E402
 from uavjax.evaluation.selection import actor_evaluator  # noqa: E402
 from uavjax.training.checkpoint import CheckpointError  # noqa: E402
 from uavjax.training.rundir import RunDir  # noqa: E402
@@ -62,7 +62,7 @@ def nominal(params):
 def curves(run_dir: pathlib.Path, episodes: int, scenario: str) -> dict:
     """Mean image error of the chosen agent and the tuned PD at every level of every disturbance."""
     run = RunDir(run_dir)
-    config, env = run.config, TrackingEnv(run.config)
+    config, env = run.config, make_env(run.config)
     check_episode_batch("--episodes", episodes, config.env)
     if scenario not in SCENARIOS or scenario == "csv":
         raise ConfigError(f"--scenario must be one of {', '.join(s for s in SCENARIOS if s != 'csv')}, got {scenario!r}")

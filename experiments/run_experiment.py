@@ -33,7 +33,7 @@ from uavjax import cli  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.config import REWARDS, Config, override, to_dict  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
-from uavjax.env.tracking import TrackingEnv  # noqa: E402
+from uavjax.env.tracking import TrackingEnv, make_env  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
 from uavjax.evaluation.baselines import (FF_AVG, FF_PER_SCENARIO, PD_AVG, PD_DEFAULT, PD_PER_SCENARIO,  # noqa: E402
                                          PD_TUNED, baseline_rows, load_or_tune_baselines)
@@ -126,7 +126,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
     """The whole experiment; returns the results dict also written to out/results.json."""
     out.mkdir(parents=True, exist_ok=True)
     base = sized(size, {"train": {"total_env_steps": env_steps}} if env_steps else {})
-    env = TrackingEnv(base)
+    env = make_env(base)
     trainer = make_train(base, env)
     start = time.time()
     pd_gains, _ = tune_pd(env, base)

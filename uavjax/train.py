@@ -19,13 +19,14 @@ import json
 import pathlib
 import sys
 import time
+import weakref
 
 import jax
 import numpy as np
 
 from uavjax import cli
-from uavjax.config import Config, ConfigError
-from uavjax.env.tracking import TrackingEnv
+from uavjax.config import Config, ConfigError, to_dict
+from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.pd_tuning import tune_pd
 from uavjax.presets import DEFAULT_PRESET, PRESETS
 from uavjax.presets import build_config as build_config_from
@@ -45,6 +46,23 @@ from uavjax.evaluation.selection import select, selection_rule
 from uavjax.reporting import markdown
 from uavjax.training.xla_flags import apply_xla_flags
 
+
+
+_TRAINERS: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDictionary()
+
+
+def shared_trainer(config: Config, env: TrackingEnv, mesh, actor_prior, key, stage) -> sharding.ShardedTrainer:
+    """The jitted trainer for an env (make_env's), the td3 and train sections (but the seed), mesh and prior.
+
+    Built once: a later train in the process with the same static settings (a resume, another seed)
+    reuses the traced and compiled epoch instead of tracing it again."""
+    sections = {"td3": to_dict(config)["td3"], "train": {**to_dict(config)["train"], "seed": None}}
+    prior = None if actor_prior is None else np.asarray(actor_prior, np.float32).tobytes()
+    cache_key = (json.dumps(sections, sort_keys=True), mesh, prior)
+    per_env = _TRAINERS.setdefault(env, {})
+    if cache_key not in per_env:
+        per_env[cache_key] = sharding.jit_trainer(make_train(config, env, mesh, actor_prior), mesh, key, stage)
+    return per_env[cache_key]
 
 
 def tuned_pd_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | None) -> np.ndarray:
@@ -141,7 +159,7 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
 def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress: bool, evaluate: bool) -> dict:
     apply_xla_flags(config)  # before anything starts JAX's backend
     mesh = sharding.mesh_for(config)  # sizes checked against the device count before anything compiles
-    env = TrackingEnv(config)
+    env = make_env(config)
     plan = stages(config)
     epochs = epochs_per_stage(config, plan)
     if not resume:
@@ -151,7 +169,7 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     actor_prior = None if prior_gains is None else prior_matrix(prior_gains)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)
-    compiled = sharding.jit_trainer(make_train(config, env, mesh, actor_prior), mesh, key, stage_params[0])
+    compiled = shared_trainer(config, env, mesh, actor_prior, key, stage_params[0])
     state = compiled.init(key, stage_params[0])
     checkpointer = RunCheckpointer(run_dir, config)
     position, pool = Position(), []

@@ -15,6 +15,8 @@ learners bootstrap through time limits; info["failed"] marks the failures.
 
 from __future__ import annotations
 
+import collections
+import json
 import math
 
 import flax.struct
@@ -24,7 +26,8 @@ import numpy as np
 from brax.envs.base import Env, State
 from mujoco import mjx
 
-from uavjax.config import Config, ConfigError, episode_steps, physics_dt, physics_substeps, policy_dt, validate
+from uavjax.config import (Config, ConfigError, episode_steps, physics_dt, physics_substeps, policy_dt, to_dict,
+                           validate)
 from uavjax.control.flight_stack import FlightStackParams, actuator_controls, make_flight_stack_params, velocity_command
 from uavjax.env import observation as ob
 from uavjax.env import randomization as rnd
@@ -34,7 +37,7 @@ from uavjax.env.rewards import TERMS, RewardParams, make_reward_params, reward_t
 from uavjax.env.targets import (SCENARIO_IDS, ScenarioRanges, load_trajectory_csv, sample_target,
                                 scenario_weights_array, target_position)
 from uavjax.leaves import f32
-from uavjax.sim.model import QuadrotorModel, load_quadrotor
+from uavjax.sim.model import QuadrotorModel, file_sha256, load_quadrotor, resolve_mjcf
 
 
 @flax.struct.dataclass
@@ -282,6 +285,31 @@ class TrackingEnv(Env):
         return offset, in_view
 
 
+SHARED_ENVS = 8  # envs make_env keeps (each holds its compiled programs: trainer, evaluators)
+_SHARED: "collections.OrderedDict[str, TrackingEnv]" = collections.OrderedDict()
+
+
+ENV_SECTIONS = ("env", "flight", "reward", "disturbance", "randomization")  # what a TrackingEnv reads of its config
+
+
 def make_env(config: Config = Config()) -> TrackingEnv:
-    """The tracking env for a config (loads and checks the MJCF)."""
-    return TrackingEnv(config)
+    """The tracking env for a config, shared: configs equal in ENV_SECTIONS and file contents give one instance.
+
+    A TrackingEnv is never changed after construction and reads only ENV_SECTIONS of its config (its
+    .config's other sections are those of the first caller), so sharing it lets the programs compiled
+    for it (the trainer, the evaluators, cached per env) be reused by every later train, select or
+    evaluate in the process, whatever their seeds. The MJCF and trajectory paths count by their files'
+    contents: a run directory's MJCF copy shares the env its source trained on, an edited file does not.
+    """
+    values = {section: to_dict(config)[section] for section in ENV_SECTIONS}
+    values["env"]["mjcf_path"] = file_sha256(resolve_mjcf(config.env.mjcf_path))
+    values["env"]["trajectory_csv"] = file_sha256(config.env.trajectory_csv)
+    key = json.dumps(values, sort_keys=True)
+    if key in _SHARED:
+        _SHARED.move_to_end(key)
+        return _SHARED[key]
+    env = TrackingEnv(config)
+    _SHARED[key] = env
+    while len(_SHARED) > SHARED_ENVS:
+        _SHARED.popitem(last=False)
+    return env

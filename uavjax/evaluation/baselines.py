@@ -41,7 +41,7 @@ from uavjax.control.pd import pd_ff_action
 from uavjax.env.observation import obs_field
 from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.rollout import make_evaluator
-from uavjax.sim.model import resolve_mjcf
+from uavjax.sim.model import file_sha256, resolve_mjcf
 from uavjax.training.checkpoint import read_json, write_json
 
 BASELINE_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
@@ -259,23 +259,15 @@ def at_edge_notes(tuned: dict, scenario: str) -> dict[str, list[str]]:
     return notes
 
 
-def _file_sha256(path) -> str:
-    """sha256 of a file's bytes ("" where it cannot be read)."""
-    try:
-        return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
-    except OSError:
-        return ""
-
-
 def fingerprint(config: Config, scenarios=BASELINE_SCENARIOS) -> dict:
     """What tuned baselines depend on: the plant (MJCF bytes), its rules, the tuning grid and episodes (CSV where tuned on)."""
     values = to_dict(config)
     if "csv" in scenarios:
-        values["env"]["trajectory_sha256"] = _file_sha256(config.env.trajectory_csv)
+        values["env"]["trajectory_sha256"] = file_sha256(config.env.trajectory_csv)
     else:
         values["env"].pop("trajectory_csv")
     values["env"].pop("scenario_weights")  # training's mix: every baseline is tuned per scenario
-    values["env"]["mjcf_sha256"] = _file_sha256(resolve_mjcf(config.env.mjcf_path))
+    values["env"]["mjcf_sha256"] = file_sha256(resolve_mjcf(config.env.mjcf_path))
     values["pd"].pop("baseline_store")
     return {section: values[section] for section in ("env", "flight", "pd", "eval", "disturbance", "randomization")}
 

@@ -37,12 +37,12 @@ import optax
 
 from uavjax import cli
 from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
-from uavjax.env.tracking import TrackingEnv
+from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.pd_tuning import scenario_keys
 from uavjax.evaluation.rollout import run_episodes
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics
-from uavjax.sim.model import resolve_mjcf
+from uavjax.sim.model import file_sha256, resolve_mjcf
 from uavjax.training import checkpoint as ckpt
 from uavjax.training.compile_cache import enable_compilation_cache
 
@@ -260,10 +260,6 @@ def replay_error(env: TrackingEnv, scenario: str, actions, keys) -> np.ndarray:
 # ----------------------------------------------------------------------------- storage
 
 
-def _file_digest(path: str) -> str:
-    return hashlib.sha256(resolve_mjcf(path).read_bytes()).hexdigest()
-
-
 def _key_bytes(keys) -> bytes:
     keys = jax.random.key_data(keys) if jax.dtypes.issubdtype(keys.dtype, jax.dtypes.prng_key) else keys
     return np.ascontiguousarray(np.asarray(jax.device_get(keys), np.uint32)).tobytes()
@@ -273,12 +269,13 @@ def bound_identity(config: Config, scenario: str, keys) -> dict:
     """What a stored bound depends on: the MJCF's contents, the env/flight/disturbance/randomization config, scenario, keys."""
     sections = to_dict(config)
     env = {k: v for k, v in sections["env"].items() if k not in ("mjcf_path", "trajectory_csv", "scenario_weights")}
-    identity = {"format": BOUND_FORMAT, "scenario": scenario, "mjcf_sha256": _file_digest(config.env.mjcf_path),
+    identity = {"format": BOUND_FORMAT, "scenario": scenario,
+                "mjcf_sha256": file_sha256(resolve_mjcf(config.env.mjcf_path)),
                 "env": env, "flight": sections["flight"], "disturbance": sections["disturbance"],
                 "randomization": sections["randomization"],
                 "keys_sha256": hashlib.sha256(_key_bytes(keys)).hexdigest()}
     if scenario == "csv":
-        identity["trajectory_sha256"] = _file_digest(config.env.trajectory_csv) if config.env.trajectory_csv else ""
+        identity["trajectory_sha256"] = file_sha256(config.env.trajectory_csv)
     return identity
 
 
@@ -420,7 +417,7 @@ def _bound_cli(args) -> int:
         raise ConfigError(f"--episodes must be positive, got {args.episodes}")
     episodes = args.episodes or config.bound.episodes or config.eval.episodes
     scenarios = [s.strip() for s in args.scenarios.split(",") if s.strip()]
-    env = TrackingEnv(config)
+    env = make_env(config)
     for scenario in scenarios:
         _scenario_params(env, scenario)  # unknown scenario / csv without a trajectory: fail before any work
     gains = None

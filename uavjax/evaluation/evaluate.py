@@ -45,7 +45,7 @@ from uavjax.reporting import video as video_module
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.config import Config, ConfigError, check_episode_batch, override, to_dict
 from uavjax.env.observation import OBS_SIZE, OBS_SLICES
-from uavjax.env.tracking import TrackingEnv
+from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation import conditions as cond
 from uavjax.evaluation.baselines import (BASELINE_SCENARIOS, PD_DEFAULT, PD_TUNED, at_edge_notes, baseline_rows,
                                          fingerprint, load_or_tune_baselines)
@@ -247,7 +247,7 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
     runs = [load_run_agent(pathlib.Path(d)) for d in run_dirs]
     labels = unique_labels(runs)
     config = evaluation_config(runs, trajectory_csv)
-    env = TrackingEnv(config)
+    env = make_env(config)
     episodes = config.eval.episodes if episodes is None else int(episodes)
     check_episode_batch("--episodes", episodes, config.env)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -20,7 +20,7 @@ from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.config import Config
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
-from uavjax.env.tracking import TrackingEnv
+from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.baselines import classical_policy, search_record, tune_gains
 from uavjax.evaluation.episode_keys import scenario_keys
 from uavjax.evaluation.rollout import make_evaluator
@@ -84,7 +84,7 @@ def main(argv=None) -> int:
 def _pd_baseline_cli(args) -> int:
     """The CLI's work on parsed arguments."""
     config = build_config(args.preset, args.config, args.set)
-    env = TrackingEnv(config)
+    env = make_env(config)
     start = time.time()
     tuned, search = tune_pd(env, config)
     print(f"tuned PD gains kp={tuned[0]:.3f} kd={tuned[1]:.3f} "

@@ -25,7 +25,7 @@ from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
 from uavjax.training import sharding
 from uavjax.config import Config, ConfigError, check_episode_batch
-from uavjax.env.tracking import TrackingEnv
+from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.prefix_scores import PrefixScores, pair_evaluator
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
@@ -54,7 +54,7 @@ def validation_keys(seed: int, index: int, episodes: int) -> jax.Array:
 def load_run(run_dir: pathlib.Path) -> tuple[Config, TrackingEnv]:
     """The config and env a run was trained with (its format version checked)."""
     config = RunDir(run_dir).config
-    return config, TrackingEnv(config)
+    return config, make_env(config)
 
 
 def actor_policy_for(config: Config, env: TrackingEnv):
@@ -251,7 +251,7 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
 def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
     """Scores the run's pool, picks one agent (eval.selection's rule), writes selection.json and selection.png."""
     run = RunDir(run_dir)
-    config, env = run.config, TrackingEnv(run.config)
+    config, env = run.config, make_env(run.config)
     actors, info = run.pool()
     scenarios = validation_scenarios(config)
     episodes = config.eval.episodes if episodes is None else episodes

@@ -18,6 +18,7 @@ Imports no JAX (the C-engine reference loop uses it too).
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import importlib.resources
 import pathlib
 import shutil
@@ -103,6 +104,16 @@ def resolve_mjcf(path: str | pathlib.Path) -> pathlib.Path:
     parts = path.parts[1:] if path.parts and path.parts[0] == "mjcf" else path.parts  # "mjcf/quadrotor.xml"
     packaged = packaged_mjcf_dir().joinpath(*parts) if parts else path
     return packaged if packaged.is_file() else path
+
+
+def file_sha256(path: str | pathlib.Path | None) -> str:
+    """sha256 hex digest of a file's bytes ("" for no path or a file that cannot be read)."""
+    if not path:
+        return ""
+    try:
+        return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+    except OSError:
+        return ""
 
 
 def copy_mjcf_into(run_dir: str | pathlib.Path, path: str | pathlib.Path) -> pathlib.Path | None:

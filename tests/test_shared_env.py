@@ -1,0 +1,56 @@
+"""make_env shares one TrackingEnv per static configuration, so compiled programs are reused in a process."""
+
+from __future__ import annotations
+
+import shutil
+
+from uavjax.config import override
+from uavjax.env.tracking import SHARED_ENVS, make_env
+from uavjax.presets import preset
+from uavjax.sim.model import resolve_mjcf
+
+
+def test_same_env_sections_share_one_env_whatever_the_seed_or_learner():
+    base = preset("tiny")
+    env = make_env(base)
+    assert make_env(override(base, {"train": {"seed": 7}, "td3": {"gamma": 0.9}})) is env
+    assert make_env(override(base, {"reward": {"termination_penalty": 3.0}})) is not env
+    assert make_env(override(base, {"env": {"episode_seconds": 1.0}})) is not env
+
+
+def test_an_mjcf_counts_by_its_contents(tmp_path):
+    base = preset("tiny")
+    source = resolve_mjcf(base.env.mjcf_path)
+    copy = tmp_path / "copy.xml"
+    shutil.copy(source, copy)
+    env = make_env(base)
+    assert make_env(override(base, {"env": {"mjcf_path": str(copy)}})) is env  # a run directory's copy
+    copy.write_text(source.read_text().replace('mass="0.5"', 'mass="0.6"'))
+    heavier = make_env(override(base, {"env": {"mjcf_path": str(copy)}}))
+    assert heavier is not env and heavier.quad.mj_model.body_mass.sum() > env.quad.mj_model.body_mass.sum()
+
+
+def test_the_cache_keeps_only_the_newest_envs():
+    base = preset("tiny")
+    first = make_env(override(base, {"env": {"episode_seconds": 0.5}}))
+    for index in range(SHARED_ENVS):
+        make_env(override(base, {"env": {"episode_seconds": 0.6 + 0.1 * index}}))
+    assert make_env(override(base, {"env": {"episode_seconds": 0.5}})) is not first
+
+
+def test_a_later_train_with_other_seed_reuses_the_jitted_trainer():
+    import jax
+
+    from uavjax.train import shared_trainer
+    from uavjax.training import sharding
+    from uavjax.training.learner import make_stage
+
+    def trainer(changes):
+        config = override(preset("tiny"), changes)
+        env = make_env(config)
+        stage = make_stage(config, env, {"fixed": 1.0}, [4.0, 0.2])
+        return shared_trainer(config, env, sharding.mesh_for(config), None, jax.random.PRNGKey(0), stage)
+
+    first = trainer({"train": {"seed": 0}})
+    assert trainer({"train": {"seed": 1}}) is first
+    assert trainer({"td3": {"gamma": 0.9}}) is not first
