@@ -40,7 +40,7 @@ from uavjax.config import Config, ConfigError, from_dict, load_file, override, t
 from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.pd_tuning import scenario_keys
-from uavjax.evaluation.rollout import run_episodes
+from uavjax.evaluation.rollout import per_policy_episodes, run_episodes
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics
 from uavjax.sim.model import file_sha256, resolve_mjcf
 from uavjax.training import checkpoint as ckpt
@@ -69,12 +69,11 @@ def make_pd_warm_start(env: TrackingEnv):
     trackers' episodes (kp, kd, kff: the PD where kff = 0, else the PD+FF; baselines.classical_policy)."""
 
     def warm_start(gains, keys, params):
-        def one(g):
-            trace = run_episodes(env, classical_policy, g, keys, params)
+        def one(trace):
             metrics = episode_metrics(trace, env.config.env.tolerance, env.dt)
             return jnp.swapaxes(trace.action, 0, 1), metrics["mean_error"]
 
-        return jax.vmap(one)(gains)
+        return jax.vmap(one)(per_policy_episodes(env, classical_policy, gains, keys, params))
 
     return jax.jit(warm_start)
 

@@ -24,7 +24,7 @@ import numpy as np
 from uavjax.config import Config
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.episode_keys import episode_keys
-from uavjax.evaluation.rollout import Trace, run_episodes
+from uavjax.evaluation.rollout import Trace, per_policy_episodes
 from uavjax.evaluation.selection import actor_policy_for
 from uavjax.evaluation.tracking_metrics import episode_metrics
 
@@ -58,8 +58,7 @@ def controller_policy(actor_policy: Callable, classical: Callable) -> Callable:
 
 def make_tracer(env, policy: Callable):
     """jit(fn(policy_params (C, ...), keys (N,), env_params) -> Trace (C, T, N, ...)); one compile per shape."""
-    return jax.jit(jax.vmap(lambda params, keys, env_params: run_episodes(env, policy, params, keys, env_params),
-                            in_axes=(0, None, None)))
+    return jax.jit(lambda params, keys, env_params: per_policy_episodes(env, policy, params, keys, env_params))
 
 
 _TRACERS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()

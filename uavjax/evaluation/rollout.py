@@ -30,20 +30,22 @@ class Trace:
 
 
 def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, env_params=None,
-                 num_steps: int | None = None, actions: jax.Array | None = None, remat: bool = False) -> Trace:
+                 num_steps: int | None = None, actions: jax.Array | None = None, remat: bool = False,
+                 starts=None) -> Trace:
     """Runs len(keys) episodes of num_steps (default: the env's episode length) without reset.
 
     With `actions` (N, T, 2) the episodes replay those actions open loop (policy is ignored);
-    remat=True rematerialises each env step in the backward pass (for gradients through the episode).
+    remat=True rematerialises each env step in the backward pass (for gradients through the episode);
+    `starts` are the episodes' reset states if already made (start_states).
     """
     num_steps = env.episode_steps if num_steps is None else num_steps
     params = env.params if env_params is None else env_params
     if actions is None:
         actions = jnp.zeros((keys.shape[0], num_steps, 0), jnp.float32)  # no open-loop actions: the policy acts
 
-    def one_episode(key, planned):
-        state = env.reset(key, params)
+    starts = start_states(env, keys, params) if starts is None else starts
 
+    def one_episode(state, planned):
         def body(carry, planned_action):
             state, alive = carry
             action = planned_action if planned_action.shape[-1] else policy(policy_params, state.obs)
@@ -55,24 +57,39 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
             return (state, alive), record
 
         step = jax.checkpoint(body, prevent_cse=False) if remat else body
-        (_, _), records = jax.lax.scan(step, (state, jnp.ones(())), planned, length=num_steps)
+        alive = 1.0 - state.done  # 1 (a fresh episode), batched like the state
+        (_, _), records = jax.lax.scan(step, (state, alive), planned, length=num_steps)
         offset, uav, target, action, alive, failed = records
         return offset, uav, target, action, alive, jnp.any(failed), state.info["target"].scenario_id
 
-    offset, uav, target, action, alive, failed, scenario = jax.vmap(one_episode)(keys, actions)
+    offset, uav, target, action, alive, failed, scenario = jax.vmap(one_episode)(starts, actions)
     swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
     return Trace(swap(offset), swap(uav), swap(target), swap(action), swap(alive), failed.astype(jnp.float32),
                  scenario)
+
+
+def start_states(env, keys: jax.Array, env_params):
+    """The episodes' reset states, every leaf with the episode axis (N, ...).
+
+    run_episodes scans from them: a scan under vmap batches its body once more for every carry leaf that
+    the first pass finds unbatched, and here the body is the whole env step, so the tracing time halves.
+    """
+    return jax.vmap(env.reset, in_axes=(0, None))(keys, env_params)
+
+
+def per_policy_episodes(env, policy: Callable, params_batch, keys: jax.Array, env_params=None) -> Trace:
+    """run_episodes of each of a stack of policy params (P, ...) on the same keys: a Trace of (P, T, N, ...)."""
+    params = env.params if env_params is None else env_params
+    count = jax.tree.leaves(params_batch)[0].shape[0]
+    starts = jax.tree.map(lambda x: jnp.broadcast_to(x, (count,) + x.shape), start_states(env, keys, params))
+    return jax.vmap(lambda p, s: run_episodes(env, policy, p, keys, params, starts=s))(params_batch, starts)
 
 
 def make_evaluator(env, policy: Callable):
     """jit(fn(policy_params_batch (P, ...), keys (N,), env_params) -> metrics (P, N)); compiles once per shape."""
 
     def evaluate(policy_params_batch, keys, env_params):
-        def one(policy_params):
-            trace = run_episodes(env, policy, policy_params, keys, env_params)
-            return episode_metrics(trace, env.config.env.tolerance, env.dt)
-
-        return jax.vmap(one)(policy_params_batch)
+        traces = per_policy_episodes(env, policy, policy_params_batch, keys, env_params)
+        return jax.vmap(lambda trace: episode_metrics(trace, env.config.env.tolerance, env.dt))(traces)
 
     return jax.jit(evaluate)
