@@ -17,23 +17,29 @@ from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 enable_compilation_cache(os.environ.get("UAVJAX_TEST_CACHE", pathlib.Path(__file__).resolve().parents[1] / ".pytest_cache" / "xla"))
 
 
-# The groups that take longest (each trains or compiles several training programs), scheduled first so that
-# the two workers finish together (longest first); the rest follow in collection order.
-LONGEST_GROUPS = ("tiny_run", "test_export", "test_multi_device", "test_train", "test_reliability", "test_td3")
+# Seconds each group took (cold caches, this project's 2-core dev machine, 2026-12-17; the tiny_run group is
+# test_evaluate, test_select, test_report and test_robustness). Longest first is the classic schedule for two
+# workers (LPT): the short groups fill in at the end, so both finish together. A group not listed counts 0
+# and runs last; a stale number only costs balance, never a test.
+GROUP_SECONDS = {
+    "tiny_run": 95, "test_train": 92, "test_multi_device": 89, "test_export": 88, "test_reliability": 68,
+    "test_rewards": 51, "test_td3": 47, "test_validation": 33, "test_targets": 31, "test_benchmarks_smoke": 27,
+    "test_gym_env": 25, "test_env_pd": 19, "test_packaging": 18, "test_randomization": 17, "test_brax_interop": 13,
+    "test_env_api": 13, "test_disturbances": 12, "test_micro_quadrotor": 11, "test_physics": 7,
+}
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     """Under pytest-xdist's --dist loadgroup, a test module without an xdist_group mark runs whole on one worker:
     its module fixtures and the programs its tests compile (and cache in-process) are built once, not per worker.
-    The longest groups go first."""
+    The longest groups go first (GROUP_SECONDS)."""
     for item in items:
         if item.get_closest_marker("xdist_group") is None:
             item.add_marker(pytest.mark.xdist_group(item.module.__name__.rsplit(".", 1)[-1]))
 
-    def rank(item):
+    def seconds(item):
         group = item.get_closest_marker("xdist_group")
-        name = group.args[0] if group.args else group.kwargs.get("name")
-        return LONGEST_GROUPS.index(name) if name in LONGEST_GROUPS else len(LONGEST_GROUPS)
+        return GROUP_SECONDS.get(group.args[0] if group.args else group.kwargs.get("name"), 0)
 
-    items.sort(key=rank)  # stable: collection order within a rank
+    items.sort(key=seconds, reverse=True)  # stable: collection order within equal times
