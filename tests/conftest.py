@@ -14,18 +14,21 @@ os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".
 
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402 (after XLA_FLAGS)
 
-enable_compilation_cache(os.environ.get("UAVJAX_TEST_CACHE", pathlib.Path(__file__).resolve().parents[1] / ".pytest_cache" / "xla"))
+TEST_CACHE = os.environ.get("UAVJAX_TEST_CACHE", str(pathlib.Path(__file__).resolve().parents[1] / ".pytest_cache" / "xla"))
+enable_compilation_cache(TEST_CACHE)
+# Subprocesses (the CLI tests, the 4-device check) read and fill the same cache, not the user's ~/.cache/uavjax.
+os.environ.setdefault("UAVJAX_COMPILATION_CACHE", TEST_CACHE)
 
 
 # Seconds each group took (cold caches, this project's 2-core dev machine, 2026-12-17; the tiny_run group is
-# test_evaluate, test_select, test_report and test_robustness). Longest first is the classic schedule for two
-# workers (LPT): the short groups fill in at the end, so both finish together. A group not listed counts 0
-# and runs last; a stale number only costs balance, never a test.
+# test_evaluate, test_select, test_report and test_robustness, env_harness the users of tests/test_env_common.py).
+# Longest first is the classic schedule for two workers (LPT): the short groups fill in at the end, so both
+# finish together. A group not listed counts 0 and runs last; a stale number only costs balance, never a test.
 GROUP_SECONDS = {
-    "tiny_run": 95, "test_train": 92, "test_multi_device": 89, "test_export": 88, "test_reliability": 68,
-    "test_rewards": 51, "test_td3": 47, "test_validation": 33, "test_targets": 31, "test_benchmarks_smoke": 27,
-    "test_gym_env": 25, "test_env_pd": 19, "test_packaging": 18, "test_randomization": 17, "test_brax_interop": 13,
-    "test_env_api": 13, "test_disturbances": 12, "test_micro_quadrotor": 11, "test_physics": 7,
+    "tiny_run": 95, "test_train": 92, "test_multi_device": 89, "test_export": 88, "env_harness": 80,
+    "test_reliability": 68, "test_td3": 47, "test_validation": 33, "test_benchmarks_smoke": 27, "test_gym_env": 25,
+    "test_packaging": 18, "test_randomization": 17, "test_brax_interop": 13, "test_disturbances": 12,
+    "test_micro_quadrotor": 11, "test_physics": 7,
 }
 
 

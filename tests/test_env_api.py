@@ -18,6 +18,8 @@ import test_env_common as h
 from uavjax.config import SCENARIOS
 from uavjax.env.observation import OBS_FIELDS, obs_field
 
+pytestmark = h.ONE_WORKER  # the shared rollout compiles and runs once, on one worker
+
 DT = 1.0 / h.CONFIG.env.policy_rate_hz
 STEPS = int(round(h.EPISODE_SECONDS * h.CONFIG.env.policy_rate_hz))
 CAMERA = np.array([float(v) for v in ET.parse(h.MJCF).getroot().find(".//site[@name='camera']").get("pos").split()])

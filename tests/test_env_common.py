@@ -20,6 +20,7 @@ import pathlib
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from uavjax.config import Config, override
 from uavjax.control.pd import pd_action
@@ -61,6 +62,10 @@ COMBOS = (
     ((("circle", 1.0),), "exponential+achievement", False),  # staged reward
     ((("blinking", 1.0),), "exponential", True),
 )
+
+# The modules that use this harness run on one pytest-xdist worker, so its rollout compiles once per session
+# and each cached run is made once.
+ONE_WORKER = pytest.mark.xdist_group("env_harness")
 
 TRACES = collections.Counter()  # Python traces of rollout_fn's body, per (batch, steps) signature
 

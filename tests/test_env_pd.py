@@ -15,6 +15,8 @@ from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import run_episodes
 from uavjax.evaluation.pd_tuning import pd_policy, scenario_keys, tune_pd
 
+pytestmark = h.ONE_WORKER  # the shared rollout compiles and runs once, on one worker
+
 SETTLED_S = 1.0  # the last second of the episode
 TOLERANCE_M = 0.02
 

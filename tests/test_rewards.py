@@ -16,6 +16,8 @@ from uavjax.config import REWARDS, ConfigError, RewardConfig
 from uavjax.env.rewards import (TERMS, acceleration_term, achievement_term, error_term, make_reward_params,
                                 reward_terms, velocity_term)
 
+pytestmark = h.ONE_WORKER  # the shared rollout compiles and runs once, on one worker
+
 # unequal levels, so that a wrong band shows up as a wrong value
 CONFIG = RewardConfig(achievement_bands=(0.4, 0.2, 0.1, 0.05, 0.025), achievement_levels=(0.1, 0.2, 0.3, 0.4, 0.5),
                       velocity_weight=0.3, accel_weight=0.2, error_scale=0.5)

@@ -17,6 +17,8 @@ from uavjax.env.targets import (ScenarioRanges, blinking_position, circle_positi
                                 sample_target, scenario_weights_array, square_position, target_position,
                                 trajectory_position)
 
+pytestmark = h.ONE_WORKER  # the shared rollout compiles and runs once, on one worker
+
 random_on_grid = jax.jit(jax.vmap(jax.vmap(target_position, in_axes=(0, None, None)), in_axes=(None, 0, None)))
 
 path_on_grid = jax.jit(jax.vmap(square_position, in_axes=(0, None, None, None, None)))
