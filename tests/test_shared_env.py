@@ -54,3 +54,19 @@ def test_a_later_train_with_other_seed_reuses_the_jitted_trainer():
     first = trainer({"train": {"seed": 0}})
     assert trainer({"train": {"seed": 1}}) is first
     assert trainer({"td3": {"gamma": 0.9}}) is not first
+
+
+def test_no_train_state_leaf_is_weak_typed_so_a_resume_reuses_the_compiled_epoch():
+    """A checkpoint restores plain float32 arrays; a weak-typed leaf in the fresh state made a resumed run
+    trace and compile its epoch a second time (seen: info['target'].direction)."""
+    import jax
+
+    from uavjax.training.learner import make_stage, make_train
+
+    config = preset("tiny")
+    env = make_env(config)
+    stage = make_stage(config, env, {"fixed": 1.0}, [4.0, 0.2])
+    abstract = jax.eval_shape(make_train(config, env).init, jax.random.PRNGKey(0), stage)
+    weak = [jax.tree_util.keystr(path) for path, leaf in jax.tree_util.tree_flatten_with_path(abstract)[0]
+            if leaf.weak_type]
+    assert weak == []

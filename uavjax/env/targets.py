@@ -78,7 +78,7 @@ def sample_target(key: jax.Array, ranges: ScenarioRanges) -> TargetParams:
         size_fraction=jax.random.uniform(keys[2], ()),
         speed_m_s=uniform(keys[4], ranges.target_speed_m_s),
         phase=jax.random.uniform(keys[5], ()),
-        direction=jnp.where(jax.random.bernoulli(keys[6]), 1.0, -1.0),
+        direction=jnp.where(jax.random.bernoulli(keys[6]), 1.0, -1.0).astype(jnp.float32),  # strong: as restored
         blink_period_s=uniform(keys[7], ranges.blink_period_s),
         blink_key=jax.random.bits(jax.random.fold_in(key, 99), (2,), jnp.uint32),
         random_amplitude_m=amplitude,
