@@ -4,10 +4,15 @@ from __future__ import annotations
 
 import shutil
 
+import jax
+
 from uavjax.config import override
 from uavjax.env.tracking import SHARED_ENVS, make_env
 from uavjax.presets import preset
 from uavjax.sim.model import resolve_mjcf
+from uavjax.train import shared_trainer
+from uavjax.training import sharding
+from uavjax.training.learner import make_stage, make_train
 
 
 def test_same_env_sections_share_one_env_whatever_the_seed_or_learner():
@@ -39,12 +44,6 @@ def test_the_cache_keeps_only_the_newest_envs():
 
 
 def test_a_later_train_with_other_seed_reuses_the_jitted_trainer():
-    import jax
-
-    from uavjax.train import shared_trainer
-    from uavjax.training import sharding
-    from uavjax.training.learner import make_stage
-
     def trainer(changes):
         config = override(preset("tiny"), changes)
         env = make_env(config)
@@ -59,10 +58,6 @@ def test_a_later_train_with_other_seed_reuses_the_jitted_trainer():
 def test_no_train_state_leaf_is_weak_typed_so_a_resume_reuses_the_compiled_epoch():
     """A checkpoint restores plain float32 arrays; a weak-typed leaf in the fresh state made a resumed run
     trace and compile its epoch a second time (seen: info['target'].direction)."""
-    import jax
-
-    from uavjax.training.learner import make_stage, make_train
-
     config = preset("tiny")
     env = make_env(config)
     stage = make_stage(config, env, {"fixed": 1.0}, [4.0, 0.2])

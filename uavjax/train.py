@@ -56,7 +56,8 @@ def shared_trainer(config: Config, env: TrackingEnv, mesh, actor_prior, key, sta
 
     Built once: a later train in the process with the same static settings (a resume, another seed)
     reuses the traced and compiled epoch instead of tracing it again."""
-    sections = {"td3": to_dict(config)["td3"], "train": {**to_dict(config)["train"], "seed": None}}
+    values = to_dict(config)
+    sections = {"td3": values["td3"], "train": {**values["train"], "seed": None}}
     prior = None if actor_prior is None else np.asarray(actor_prior, np.float32).tobytes()
     cache_key = (json.dumps(sections, sort_keys=True), mesh, prior)
     per_env = _TRAINERS.setdefault(env, {})

@@ -285,11 +285,9 @@ class TrackingEnv(Env):
         return offset, in_view
 
 
+ENV_SECTIONS = ("env", "flight", "reward", "disturbance", "randomization")  # what a TrackingEnv reads of its config
 SHARED_ENVS = 8  # envs make_env keeps (each holds its compiled programs: trainer, evaluators)
 _SHARED: "collections.OrderedDict[str, TrackingEnv]" = collections.OrderedDict()
-
-
-ENV_SECTIONS = ("env", "flight", "reward", "disturbance", "randomization")  # what a TrackingEnv reads of its config
 
 
 def make_env(config: Config = Config()) -> TrackingEnv:
@@ -301,7 +299,8 @@ def make_env(config: Config = Config()) -> TrackingEnv:
     evaluate in the process, whatever their seeds. The MJCF and trajectory paths count by their files'
     contents: a run directory's MJCF copy shares the env its source trained on, an edited file does not.
     """
-    values = {section: to_dict(config)[section] for section in ENV_SECTIONS}
+    sections = to_dict(config)
+    values = {section: sections[section] for section in ENV_SECTIONS}
     values["env"]["mjcf_path"] = file_sha256(resolve_mjcf(config.env.mjcf_path))
     values["env"]["trajectory_csv"] = file_sha256(config.env.trajectory_csv)
     key = json.dumps(values, sort_keys=True)
