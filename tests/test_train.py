@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 
@@ -12,7 +13,7 @@ import pytest
 
 from uavjax.training import checkpoint as ckpt
 from uavjax import train as train_module
-from uavjax.config import PD_MIX_SCHEDULES, override
+from uavjax.config import PD_MIX_SCHEDULES, ConfigError, override
 from uavjax.training.curriculum import run_label, stages
 from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import make_stage, make_train, pd_mix_probability
@@ -178,3 +179,42 @@ def test_resume_refuses_a_run_from_another_version(tmp_path, capsys):
     assert train_module.main(["--resume", str(run_dir)]) == 2
     message = capsys.readouterr().err.strip()
     assert "written by uavjax 0.0.1" in message and "\n" not in message
+
+
+def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch):
+    """Refinement through the simulator after TD3: its chunks join the pool as one more stage, each logged, the
+    poorly trained tiny actor's relative error falls below 1 (the starting actor's), and a refined snapshot chosen
+    by the selection is the agent the closing table compares (selection and table stubbed: they have own tests)."""
+    with pytest.raises(ConfigError, match="multiple of refine.snapshot_every") as error:
+        override(preset("tiny"), ["refine.iterations=5", "refine.snapshot_every=3"])
+    assert "\n" not in str(error.value)
+    config = override(preset("tiny"), {
+        "curriculum": {"training_type": "FM"}, "train": {"total_env_steps": 640, "checkpoint_every_epochs": 100},
+        "refine": {"iterations": 8, "snapshot_every": 4, "episodes": 4, "reference_episodes": 8,
+                   "learning_rate": 3e-3, "scenario_weights": {"fixed": 1.0}}})  # the TD3 part: as the test above
+    run_dir = _prepare_run(tmp_path / "run", config)
+    compared = {}
+
+    def select_last(run_dir):
+        count = len(ckpt.load_pool(run_dir)[1])
+        return {"chosen": count - 1, "chosen_info": {"stage_name": "refine", "epoch": 0}, "worst_ratio_to_prior": 0.9,
+                "seconds": 0.0}
+
+    monkeypatch.setattr(train_module, "selection_rule", lambda config, actor: "relative")
+    monkeypatch.setattr(train_module, "select", select_last)
+    monkeypatch.setattr(train_module, "compare_with_baselines", lambda env, config, agents, *a, **k: compared.update(agents) or {})
+    summary = train_module.train(config, run_dir, progress=False, evaluate=True)
+    assert summary["refine_s"] > 0
+    pool, info = ckpt.load_pool(run_dir)
+    assert list(compared) == ["RL (selected)", "RL (final)", "RL (refined)"]
+    for chosen, refined, on_disk in zip(jax.tree.leaves(compared["RL (selected)"]),
+                                        jax.tree.leaves(compared["RL (refined)"]), jax.tree.leaves(pool)):
+        np.testing.assert_array_equal(chosen, refined)
+        np.testing.assert_array_equal(chosen, on_disk[-1])
+    refined = [row for row in info if row["stage_name"] == "refine"]
+    assert [row["refine_steps"] for row in refined] == [4, 8]
+    assert {row["stage"] for row in refined} == {len(stages(config)) + 1}
+    log = [json.loads(line) for line in (run_dir / "refine.jsonl").read_text().splitlines()]
+    assert [row["refine_steps"] for row in log] == [4, 8]
+    assert all(np.isfinite(row["loss"]) for row in log)
+    assert log[-1]["loss"] < 1.0, log  # relative to the starting actor's error on the same scenario

@@ -261,6 +261,20 @@ class BoundConfig:
 
 
 @dataclass(frozen=True)
+class RefineConfig:
+    """Refinement of the trained actor by gradients through the simulator (uavjax/training/refine.py)."""
+
+    iterations: int = 0  # Adam steps on the actor after TD3, a multiple of snapshot_every; 0 = off
+    episodes: int = 24  # closed-loop training episodes per step, fresh each step (the training seed's stream)
+    learning_rate: float = 1.5e-3  # Adam
+    max_grad_norm: float = 1.0  # global-norm clip of each step's gradient
+    snapshot_every: int = 20  # steps per compiled chunk; each chunk's actor joins the pool (stage "refine")
+    reference_episodes: int = 64  # episodes of the starting actor that set each scenario's loss scale
+    scenario_weights: dict[str, float] = field(
+        default_factory=lambda: {"fixed": 1.0, "square": 1.0, "blinking": 1.0, "circle": 1.0, "random": 1.0})
+
+
+@dataclass(frozen=True)
 class Config:
     env: EnvConfig = EnvConfig()
     flight: FlightStackConfig = FlightStackConfig()
@@ -273,6 +287,7 @@ class Config:
     disturbance: DisturbanceConfig = DisturbanceConfig()
     randomization: RandomizationConfig = RandomizationConfig()
     bound: BoundConfig = BoundConfig()
+    refine: RefineConfig = RefineConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -644,6 +659,13 @@ RULES: dict[str, Rule] = {
     "bound.episodes": Rule(0, MAX_BATCH_ENVS, "test episodes per scenario, 0 = eval.episodes"),
     "bound.store_dir": Rule(why="folder of stored bounds, '' = ~/.cache/uavjax/bounds"),
     "bound.time_budget_s": Rule(0, 1e6, "optimisation seconds per scenario, 0 = none"),
+    "refine.iterations": Rule(0, 1e6, "Adam steps on the actor after TD3, 0 = off"),
+    "refine.episodes": Rule(1, MAX_BATCH_ENVS, "closed-loop episodes per step, each through the whole episode"),
+    "refine.learning_rate": _positive(1.0, "Adam step on the actor's parameters"),
+    "refine.max_grad_norm": _positive(1e6, "global norm of one step's gradient"),
+    "refine.snapshot_every": Rule(1, 1e6, "steps per compiled chunk and pool snapshot"),
+    "refine.reference_episodes": Rule(1, MAX_BATCH_ENVS, "episodes that set the per-scenario loss scale"),
+    "refine.scenario_weights": _WEIGHTS,
     "randomization.mass_scale": _FACTOR,
     "randomization.inertia_scale": _FACTOR,
     "randomization.motor_time_constant_scale": _FACTOR,
@@ -763,7 +785,8 @@ def validate(config: Config) -> None:
         raise ConfigError(f"config env.episode_seconds ({env.episode_seconds}) must last at least one policy step "
                           f"({policy_dt(env):.4g} s)")
     for weights_name, weights in (("env.scenario_weights", env.scenario_weights),
-                                  ("curriculum.moving_weights", cur.moving_weights)):
+                                  ("curriculum.moving_weights", cur.moving_weights),
+                                  ("refine.scenario_weights", config.refine.scenario_weights)):
         if weights.get("csv", 0) > 0 and not env.trajectory_csv:
             raise ConfigError(f"config {weights_name} uses scenario 'csv' but env.trajectory_csv is empty")
     if len(reward.achievement_bands) != len(reward.achievement_levels):
@@ -791,5 +814,8 @@ def validate(config: Config) -> None:
         values = getattr(pd, name)
         if list(values) != sorted(set(values)):
             raise ConfigError(f"config pd.{name} must be strictly increasing, got {values}")
+    if config.refine.iterations % config.refine.snapshot_every:
+        raise ConfigError(f"config refine.iterations ({config.refine.iterations}) must be a multiple of "
+                          f"refine.snapshot_every ({config.refine.snapshot_every}): the steps run in whole chunks")
     if config.eval.selection_first_episodes > config.eval.selection_episodes:
         raise ConfigError("config eval.selection_first_episodes must not exceed eval.selection_episodes")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import datetime
 import json
 import pathlib
+import shutil
 import sys
 import time
 import weakref
@@ -35,9 +36,10 @@ from uavjax.training import sharding
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training.curriculum import run_label, stages
 from uavjax.training.learner import make_stage, make_train
-from uavjax.training.loop import (EpochRecord, LoopFns, Position, RunCheckpointer, TrainingError,  # noqa: F401
-                                  check_finite, epochs_per_stage, run_loop)
+from uavjax.training.loop import (EpochRecord, LoopFns, Position, RunCheckpointer, Snapshot,  # noqa: F401
+                                  TrainingError, check_finite, epochs_per_stage, run_loop)
 from uavjax.training.prior import prior_matrix, tune_prior
+from uavjax.training.refine import refine
 from uavjax.training.rundir import (RunDir, RunLock, clear_run_dir, is_empty_run_dir, read_pd_gains,
                                     write_run_config)
 from uavjax.evaluation.baselines import baseline_rows, load_or_tune_baselines
@@ -214,15 +216,29 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     summary = {"label": run_label(config), "wall_s": result.position.wall_s,
                "first_epoch_s_incl_compile": first_epoch_s[0] if first_epoch_s else None,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
+    refined = []
+    if config.refine.iterations:
+        try:
+            refined, summary["refine_s"] = refine_stage(config, env, state, run_dir, len(plan) + 1,
+                                                        result.position.epoch, progress)
+        except KeyboardInterrupt:
+            print(f"\ninterrupted during the refinement: TD3 is saved (epoch {result.position.epoch}); "
+                  f"python -m uavjax.train --resume {run_dir} refines again from there", file=sys.stderr)
+            raise
+    pool = result.pool + refined
+    if refined:
+        checkpointer.publish(pool)
     if evaluate:
         tick = time.time()
         agents = {"RL (final)": jax.device_get(state.td3.averaged_actor_params)}
-        if result.pool and selection_rule(config, result.pool[0].actor_params) == "relative":
+        if refined:
+            agents["RL (refined)"] = refined[-1].actor_params
+        if pool and selection_rule(config, pool[0].actor_params) == "relative":
             chosen = select(run_dir)  # the run's pool on disk; writes selection.json and selection.png
             summary["selected_agent"] = {"index": chosen["chosen"], **chosen["chosen_info"],
                                          "worst_ratio_to_prior": chosen["worst_ratio_to_prior"],
                                          "selection_s": chosen["seconds"]}
-            agents = {"RL (selected)": result.pool[chosen["chosen"]].actor_params, **agents}
+            agents = {"RL (selected)": pool[chosen["chosen"]].actor_params, **agents}
         comparison = compare_with_baselines(env, config, agents, pd_gains, run_dir, log=print if progress else None)
         summary["final_comparison"] = comparison
         summary["final_agent_vs_pd"] = {scenario: entry["controllers"] for scenario, entry in comparison.items()}
@@ -231,11 +247,43 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     return summary
 
 
-def _progress_bar(total: int, initial: int, enabled: bool):
+def refine_stage(config: Config, env: TrackingEnv, state, run_dir: pathlib.Path, stage: int, epoch: int,
+                 progress: bool) -> tuple[list[Snapshot], float]:
+    """Refines TD3's final (averaged) actor through the simulator (uavjax/training/refine.py); returns its
+    snapshots as pool stage `stage` ("refine") and the seconds it took. Each chunk is logged to refine.jsonl.
+
+    Not checkpointed inside: a resume after a crash here restarts the refinement from the saved end of TD3
+    (the same keys, so the same result); TD3's work is never lost."""
+    tick = time.time()
+    shutil.rmtree(run_dir / "pool" / f"stage{stage}", ignore_errors=True)  # a crashed attempt's snapshots
+    log_path = run_dir / "refine.jsonl"
+    log_path.write_text("")
+    bar = _progress_bar(config.refine.iterations, 0, progress, unit="step")
+    bar.set_description_str("refine")
+
+    def on_chunk(done: int, losses: np.ndarray, seconds: float) -> None:
+        with log_path.open("a") as handle:
+            handle.write(json.dumps({"refine_steps": done, "loss": float(losses.mean()), "loss_last": float(losses[-1]),
+                                     "seconds": seconds}) + "\n")
+        bar.set_postfix_str(f"relative error {losses.mean():.3f}", refresh=False)
+        bar.update(len(losses))
+
+    try:
+        snapshots = refine(env, config, jax.device_get(state.td3.averaged_actor_params),
+                           jax.random.PRNGKey(config.train.seed), on_chunk)
+    finally:
+        bar.close()
+    transitions = config.refine.episodes * env.episode_steps
+    base = {"stage": stage, "stage_name": "refine", "epoch": epoch}
+    pool = [Snapshot(actor, {**base, "env_steps": int(state.env_steps) + info["refine_steps"] * transitions, **info})
+            for actor, info in snapshots]
+    return pool, time.time() - tick
+
+
+def _progress_bar(total: int, initial: int, enabled: bool, unit: str = "epoch"):
     from tqdm import tqdm
 
-    return tqdm(total=total, initial=initial, disable=not enabled, unit="epoch", dynamic_ncols=True,
-                mininterval=1.0)
+    return tqdm(total=total, initial=initial, disable=not enabled, unit=unit, dynamic_ncols=True, mininterval=1.0)
 
 
 def build_config(args) -> Config:

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# Issue 15 on one GPU: `python -m uavjax.train --preset gpu` (TD3, then the refinement through the simulator, then
+# the selection and the closing table against every baseline) for each seed in turn, each capped.
+#   bash benchmarks/gpu_refine_session.sh OUT_DIR [SECONDS_PER_SEED] [SEED ...]     # default 190 s; seeds 0 1 2
+# Writes OUT_DIR/device.txt, train_<seed>.log and summary_<seed>.json, selection_<seed>.json, refine_<seed>.jsonl.
+# The seeds share the compile cache and the tuned baselines (pd.baseline_store), so the first seed pays for both.
+set -u
+out=${1:?usage: gpu_refine_session.sh OUT_DIR [SECONDS_PER_SEED] [SEED ...]}
+cap=${2:-190}
+shift $(( $# < 2 ? $# : 2 ))
+seeds=${*:-0 1 2}
+mkdir -p "$out"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$out/device.txt"
+for seed in $seeds; do
+  run=/tmp/gpu_refine_$seed
+  start=$(date +%s)
+  PYTHONUNBUFFERED=1 timeout "$cap" python3 -m uavjax.train --preset gpu --no-progress --overwrite --run-dir "$run" \
+    --set train.seed="$seed" pd.baseline_store=/tmp/uavjax_baselines 2>&1 | grep -v -i warp | tee "$out/train_$seed.log"
+  echo "seed $seed: $(( $(date +%s) - start )) s from launch" | tee -a "$out/train_$seed.log"
+  for name in summary.json selection.json refine.jsonl; do
+    [ -f "$run/$name" ] && cp "$run/$name" "$out/${name%.*}_$seed.${name##*.}"
+  done
+done

@@ -1,0 +1,114 @@
+"""Refinement: the trained actor's parameters improved by gradients of the tracking error through the simulator.
+
+    refined = refine(env, config, actor_params, key, on_chunk=...)   # a list of (actor_params, info)
+
+After TD3, the actor is flown closed loop on fresh training episodes (a new batch every step, from
+the run's training seed, apart from every evaluation stream) and its parameters take Adam steps
+on the gradient of the episodes' mean image error, back-propagated through the MJX env: physics,
+flight stack, motor lag and camera (an analytic policy gradient, as in short-horizon actor-critic
+methods, here over the whole episode with each env step rematerialised). TD3's critic only
+estimates dQ/da from the spread of its data, which is too coarse to improve a tracker that is
+already within a few per cent of the best classical one (benchmarks/RESULTS.md, issue 15); the
+simulator's own gradient is exact for the metric.
+
+Loss per episode: mean over steps of sqrt(|image offset|^2 + eps^2), a failed step counting
+FAILED_ERROR as in evaluation, divided by the starting actor's mean error on that episode's
+scenario (measured once on reference episodes), so every scenario weighs by its relative error,
+as the selection judges agents. `snapshot_every` steps run as one compiled lax.scan (one host
+sync per chunk); each chunk's actor joins the run's pool as stage "refine", so the selection
+chooses among TD3's snapshots and the refined ones on the validation episodes, and a refinement
+that does not help is never chosen.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from uavjax.config import SCENARIOS, Config
+from uavjax.env.tracking import TrackingEnv
+from uavjax.evaluation.rollout import run_episodes
+from uavjax.evaluation.tracking_metrics import FAILED_ERROR
+from uavjax.td3 import make_td3
+
+REFINE_STREAM = 0x5EF1  # folded into the training seed: the refinement's episodes are their own stream
+SMOOTH_ERROR = 1e-4  # sqrt(|offset|^2 + SMOOTH_ERROR^2): a finite gradient at offset 0
+
+
+def episode_errors(env: TrackingEnv, policy: Callable, actor_params, keys, env_params):
+    """(smoothed mean image error (N,), scenario id (N,)) of closed-loop episodes, differentiable in actor_params."""
+    trace = run_episodes(env, policy, actor_params, keys, env_params, remat=True)
+    error = jnp.sqrt(jnp.sum(jnp.square(trace.image_offset), axis=-1) + SMOOTH_ERROR ** 2)
+    error = jnp.where(trace.alive > 0, error, FAILED_ERROR)  # (T, N), as tracking_metrics.step_errors
+    return error.mean(axis=0), trace.scenario_id
+
+
+def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: int, steps: int):
+    """jit(chunk(actor_params, opt_state, key, scale (S,), env_params) -> (actor_params, opt_state, losses (steps,))).
+
+    scale[s] is 1 / the reference error of scenario id s (0 for scenarios not trained on)."""
+
+    def loss(actor_params, keys, scale, env_params):
+        error, scenario = episode_errors(env, policy, actor_params, keys, env_params)
+        return jnp.mean(error * scale[scenario])
+
+    def chunk(actor_params, opt_state, key, scale, env_params):
+        def one_step(carry, step_key):
+            actor_params, opt_state = carry
+            value, grad = jax.value_and_grad(loss)(actor_params, jax.random.split(step_key, episodes), scale,
+                                                   env_params)
+            updates, opt_state = optimizer.update(grad, opt_state, actor_params)
+            return (optax.apply_updates(actor_params, updates), opt_state), value
+
+        (actor_params, opt_state), losses = jax.lax.scan(one_step, (actor_params, opt_state),
+                                                         jax.random.split(key, steps))
+        return actor_params, opt_state, losses
+
+    return jax.jit(chunk)
+
+
+def reference_scale(env: TrackingEnv, policy: Callable, actor_params, key, env_params, episodes: int) -> np.ndarray:
+    """(len(SCENARIOS),) 1 / the actor's mean error per scenario on `episodes` reference episodes (0 where none)."""
+    error, scenario = jax.jit(lambda p, k: episode_errors(env, policy, p, k, env_params))(
+        actor_params, jax.random.split(key, episodes))
+    error, scenario = np.asarray(error), np.asarray(scenario)
+    scale = np.zeros(len(SCENARIOS), np.float32)
+    for index in range(len(SCENARIOS)):
+        chosen = scenario == index
+        if chosen.any():
+            scale[index] = 1.0 / max(float(error[chosen].mean()), 1e-6)
+    return scale
+
+
+def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callable | None = None) -> list:
+    """config.refine.iterations Adam steps on the actor; returns [(actor_params, info)] after every chunk.
+
+    on_chunk(done_steps, losses (chunk,), seconds) is called after each chunk (progress, logging)."""
+    settings = config.refine
+    policy = make_td3(config.td3, env.observation_size, env.action_size).act
+    env_params = env.make_params(scenario_weights=dict(settings.scenario_weights))
+    optimizer = optax.chain(optax.zero_nans(), optax.clip_by_global_norm(settings.max_grad_norm),
+                            optax.adam(settings.learning_rate))
+    key = jax.random.fold_in(key, REFINE_STREAM)
+    reference_key, key = jax.random.split(key)
+    scale = jnp.asarray(reference_scale(env, policy, actor_params, reference_key, env_params,
+                                        settings.reference_episodes))
+    chunk_steps = min(settings.snapshot_every, settings.iterations)
+    chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, chunk_steps)
+    opt_state = optimizer.init(actor_params)
+    snapshots, done = [], 0
+    while done < settings.iterations:
+        start = time.perf_counter()
+        actor_params, opt_state, losses = chunk(actor_params, opt_state, jax.random.fold_in(key, done), scale,
+                                                env_params)
+        losses = np.asarray(jax.device_get(losses))  # the chunk's one host sync
+        done += chunk_steps
+        snapshots.append((jax.device_get(actor_params), {"refine_steps": done, "loss": float(losses.mean())}))
+        if on_chunk is not None:
+            on_chunk(done, losses, time.perf_counter() - start)
+    return snapshots
