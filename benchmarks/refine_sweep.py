@@ -30,7 +30,7 @@ import numpy as np  # noqa: E402
 from uavjax import cli  # noqa: E402
 from uavjax.config import ConfigError, override  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
-from uavjax.evaluation.selection import load_run, score_on_keys  # noqa: E402
+from uavjax.evaluation.selection import load_run, prior_actor, score_on_keys  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.training.refine import refine  # noqa: E402
 from uavjax.training.rundir import RunDir  # noqa: E402
@@ -45,14 +45,11 @@ def start_actor(run: RunDir, start: str):
     index = {"selected": lambda: run.selection()["chosen"], "last": lambda: count - 1, "prior": lambda: count - 1}
     if start not in index:
         raise ConfigError(f"unknown --start {start!r} (known: {', '.join(index)})")
-    actor = jax.tree.map(lambda x: np.asarray(x[index[start]()]), pool)
     if start == "prior":
-        if "prior" not in actor["params"]:
+        if "prior" not in pool["params"]:
             raise ConfigError(f"run {run.path} has no residual prior: --start prior needs train.actor_prior=pd_ff")
-        mlp = actor["params"]["MLP_0"]
-        output = sorted(mlp)[-1]  # the last Dense layer: zero-initialised in a fresh residual actor
-        mlp[output] = jax.tree.map(np.zeros_like, mlp[output])
-    return actor
+        return jax.tree.map(lambda x: np.asarray(x[0]), prior_actor(pool))  # a fresh residual actor: the prior
+    return jax.tree.map(lambda x: np.asarray(x[index[start]()]), pool)
 
 
 def main(argv=None) -> int:
@@ -76,7 +73,7 @@ def _sweep(args) -> int:
     actor = start_actor(run, args.start)
     tick = time.perf_counter()
 
-    def progress(done, losses, seconds):
+    def progress(done, losses, seconds, actor_params):
         print(f"refine step {done}: relative loss {losses.mean():.4f} ({seconds:.1f} s)", flush=True)
 
     snapshots = refine(env, config, actor, jax.random.PRNGKey(config.train.seed), progress)

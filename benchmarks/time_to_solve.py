@@ -69,6 +69,7 @@ from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scena
                                          selection_rule, validation_keys, validation_scenarios, validation_seed)
 from uavjax.train import tuned_prior_gains  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
+from uavjax.training.refine import refine  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
@@ -82,7 +83,8 @@ SIZE_CHANGES = {"gpu": {}, "cpu": {},
                           "env": {"episode_seconds": 2.0},
                           "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2,
                                  "tune_max_extensions": 1},
-                          "eval": {"episodes": 3, "selection_episodes": 4, "selection_first_episodes": 2}}}
+                          "eval": {"episodes": 3, "selection_episodes": 4, "selection_first_episodes": 2},
+                          "refine": {"iterations": 2, "snapshot_every": 1, "episodes": 2, "reference_episodes": 2}}}
 EVAL_EVERY = {"gpu": 5, "cpu": 20, "smoke": 1}  # epochs between snapshots (gpu: 51k env steps)
 
 # the method's agent type (plain TD3, FM-multistage, achievement reward) on the experiment sizes of
@@ -133,9 +135,9 @@ def _stacked(params: list):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *params)
 
 
-def validation_sets(env: TrackingEnv, config: Config, episodes: int) -> tuple[jax.Array, object]:
-    """Keys (S, episodes) and stacked env params of the validation scenarios (uavjax.select's keys)."""
-    scenarios = validation_scenarios(config)
+def validation_sets(env: TrackingEnv, config: Config, episodes: int, rule: str = "pareto") -> tuple[jax.Array, object]:
+    """Keys (S, episodes) and stacked env params of the selection rule's validation scenarios (uavjax.select's keys)."""
+    scenarios = validation_scenarios(config, rule)
     keys = [validation_keys(validation_seed(config), index, episodes) for index in range(len(scenarios))]
     return jnp.stack(keys), _stacked([env.make_params(scenario_weights={s: 1.0}) for s in scenarios])
 
@@ -239,7 +241,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     state_shape = jax.eval_shape(trainer.init, key0, stage_params[0])
     rule = selection_rule(config, state_shape.td3.actor_params)
     validation_episodes = config.eval.selection_episodes if rule == "relative" else config.eval.episodes
-    groups = (validation_sets(env, config, validation_episodes), heldout_sets(env, config))
+    groups = (validation_sets(env, config, validation_episodes, rule), heldout_sets(env, config))
     key_groups, param_groups = tuple(g[0] for g in groups), tuple(g[1] for g in groups)
     policy = actor_policy_for(config, env)
     clock.add("startup_s", time.perf_counter() - tick)
@@ -272,7 +274,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
         + ", ".join(f"{s} {b['mean_error']:.4f} ({b['name']})" for s, b in best.items()))
 
     state = init(key0, stage_params[0])
-    scenarios = validation_scenarios(config)
+    scenarios = validation_scenarios(config, rule)
 
     def score(actor) -> tuple[dict, dict]:
         """(validation metrics {name: (S, N)}, test errors {scenario: mean}) of one actor (1, ...)."""
@@ -296,8 +298,13 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
         clock.add("epochs_s", record.elapsed_s)
 
     def on_snapshot(snapshot: Snapshot, record: EpochRecord) -> bool:
-        tick = time.perf_counter()
         actor = jax.tree.map(lambda x: x[None], record.state.td3.averaged_actor_params)  # evaluated where it lives
+        return judge(actor, record.position.epoch, record.stage.name, record.position.epoch * per_epoch,
+                     float(record.metrics["image_error"]))
+
+    def judge(actor, epoch: int, stage_name: str, env_steps: int, train_image_error: float) -> bool:
+        """Scores one snapshot (1, ...), updates the selection and the curve; True when the run should stop."""
+        tick = time.perf_counter()
         val, test = score(actor)
         clock.add("eval_s", time.perf_counter() - tick)
         tick = time.perf_counter()
@@ -315,11 +322,10 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
             chosen, _ = choose({k: np.asarray(v) for k, v in scores.items() if k != "worst_ratio_to_prior"})
         selected = test_errors[chosen]
         wall = time.perf_counter() - LAUNCH
-        epoch = record.position.epoch
         solved, beats = verdict(selected, best)
-        entry = {"epoch": epoch, "stage": record.stage.name, "env_steps": epoch * per_epoch, "wall_s": wall,
-                 "train_wall_s": clock.totals["compile_s"] + clock.totals["epochs_s"],
-                 "train_image_error": float(record.metrics["image_error"]), "latest": test_errors[-1],
+        entry = {"epoch": epoch, "stage": stage_name, "env_steps": env_steps, "wall_s": wall,
+                 "train_wall_s": clock.totals["compile_s"] + clock.totals["epochs_s"] + clock.totals.get("refine_s", 0.0),
+                 "train_image_error": train_image_error, "latest": test_errors[-1],
                  "selected": selected, "selected_index": chosen, "beats_best_classical": beats}
         if rule == "relative":
             entry["latest_worst_ratio_to_prior"] = scores["worst_ratio_to_prior"][-1]
@@ -331,7 +337,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
             outcome["solved"] = entry
             log(f"SOLVED at epoch {epoch} ({entry['env_steps']} env steps): {wall:.1f} s from launch")
         clock.add("host_s", time.perf_counter() - tick)
-        log(f"epoch {epoch:4d} {record.stage.name:14s} {entry['env_steps']:9d} steps  {wall:7.1f} s  latest "
+        log(f"epoch {epoch:4d} {stage_name:14s} {entry['env_steps']:9d} steps  {wall:7.1f} s  latest "
             + " ".join(f"{s} {entry['latest'][s]:.4f}" for s in TEST_SCENARIOS) + f"  selected #{chosen} "
             + " ".join(f"{s} {selected[s]:.4f}" for s in TEST_SCENARIOS))
         return (outcome["solved"] is not None and stop_when_solved) or (time_cap_s is not None and wall > time_cap_s)
@@ -340,6 +346,15 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     result = run_loop(LoopFns(epoch, restart), plan, stage_params, epochs, state, snapshot_every=eval_every,
                       on_epoch=on_epoch, on_snapshot=on_snapshot)
     count = result.position.epoch
+    if config.refine.iterations and not result.stopped:  # then the refinement, each chunk judged as a snapshot
+        transitions = config.refine.episodes * env.episode_steps
+
+        def on_chunk(done: int, losses, seconds: float, actor_params) -> bool:
+            clock.add("refine_s", seconds)
+            return judge(jax.tree.map(lambda x: x[None], actor_params), count, "refine",
+                         count * per_epoch + done * transitions, float(losses.mean()))
+
+        refine(env, config, jax.device_get(result.state.td3.averaged_actor_params), key0, on_chunk)
     solved, hindsight = outcome["solved"], outcome["hindsight"]
     total = time.perf_counter() - LAUNCH
     accounted = sum(clock.totals.values())

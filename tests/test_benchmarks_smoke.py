@@ -102,9 +102,10 @@ def test_time_to_solve_smoke(tmp_path):
     result = json.loads(out.read_text())
     assert result["selection_rule"] == "relative" and result["validation_episodes"] == 4  # the residual smoke run
     assert list((tmp_path / "store").glob("*.json"))  # the baselines were tuned once and cached
-    assert result["env_steps_run"] == 240 and len(result["curve"]) == result["epochs_run"] == 6
+    assert result["env_steps_run"] == 240 and result["epochs_run"] == 6
+    assert len(result["curve"]) == 6 + 2 and [p["stage"] for p in result["curve"][6:]] == ["refine"] * 2  # 2 chunks
     assert set(result["timing"]) >= {"startup_s", "pd_tuning_s", "prior_tuning_s", "baseline_tuning_s", "compile_s",
-                                     "epochs_s", "eval_s", "host_s"}
+                                     "epochs_s", "eval_s", "host_s", "refine_s"}
     scenarios = ("fixed", "square", "blinking")
     best = result["best_classical"]
     for s in scenarios:  # the strongest classical row is the least of every baseline flown on the test keys
@@ -116,7 +117,9 @@ def test_time_to_solve_smoke(tmp_path):
         assert point["selected_index"] == ratios.index(min(ratios))  # the best ratio over the snapshots so far
         assert point["selected"] == result["curve"][point["selected_index"]]["latest"]
         assert point["beats_best_classical"] == {s: point["selected"][s] < best[s]["mean_error"] for s in scenarios}
-    assert [p["env_steps"] for p in result["curve"]] == [40 * (i + 1) for i in range(6)]
+    refine_transitions = 2 * 50  # refine.episodes x the 2 s episode's 50 steps, per refine step
+    assert [p["env_steps"] for p in result["curve"]] == [40 * (i + 1) for i in range(6)] + [
+        240 + refine_transitions * k for k in (1, 2)]
     solved = result["solved"]
     assert solved is None or all(solved["selected"][s] < best[s]["mean_error"] for s in scenarios)
     hindsight = result["first_snapshot_beating_best_classical"]  # None, or a curve point beating them on all

@@ -17,13 +17,13 @@ PRESETS: dict[str, dict] = {
     # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (25k updates);
     # the soft_clip output squash, under which the prior is the clipped PD+FF itself below |0.9| (3 seeds:
     # -4..-8% on square, circle, random against tanh, +0.4% / +0.9% on fixed / blinking; RESULTS.md "soft_clip").
-    # Then the refinement through the simulator (training/refine.py): 80 Adam steps of 24 closed-loop episodes
+    # Then the refinement through the simulator (training/refine.py): 120 Adam steps of 32 closed-loop episodes
     # on the gradient of the image error (RESULTS.md "Issue 15: refinement"); TD3's budget halved for it,
     # because on this CPU TD3 adds nothing measurable to the prior (refined from the prior alone: within 1%).
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
-        "refine": {"iterations": 80, "snapshot_every": 20, "episodes": 24, "learning_rate": 1.5e-3},
+        "refine": {"iterations": 120, "snapshot_every": 20, "episodes": 32, "learning_rate": 1.5e-3},
         "train": {"num_envs": 32, "total_env_steps": 100_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
                   "checkpoint_buffer": True},

@@ -261,7 +261,7 @@ def refine_stage(config: Config, env: TrackingEnv, state, run_dir: pathlib.Path,
     bar = _progress_bar(config.refine.iterations, 0, progress, unit="step")
     bar.set_description_str("refine")
 
-    def on_chunk(done: int, losses: np.ndarray, seconds: float) -> None:
+    def on_chunk(done: int, losses: np.ndarray, seconds: float, actor_params) -> None:
         with log_path.open("a") as handle:
             handle.write(json.dumps({"refine_steps": done, "loss": float(losses.mean()), "loss_last": float(losses[-1]),
                                      "seconds": seconds}) + "\n")
@@ -340,8 +340,10 @@ def _train_cli(args) -> int:
               f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
               f"{sharding.device_count(config.train.devices)} device(s)")
         summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
-    print(f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s "
-          f"(first epoch incl. compile {summary['first_epoch_s_incl_compile']:.1f} s)")
+    first_epoch_s = summary["first_epoch_s_incl_compile"]  # None: a resume with no TD3 epoch left to run
+    print(f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s"
+          + (f" (first epoch incl. compile {first_epoch_s:.1f} s)" if first_epoch_s is not None else "")
+          + (f", then refined in {summary['refine_s']:.0f} s" if "refine_s" in summary else ""))
     selected = summary.get("selected_agent")
     if selected:
         print(f"selected agent: snapshot {selected['index']} ({selected['stage_name']}, epoch {selected['epoch']}), "

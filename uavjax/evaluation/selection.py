@@ -36,9 +36,15 @@ AGENT_CHUNK = 256  # pool agents scored at once (each with all episodes of a sce
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
 
 
-def validation_scenarios(config: Config) -> tuple[str, ...]:
-    """Scenarios the agents are judged on: fixed only for F runs, else fixed, square, blinking."""
-    return ("fixed",) if config.curriculum.training_type == "F" else ("fixed", "square", "blinking")
+RELATIVE_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")  # every scenario of train's closing table
+
+
+def validation_scenarios(config: Config, rule: str = "pareto") -> tuple[str, ...]:
+    """Scenarios the agents are judged on: fixed only for F runs; else fixed, square, blinking under the Pareto rule,
+    and also circle and random paths under the relative rule (it judges on the scenarios of the test)."""
+    if config.curriculum.training_type == "F":
+        return ("fixed",)
+    return RELATIVE_SCENARIOS if rule == "relative" else ("fixed", "square", "blinking")
 
 
 def validation_seed(config: Config) -> int:
@@ -221,7 +227,7 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
     if "prior" not in actors["params"]:
         raise ConfigError("eval.selection=relative needs a residual run (train.actor_prior); use pareto")
     candidates = last_snapshots([row["stage"] for row in info], config.eval.selection_last_per_stage)
-    scenarios = validation_scenarios(config)
+    scenarios = validation_scenarios(config, "relative")
     total = config.eval.selection_episodes
     batch = jax.tree.map(lambda pool, ref: np.concatenate([np.asarray(pool)[candidates], ref]), actors,
                          prior_actor(actors))  # the candidates, then the prior (row len(candidates))
@@ -253,12 +259,12 @@ def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | No
     run = RunDir(run_dir)
     config, env = run.config, make_env(run.config)
     actors, info = run.pool()
-    scenarios = validation_scenarios(config)
     episodes = config.eval.episodes if episodes is None else episodes
     check_episode_batch("--episodes", episodes, config.env, min(len(info), AGENT_CHUNK), "pool agents (one chunk)")
     devices = config.train.devices if devices is None else devices
     start = time.time()
     rule = selection_rule(config, actors)
+    scenarios = validation_scenarios(config, rule)
     if rule == "relative":
         relative = select_relative(env, config, actors, info, devices)
         chosen, front, scores = relative["chosen"], np.asarray([relative["chosen"]]), _first_round_scores(relative, info)

@@ -88,7 +88,8 @@ def reference_scale(env: TrackingEnv, policy: Callable, actor_params, key, env_p
 def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callable | None = None) -> list:
     """config.refine.iterations Adam steps on the actor; returns [(actor_params, info)] after every chunk.
 
-    on_chunk(done_steps, losses (chunk,), seconds) is called after each chunk (progress, logging)."""
+    on_chunk(done_steps, losses (chunk,), seconds, actor_params) is called after each chunk (progress, logging,
+    scoring); a truthy return stops the refinement there."""
     settings = config.refine
     policy = make_td3(config.td3, env.observation_size, env.action_size).act
     env_params = env.make_params(scenario_weights=dict(settings.scenario_weights))
@@ -109,6 +110,6 @@ def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callab
         losses = np.asarray(jax.device_get(losses))  # the chunk's one host sync
         done += chunk_steps
         snapshots.append((jax.device_get(actor_params), {"refine_steps": done, "loss": float(losses.mean())}))
-        if on_chunk is not None:
-            on_chunk(done, losses, time.perf_counter() - start)
+        if on_chunk is not None and on_chunk(done, losses, time.perf_counter() - start, actor_params):
+            break
     return snapshots
