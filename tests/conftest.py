@@ -20,12 +20,13 @@ enable_compilation_cache(TEST_CACHE)
 os.environ.setdefault("UAVJAX_COMPILATION_CACHE", TEST_CACHE)
 
 
-# Seconds each group took (cold caches, this project's 2-core dev machine, 2026-12-17; the tiny_run group is
+# Seconds each group took (cold caches, this project's 2-core dev machine, 2026-12-17; test_train with the
+# refinement test; the tiny_run group is
 # test_evaluate, test_select, test_report and test_robustness, env_harness the users of tests/test_env_common.py).
 # Longest first is the classic schedule for two workers (LPT): the short groups fill in at the end, so both
 # finish together. A group not listed counts 0 and runs last; a stale number only costs balance, never a test.
 GROUP_SECONDS = {
-    "tiny_run": 95, "test_train": 92, "test_multi_device": 89, "test_export": 88, "env_harness": 80,
+    "tiny_run": 95, "test_train": 125, "test_multi_device": 89, "test_export": 88, "env_harness": 80,
     "test_reliability": 68, "test_td3": 47, "test_validation": 33, "test_benchmarks_smoke": 27, "test_gym_env": 25,
     "test_packaging": 18, "test_randomization": 17, "test_brax_interop": 13, "test_disturbances": 12,
     "test_micro_quadrotor": 11, "test_physics": 7,
