@@ -5,7 +5,7 @@
     python benchmarks/refine_sweep.py RUN_DIR --json out.json
 
 Loads the run's config and pool, starts from its selected agent (selection.json), its TD3 final
-snapshot (--start last) or the bare PD+FF prior (--start prior: the selected agent with the
+snapshot (--start last) or the bare PD+FF prior (--start prior: a pool agent with the
 residual's output layer zeroed, which is what a fresh residual actor is), runs
 uavjax.training.refine.refine with the run's refine section and the --set overrides, and flies the
 start and every chunk's actor on the validation and the test episodes (64 per scenario unless
@@ -30,26 +30,26 @@ import numpy as np  # noqa: E402
 from uavjax import cli  # noqa: E402
 from uavjax.config import ConfigError, override  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
-from uavjax.evaluation.selection import load_run, prior_actor, score_on_keys  # noqa: E402
+from uavjax.evaluation.selection import RELATIVE_SCENARIOS, load_run, prior_actor, score_on_keys  # noqa: E402
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.training.refine import refine  # noqa: E402
 from uavjax.training.rundir import RunDir  # noqa: E402
 
-SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
+SCENARIOS = RELATIVE_SCENARIOS  # the scenarios of train's closing table
+STARTS = ("selected", "last", "prior")
 
 
 def start_actor(run: RunDir, start: str):
     """The actor refinement starts from: the selected agent, the last snapshot, or the bare prior."""
+    if start not in STARTS:
+        raise ConfigError(f"unknown --start {start!r} (known: {', '.join(STARTS)})")
     pool, _ = run.pool()
-    count = jax.tree.leaves(pool)[0].shape[0]
-    index = {"selected": lambda: run.selection()["chosen"], "last": lambda: count - 1, "prior": lambda: count - 1}
-    if start not in index:
-        raise ConfigError(f"unknown --start {start!r} (known: {', '.join(index)})")
     if start == "prior":
         if "prior" not in pool["params"]:
             raise ConfigError(f"run {run.path} has no residual prior: --start prior needs train.actor_prior=pd_ff")
         return jax.tree.map(lambda x: np.asarray(x[0]), prior_actor(pool))  # a fresh residual actor: the prior
-    return jax.tree.map(lambda x: np.asarray(x[index[start]()]), pool)
+    index = run.selection()["chosen"] if start == "selected" else jax.tree.leaves(pool)[0].shape[0] - 1
+    return jax.tree.map(lambda x: np.asarray(x[index]), pool)
 
 
 def main(argv=None) -> int:

@@ -69,7 +69,7 @@ from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scena
                                          selection_rule, validation_keys, validation_scenarios, validation_seed)
 from uavjax.train import tuned_prior_gains  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
-from uavjax.training.refine import refine  # noqa: E402
+from uavjax.training.refine import refine, refined_env_steps  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
@@ -347,12 +347,10 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
                       on_epoch=on_epoch, on_snapshot=on_snapshot)
     count = result.position.epoch
     if config.refine.iterations and not result.stopped:  # then the refinement, each chunk judged as a snapshot
-        transitions = config.refine.episodes * env.episode_steps
-
         def on_chunk(done: int, losses, seconds: float, actor_params) -> bool:
             clock.add("refine_s", seconds)
             return judge(jax.tree.map(lambda x: x[None], actor_params), count, "refine",
-                         count * per_epoch + done * transitions, float(losses.mean()))
+                         count * per_epoch + refined_env_steps(config, env, done), float(losses.mean()))
 
         refine(env, config, jax.device_get(result.state.td3.averaged_actor_params), key0, on_chunk)
     solved, hindsight = outcome["solved"], outcome["hindsight"]

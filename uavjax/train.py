@@ -39,12 +39,12 @@ from uavjax.training.learner import make_stage, make_train
 from uavjax.training.loop import (EpochRecord, LoopFns, Position, RunCheckpointer, Snapshot,  # noqa: F401
                                   TrainingError, check_finite, epochs_per_stage, run_loop)
 from uavjax.training.prior import prior_matrix, tune_prior
-from uavjax.training.refine import refine
+from uavjax.training.refine import refine, refined_env_steps
 from uavjax.training.rundir import (RunDir, RunLock, clear_run_dir, is_empty_run_dir, read_pd_gains,
                                     write_run_config)
 from uavjax.evaluation.baselines import baseline_rows, load_or_tune_baselines
 from uavjax.evaluation.compare import compare, summarise
-from uavjax.evaluation.selection import select, selection_rule
+from uavjax.evaluation.selection import RELATIVE_SCENARIOS, select, selection_rule
 from uavjax.reporting import markdown
 from uavjax.training.xla_flags import apply_xla_flags
 
@@ -92,7 +92,7 @@ def tuned_prior_gains(env: TrackingEnv, config: Config, run_dir: pathlib.Path | 
     return gains
 
 
-CLOSING_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
+CLOSING_SCENARIOS = RELATIVE_SCENARIOS  # the closing table's scenarios are those the relative selection judges on
 
 
 def compare_with_baselines(env: TrackingEnv, config: Config, agents, pd_gains, run_dir: pathlib.Path | None,
@@ -273,10 +273,9 @@ def refine_stage(config: Config, env: TrackingEnv, state, run_dir: pathlib.Path,
                            jax.random.PRNGKey(config.train.seed), on_chunk)
     finally:
         bar.close()
-    transitions = config.refine.episodes * env.episode_steps
     base = {"stage": stage, "stage_name": "refine", "epoch": epoch}
-    pool = [Snapshot(actor, {**base, "env_steps": int(state.env_steps) + info["refine_steps"] * transitions, **info})
-            for actor, info in snapshots]
+    pool = [Snapshot(actor, {**base, "env_steps": int(state.env_steps) + refined_env_steps(config, env, info["refine_steps"]),
+                             **info}) for actor, info in snapshots]
     return pool, time.time() - tick
 
 

@@ -41,7 +41,7 @@ from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.pd_tuning import scenario_keys
 from uavjax.evaluation.rollout import per_policy_episodes, run_episodes
-from uavjax.evaluation.tracking_metrics import FAILED_ERROR, episode_metrics
+from uavjax.evaluation.tracking_metrics import episode_metrics, smooth_step_errors
 from uavjax.sim.model import file_sha256, resolve_mjcf
 from uavjax.training import checkpoint as ckpt
 from uavjax.training.compile_cache import enable_compilation_cache
@@ -49,7 +49,6 @@ from uavjax.training.compile_cache import enable_compilation_cache
 BOUND_FORMAT = 1  # bump when the env or the metric changes what a stored bound means
 DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "bounds"
 WARM_START_LIMIT = 0.9999  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
-SMOOTH_ERROR = 1e-4  # the loss uses sqrt(|offset|^2 + SMOOTH_ERROR^2): finite gradient at offset 0
 
 
 # ----------------------------------------------------------------------------- compiled pieces
@@ -91,8 +90,7 @@ def make_replay(env: TrackingEnv):
 def episode_loss(env: TrackingEnv, pre_tanh, keys, params):
     """(sum over episodes of the smoothed mean image error, exact per-episode mean error (N,)) of tanh(pre_tanh)."""
     trace = run_episodes(env, None, None, keys, params, actions=jnp.tanh(pre_tanh), remat=True)
-    smooth = jnp.sqrt(jnp.sum(jnp.square(trace.image_offset), axis=-1) + SMOOTH_ERROR ** 2)
-    smooth = jnp.where(trace.alive > 0, smooth, FAILED_ERROR)  # (T, N), as tracking_metrics.step_errors
+    smooth = smooth_step_errors(trace)  # (T, N)
     exact = episode_metrics(trace, env.config.env.tolerance, env.dt)["mean_error"]
     return smooth.mean(axis=0).sum(), jax.lax.stop_gradient(exact)
 

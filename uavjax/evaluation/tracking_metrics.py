@@ -24,6 +24,15 @@ def step_errors(trace):
     return count_failed(xp.linalg.norm(trace.image_offset, axis=-1), trace.alive)
 
 
+SMOOTH_ERROR = 1e-4  # smooth_step_errors: sqrt(|offset|^2 + SMOOTH_ERROR^2), a finite gradient at offset 0
+
+
+def smooth_step_errors(trace):
+    """(T, N) step_errors with the norm smoothed at 0, for losses differentiated through episodes (bound, refine)."""
+    xp = array_module(trace.image_offset, trace.alive)
+    return count_failed(xp.sqrt(xp.sum(xp.square(trace.image_offset), axis=-1) + SMOOTH_ERROR ** 2), trace.alive)
+
+
 def axis_errors(trace):
     """(T, N, 2) |image offset| in y and z per step, FAILED_ERROR once an episode has failed."""
     xp = array_module(trace.image_offset, trace.alive)

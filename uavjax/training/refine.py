@@ -11,8 +11,8 @@ estimates dQ/da from the spread of its data, which is too coarse to improve a tr
 already within a few per cent of the best classical one (benchmarks/RESULTS.md, issue 15); the
 simulator's own gradient is exact for the metric.
 
-Loss per episode: mean over steps of sqrt(|image offset|^2 + eps^2), a failed step counting
-FAILED_ERROR as in evaluation, divided by the starting actor's mean error on that episode's
+Loss per episode: mean over steps of tracking_metrics.smooth_step_errors (the image error with
+its norm smoothed at 0, a failed step counting FAILED_ERROR as in evaluation), divided by the starting actor's mean error on that episode's
 scenario (measured once on reference episodes), so every scenario weighs by its relative error,
 as the selection judges agents. `snapshot_every` steps run as one compiled lax.scan (one host
 sync per chunk); each chunk's actor joins the run's pool as stage "refine", so the selection
@@ -33,19 +33,16 @@ import optax
 from uavjax.config import SCENARIOS, Config
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import run_episodes
-from uavjax.evaluation.tracking_metrics import FAILED_ERROR
+from uavjax.evaluation.tracking_metrics import smooth_step_errors
 from uavjax.td3 import make_td3
 
 REFINE_STREAM = 0x5EF1  # folded into the training seed: the refinement's episodes are their own stream
-SMOOTH_ERROR = 1e-4  # sqrt(|offset|^2 + SMOOTH_ERROR^2): a finite gradient at offset 0
 
 
 def episode_errors(env: TrackingEnv, policy: Callable, actor_params, keys, env_params):
     """(smoothed mean image error (N,), scenario id (N,)) of closed-loop episodes, differentiable in actor_params."""
     trace = run_episodes(env, policy, actor_params, keys, env_params, remat=True)
-    error = jnp.sqrt(jnp.sum(jnp.square(trace.image_offset), axis=-1) + SMOOTH_ERROR ** 2)
-    error = jnp.where(trace.alive > 0, error, FAILED_ERROR)  # (T, N), as tracking_metrics.step_errors
-    return error.mean(axis=0), trace.scenario_id
+    return smooth_step_errors(trace).mean(axis=0), trace.scenario_id
 
 
 def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: int, steps: int):
@@ -70,6 +67,11 @@ def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: i
         return actor_params, opt_state, losses
 
     return jax.jit(chunk)
+
+
+def refined_env_steps(config: Config, env: TrackingEnv, refine_steps: int) -> int:
+    """Transitions simulated by refine_steps steps (each flies refine.episodes whole episodes)."""
+    return refine_steps * config.refine.episodes * env.episode_steps
 
 
 def reference_scale(env: TrackingEnv, policy: Callable, actor_params, key, env_params, episodes: int) -> np.ndarray:
@@ -99,7 +101,7 @@ def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callab
     reference_key, key = jax.random.split(key)
     scale = jnp.asarray(reference_scale(env, policy, actor_params, reference_key, env_params,
                                         settings.reference_episodes))
-    chunk_steps = min(settings.snapshot_every, settings.iterations)
+    chunk_steps = settings.snapshot_every  # config.validate: iterations is a whole number of chunks
     chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, chunk_steps)
     opt_state = optimizer.init(actor_params)
     snapshots, done = [], 0
