@@ -13,8 +13,8 @@ loop's snapshot rule), the actor is snapshotted and scored in ONE compiled call 
 episodes (fixed, square, blinking; uavjax.select's keys) and on the test episodes (fixed, square,
 blinking; the keys of uavjax.evaluation.compare). The selected agent over all snapshots so far follows
 uavjax.evaluation.selection.selection_rule: residual runs (train.actor_prior != none) the relative rule
-(least worst-scenario ratio of validation mean error to the run's prior, on eval.selection_episodes
-paired episodes: select_relative's criterion without its halving), plain runs the Pareto front of
+(least worst-scenario ratio of validation mean error to the run's prior scaled to the strongest classical
+tracker, on eval.selection_episodes paired episodes: select_relative's criterion without its halving), plain runs the Pareto front of
 arrival time and hold % (choose).
 
 "Solved" = the selected agent's mean test image error is below the strongest classical baseline's on
@@ -63,7 +63,7 @@ from uavjax.evaluation.baselines import PD_TUNED, baseline_rows, load_or_tune_ba
 from uavjax.evaluation.compare import compare, summarise  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
-from uavjax.evaluation.relative_choice import worst_ratio  # noqa: E402
+from uavjax.evaluation.relative_choice import classical_factors, worst_ratio  # noqa: E402
 from uavjax.presets import SIZES, preset, sized  # noqa: E402, F401  (SIZES: the --size choices, also of the scripts built on this)
 from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scenarios, prior_actor,  # noqa: E402
                                          selection_rule, validation_keys, validation_scenarios, validation_seed)
@@ -224,15 +224,16 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     clock.add("startup_s", time.perf_counter() - tick)
 
     tick = time.perf_counter()
+    # the yardstick first (pd.baseline_store caches it): the PD and prior searches then reuse its flown points
+    tuned = load_or_tune_baselines(env, config, None, TEST_SCENARIOS, log)
+    clock.add("baseline_tuning_s", time.perf_counter() - tick)
+    tick = time.perf_counter()
     pd_gains = pd_gains_from(env, config, pd_gains_arg)  # given gains: instant; 'tune': the grid search
     clock.add("pd_tuning_s", time.perf_counter() - tick)
     tick = time.perf_counter()
     prior_gains = tuned_prior_gains(env, config, None)  # residual runs: the PD+FF prior's grid search; else None
     clock.add("prior_tuning_s", time.perf_counter() - tick)
-    tick = time.perf_counter()
-    tuned = load_or_tune_baselines(env, config, None, TEST_SCENARIOS, log)  # pd.baseline_store caches it
     rows = {s: baseline_rows(tuned, s, (config.pd.kp, config.pd.kd), pd_gains) for s in TEST_SCENARIOS}
-    clock.add("baseline_tuning_s", time.perf_counter() - tick)
 
     tick = time.perf_counter()
     trainer = make_train(config, env, None, None if prior_gains is None else prior_matrix(prior_gains))
@@ -286,7 +287,9 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     if rule == "relative":  # the prior alone (output layer zeroed) on the same validation and test episodes
         tick = time.perf_counter()
         val, test = score(prior_actor(jax.tree.map(lambda x: np.asarray(x)[None], state.td3.actor_params)))
-        prior = {"validation_errors": val["mean_error"].mean(axis=1).tolist(), "test_errors": test}
+        factors = classical_factors(tuned, prior_gains, validation_scenarios(config, rule))  # as uavjax.select
+        prior = {"validation_errors": (val["mean_error"].mean(axis=1) * np.asarray(list(factors.values()))).tolist(),
+                 "test_errors": test, "classical_factors": factors}
         clock.add("eval_s", time.perf_counter() - tick)
     scores: dict[str, list] = {"arrival_time_s": [], "hold_fraction": [], "mean_error": [], "worst_ratio_to_prior": []}
     test_errors: list[dict] = []

@@ -67,15 +67,17 @@ def test_an_optimum_beyond_the_extension_budget_is_reported_at_the_edge(monkeypa
     assert bl.at_edge_notes(tuned, "fixed")[bl.PD_AVG] == ["kp+"]
 
 
-def _bowl(monkeypatch, optimum):
-    """classical_metrics replaced by a bowl in log-gain space with its minimum at optimum; returns the policies asked."""
+def _bowl(monkeypatch, optimum, max_chunk=3 * 3 * 2):
+    """classical_metrics replaced by a bowl in log-gain space with its minimum at optimum; returns the policies asked.
+
+    max_chunk: the most points flown at once (default: the configured grid; the baselines' search: GRID_CHUNK)."""
     target = np.log1p(np.asarray(optimum, np.float64))
     policies = []
 
     def fake_metrics(env, gains, keys, env_params, chunk=None, policy=bl.classical_policy):
         policies.append(policy)
         gains = np.asarray(gains, np.float64).reshape(-1, 3)
-        assert chunk is not None and chunk <= 3 * 3 * 2  # never more than the configured grid at once
+        assert chunk is not None and chunk <= max_chunk  # never more than the configured grid at once
         return {"mean_error": np.repeat((np.sum((np.log1p(gains) - target) ** 2, axis=1) + 0.01)[:, None], 2, axis=1)}
 
     class Env:
@@ -113,6 +115,27 @@ def test_the_prior_is_tuned_on_the_same_widening_grid_with_its_tanh_policy(monke
     np.testing.assert_allclose(search["objective"], np.mean([search["per_scenario"][s] for s in ("fixed", "square")], 0))
 
 
+def test_the_run_pd_and_soft_clip_prior_reuse_the_points_the_baselines_flew(monkeypatch):
+    """After the baselines (tuned here, or loaded with their scores into a fresh process), the run's PD and the
+    soft_clip prior are chosen without flying a point again, and equal what a fresh search chooses."""
+    from uavjax.evaluation.pd_tuning import tune_pd
+    from uavjax.training.prior import tune_prior
+
+    env, config, policies = _bowl(monkeypatch, optimum=(3.0, 0.3, 1.0))
+    config = override(config, ["td3.actor_squash=soft_clip"])
+    fresh_pd, _ = tune_pd(env, config, ("fixed", "square"))
+    fresh_prior, _ = tune_prior(env, config, ("fixed", "square"))
+    env, _, policies = _bowl(monkeypatch, optimum=(3.0, 0.3, 1.0), max_chunk=bl.GRID_CHUNK)  # a new env: nothing known
+    tuned = bl.tune_baselines(env, config, ("fixed", "square"))
+    flown = len(policies)
+    assert tune_pd(env, config, ("fixed", "square"))[0].tolist() == fresh_pd.tolist()
+    assert tune_prior(env, config, ("fixed", "square"))[0].tolist() == fresh_prior.tolist()
+    assert len(policies) == flown  # nothing flown again
+    env, _, policies = _bowl(monkeypatch, optimum=(3.0, 0.3, 1.0))
+    bl.remember_scores(env, config, tuned)  # what load_or_tune_baselines does with stored baselines
+    assert tune_pd(env, config, ("fixed", "square"))[0].tolist() == fresh_pd.tolist() and policies == []
+
+
 def test_pd_ff_adds_the_observed_target_velocity_and_kff_zero_is_the_pd():
     scale = np.array([1.34, 1.0])
     # target 0.3 m/s in y seen from a UAV at 0.1 m/s: the offset drifts at (0.3 - 0.1) / 1.34 per second
@@ -145,3 +168,11 @@ def test_pd_ff_has_a_lower_steady_error_than_the_pd_on_a_constant_velocity_targe
     assert np.all(metrics["arrived"] == 1) and np.all(metrics["failed"] == 0)
     assert steady[1] < 0.8 * steady[0], steady  # the PD lags a moving target; the feedforward removes much of the lag
     # (measured 0.0131 vs 0.0211 on this path)
+
+
+def test_the_baseline_store_key_ignores_the_selection_settings_but_not_the_tuning_seed():
+    config = Config()
+    same = override(config, ["eval.selection_last_per_stage=3", "eval.selection_episodes=64", "eval.episodes=32"])
+    assert bl.fingerprint(same) == bl.fingerprint(config)
+    assert bl.fingerprint(override(config, ["eval.seed=7"])) != bl.fingerprint(config)
+    assert bl.fingerprint(override(config, ["pd.tune_episodes=8"])) != bl.fingerprint(config)

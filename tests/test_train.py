@@ -190,7 +190,7 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
     assert "\n" not in str(error.value)
     config = override(preset("tiny"), {
         "curriculum": {"training_type": "FM"}, "train": {"total_env_steps": 640, "checkpoint_every_epochs": 100},
-        "refine": {"iterations": 8, "snapshot_every": 4, "episodes": 4, "reference_episodes": 8,
+        "refine": {"iterations": 8, "snapshot_every": 4, "episodes": 4, "reference_episodes": 8, "episode_seconds": 1.2,
                    "learning_rate": 3e-3, "scenario_weights": {"fixed": 1.0}}})  # the TD3 part: as the test above
     run_dir = _prepare_run(tmp_path / "run", config)
     compared = {}
@@ -203,6 +203,7 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
     monkeypatch.setattr(train_module, "selection_rule", lambda config, actor: "relative")
     monkeypatch.setattr(train_module, "select", select_last)
     monkeypatch.setattr(train_module, "compare_with_baselines", lambda env, config, agents, *a, **k: compared.update(agents) or {})
+    monkeypatch.setattr(train_module, "load_or_tune_baselines", lambda *a, **k: {})
     summary = train_module.train(config, run_dir, progress=False, evaluate=True)
     assert summary["refine_s"] > 0
     pool, info = ckpt.load_pool(run_dir)
@@ -213,6 +214,8 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
         np.testing.assert_array_equal(chosen, on_disk[-1])
     refined = [row for row in info if row["stage_name"] == "refine"]
     assert [row["refine_steps"] for row in refined] == [4, 8]
+    # each step flies 4 episodes of their first 1.2 s (30 steps at 25 Hz) of the tiny preset's 2 s
+    assert refined[1]["env_steps"] - refined[0]["env_steps"] == 4 * 4 * 30
     assert {row["stage"] for row in refined} == {len(stages(config)) + 1}
     log = [json.loads(line) for line in (run_dir / "refine.jsonl").read_text().splitlines()]
     assert [row["refine_steps"] for row in log] == [4, 8]

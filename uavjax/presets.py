@@ -17,19 +17,25 @@ PRESETS: dict[str, dict] = {
     # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (25k updates);
     # the soft_clip output squash, under which the prior is the clipped PD+FF itself below |0.9| (3 seeds:
     # -4..-8% on square, circle, random against tanh, +0.4% / +0.9% on fixed / blinking; RESULTS.md "soft_clip").
-    # Then the refinement through the simulator (training/refine.py): 120 Adam steps of 32 closed-loop episodes
-    # on the gradient of the image error (RESULTS.md "Issue 15: refinement"); TD3's budget halved for it,
-    # because on this CPU TD3 adds nothing measurable to the prior (refined from the prior alone: within 1%).
+    # Then the refinement through the simulator (training/refine.py): 100 Adam steps of 32 closed-loop episodes,
+    # each flown and scored over its first 5 s, on the gradient of the image error (RESULTS.md "Issue 15:
+    # refinement" and "refinement on shorter episodes": as good as 120 steps of whole 8 s episodes at half the
+    # cost); TD3's budget halved for it, because on this CPU TD3 adds nothing measurable to the prior (refined
+    # from the prior alone: within 1%).
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
-        "refine": {"iterations": 120, "snapshot_every": 20, "episodes": 32, "learning_rate": 1.5e-3},
+        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 32, "learning_rate": 1.5e-3,
+                   "episode_seconds": 5.0},
         "train": {"num_envs": 32, "total_env_steps": 100_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
                   "checkpoint_buffer": True},
         "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
         "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
+        # the selection judges the last 4 snapshots of TD3 and of the refinement (every default run so far chose
+        # a refined one)
+        "eval": {"selection_last_per_stage": 4},
     },
     # The method's default CPU run as it was shipped before the residual prior (exp+ach reward,
     # PD-mixed exploration, fixed targets only): kept for comparison.
@@ -69,8 +75,9 @@ PRESETS: dict[str, dict] = {
         "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
         "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_episodes": 64},
-        # the cpu preset's refinement with ten times the episodes per step (not yet measured on a GPU)
-        "refine": {"iterations": 80, "snapshot_every": 20, "episodes": 256, "learning_rate": 1.5e-3},
+        # the cpu preset's refinement with eight times the episodes per step (not yet measured on a GPU)
+        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 256, "learning_rate": 1.5e-3,
+                   "episode_seconds": 5.0},
     },
 }
 

@@ -167,8 +167,12 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     epochs = epochs_per_stage(config, plan)
     if not resume:
         write_run_config(run_dir, config, run_label(config))
+    tick = time.time()
+    if evaluate:  # first: the run's PD and prior are then searched on points the baselines' grid flew already
+        load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
     pd_gains = tuned_pd_gains(env, config, run_dir)
     prior_gains = tuned_prior_gains(env, config, run_dir)
+    tuning_s = time.time() - tick
     actor_prior = None if prior_gains is None else prior_matrix(prior_gains)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)
@@ -213,7 +217,7 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
         bar.close()
         log.close()
     state = result.state
-    summary = {"label": run_label(config), "wall_s": result.position.wall_s,
+    summary = {"label": run_label(config), "tuning_s": tuning_s, "wall_s": result.position.wall_s,
                "first_epoch_s_incl_compile": first_epoch_s[0] if first_epoch_s else None,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     refined = []
@@ -340,17 +344,18 @@ def _train_cli(args) -> int:
               f"{sharding.device_count(config.train.devices)} device(s)")
         summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
     first_epoch_s = summary["first_epoch_s_incl_compile"]  # None: a resume with no TD3 epoch left to run
-    print(f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s"
+    print(f"tuned the classical baselines, the PD and the prior in {summary['tuning_s']:.0f} s; "
+          f"trained {summary['env_steps']} env steps, {summary['updates']} updates in {summary['wall_s']:.0f} s"
           + (f" (first epoch incl. compile {first_epoch_s:.1f} s)" if first_epoch_s is not None else "")
           + (f", then refined in {summary['refine_s']:.0f} s" if "refine_s" in summary else ""))
     selected = summary.get("selected_agent")
     if selected:
         print(f"selected agent: snapshot {selected['index']} ({selected['stage_name']}, epoch {selected['epoch']}), "
-              f"worst validation ratio to the PD+FF prior {selected['worst_ratio_to_prior']:.3f} "
+              f"worst validation ratio to the strongest classical (the prior, scaled) {selected['worst_ratio_to_prior']:.3f} "
               f"({'beats' if selected['worst_ratio_to_prior'] < 1 else 'does not beat'} it; "
               f"selection {selected['selection_s']:.0f} s)")
     print(f"agents vs the classical baselines ({config.eval.episodes} test episodes per scenario, "
-          f"{summary['final_comparison_s']:.0f} s incl. selection and baseline tuning; PD tuned = the run's "
+          f"{summary['final_comparison_s']:.0f} s incl. the selection; PD tuned = the run's "
           f"kp={summary['pd_gains'][0]:.2f} kd={summary['pd_gains'][1]:.2f}):")
     print_comparison(summary["final_comparison"])
     print(f"run directory: {run_dir}")

@@ -20,7 +20,10 @@ times; a choice still on the edge after that is reported (`at_edge`), never hidd
 
 `widen_grid` is the one gain search of uavjax: the run's PD (evaluation/pd_tuning.tune_pd, kff held
 at 0) and the residual actor's squashed prior (training/prior.tune_prior) are tuned on it as well
-(`tune_on_average`: least mean image error averaged over the tuning scenarios).
+(`tune_on_average`: least mean image error averaged over the tuning scenarios). Every point flown is
+remembered for the process (`known_scores`), and the stored baselines keep their per-point errors
+(`scores`), so train, which tunes or loads the baselines first, searches the run's PD and the clipped
+prior on points already flown.
 """
 
 from __future__ import annotations
@@ -176,16 +179,49 @@ def widen_grid(score, axes: dict[str, tuple], choose, max_extensions: int, log=N
     return chosen, errors, axes, extensions
 
 
+_SCORES: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()  # env -> {(policy, scenario, keys): {point: error}}
+
+
+def known_scores(env, policy, scenario: str, keys) -> dict:
+    """The mean tuning errors {point (kp, kd, kff): error} already flown for (env, policy, scenario, episode keys).
+
+    Every gain search of a process shares them: the run's PD and prior are searched on points of the
+    baselines' grid, so after the baselines (tuned, or loaded with their scores) they fly nothing again."""
+    per_env = _SCORES.setdefault(env, {})
+    return per_env.setdefault((policy, scenario, np.asarray(jax.device_get(keys)).tobytes()), {})
+
+
+def _point(values) -> tuple:
+    return tuple(float(np.float32(v)) for v in values)
+
+
 def tuning_scorer(env, config: Config, scenarios, chunk: int, policy=classical_policy):
-    """score(points (P, 3)) -> (P, S): mean image error of a gain policy on each scenario's tuning episodes."""
+    """score(points (P, 3)) -> (P, S): mean image error of a gain policy on each scenario's tuning episodes
+    (points flown before in this process, see known_scores, are not flown again)."""
     keys = {s: episode_keys(config, "tuning", s, config.pd.tune_episodes) for s in scenarios}
     params = {s: env.make_params(scenario_weights={s: 1.0}) for s in scenarios}
 
     def score(points):
-        return np.stack([classical_metrics(env, points, keys[s], params[s], chunk, policy=policy)["mean_error"]
-                         .mean(axis=1) for s in scenarios], axis=1)
+        points = [_point(p) for p in np.asarray(points, np.float32).reshape(-1, 3)]
+        columns = []
+        for s in scenarios:
+            known = known_scores(env, policy, s, keys[s])
+            missing = list(dict.fromkeys(p for p in points if p not in known))
+            if missing:
+                errors = classical_metrics(env, np.asarray(missing, np.float32), keys[s], params[s], chunk,
+                                           policy=policy)["mean_error"].mean(axis=1)
+                known.update(zip(missing, map(float, errors)))
+            columns.append([known[p] for p in points])
+        return np.asarray(columns, np.float64).T
 
     return score
+
+
+def remember_scores(env, config: Config, tuned: dict) -> None:
+    """Adds tuned baselines' per-point tuning errors (tune_baselines' "scores") to known_scores."""
+    for scenario, rows in tuned.get("scores", {}).items():
+        keys = episode_keys(config, "tuning", scenario, tuned["episodes"])
+        known_scores(env, classical_policy, scenario, keys).update((_point(r[:3]), float(r[3])) for r in rows)
 
 
 def tune_baselines(env, config: Config, scenarios=BASELINE_SCENARIOS, log=None) -> dict:
@@ -198,7 +234,8 @@ def tune_baselines(env, config: Config, scenarios=BASELINE_SCENARIOS, log=None) 
         config.pd.tune_max_extensions, log and (lambda line: log(f"baseline grid: {line}")))
     result = {"scenarios": list(scenarios), "episodes": config.pd.tune_episodes,
               "axes": {a: list(v) for a, v in axes.items()}, "extensions": extensions, "points": len(errors),
-              "pd": {}, "ff": {}}
+              "pd": {}, "ff": {},
+              "scores": {s: [[*p, float(e[i])] for p, e in errors.items()] for i, s in enumerate(scenarios)}}
     for (family, target), (gains, objective, edges) in chosen.items():
         result[family][target] = {"gains": gains.tolist(), "tuning_error": objective, "at_edge": _edge_names(edges)}
     return result
@@ -260,7 +297,8 @@ def at_edge_notes(tuned: dict, scenario: str) -> dict[str, list[str]]:
 
 
 def fingerprint(config: Config, scenarios=BASELINE_SCENARIOS) -> dict:
-    """What tuned baselines depend on: the plant (MJCF bytes), its rules, the tuning grid and episodes (CSV where tuned on)."""
+    """What tuned baselines depend on: the plant (MJCF bytes), its rules, the tuning grid, episodes and their seed
+    (eval.seed; CSV where tuned on)."""
     values = to_dict(config)
     if "csv" in scenarios:
         values["env"]["trajectory_sha256"] = file_sha256(config.env.trajectory_csv)
@@ -269,6 +307,7 @@ def fingerprint(config: Config, scenarios=BASELINE_SCENARIOS) -> dict:
     values["env"].pop("scenario_weights")  # training's mix: every baseline is tuned per scenario
     values["env"]["mjcf_sha256"] = file_sha256(resolve_mjcf(config.env.mjcf_path))
     values["pd"].pop("baseline_store")
+    values["eval"] = {"seed": values["eval"]["seed"]}  # the tuning keys' seed; the selection's settings do not matter
     return {section: values[section] for section in ("env", "flight", "pd", "eval", "disturbance", "randomization")}
 
 
@@ -293,6 +332,7 @@ def load_or_tune_baselines(env, config: Config, path: pathlib.Path | None, scena
             if saved.get("fingerprint") == wanted and set(scenarios) <= set(saved["tuned"]["scenarios"]):
                 if path is not None and candidate != path:
                     write_json(pathlib.Path(path), saved)
+                remember_scores(env, config, saved["tuned"])
                 return saved["tuned"]
     tuned = tune_baselines(env, config, scenarios, log)
     for target in (path, shared):

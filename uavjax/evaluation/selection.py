@@ -30,7 +30,7 @@ from uavjax.evaluation.prefix_scores import PrefixScores, pair_evaluator
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
 from uavjax.training.rundir import RunDir
-from uavjax.evaluation.relative_choice import last_snapshots, successive_halving
+from uavjax.evaluation.relative_choice import classical_factors, last_snapshots, successive_halving
 
 AGENT_CHUNK = 256  # pool agents scored at once (each with all episodes of a scenario)
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
@@ -187,7 +187,8 @@ def selection_rule(config: Config, actors) -> str:
 
 
 def plot_relative_selection(path: pathlib.Path, worst_ratio: np.ndarray, chosen: int, title: str) -> None:
-    """Worst-scenario ratio to the prior of every candidate snapshot, the choice and the prior's level marked."""
+    """Worst-scenario ratio to the (prior-scaled) strongest classical tracker of every candidate snapshot, the choice
+    and the level 1 marked."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -196,11 +197,11 @@ def plot_relative_selection(path: pathlib.Path, worst_ratio: np.ndarray, chosen:
     figure, axis = plt.subplots(figsize=(5.5, 4.0), dpi=110)
     scored = np.flatnonzero(np.isfinite(worst_ratio))
     axis.plot(scored, worst_ratio[scored], "o-", ms=4, lw=1, label="candidate snapshots")
-    axis.axhline(1.0, color="k", lw=1, ls="--", label="the PD+FF prior")
+    axis.axhline(1.0, color="k", lw=1, ls="--", label="strongest classical (prior-scaled)")
     axis.scatter([chosen], [worst_ratio[chosen]] if np.isfinite(worst_ratio[chosen]) else [1.0], marker="*", s=220,
                  c="red", edgecolors="k", label=f"chosen: agent {chosen}", zorder=5)
     axis.set_xlabel("agent (snapshot order)")
-    axis.set_ylabel("max over scenarios of error / prior's error")
+    axis.set_ylabel("max over scenarios of error / reference")
     axis.set_title(title, fontsize=8)
     axis.legend(fontsize=8)
     figure.tight_layout()
@@ -217,8 +218,10 @@ def pair_evaluator_for(env: TrackingEnv, config: Config):
     return per_env[key]
 
 
-def select_relative(env: TrackingEnv, config: Config, actors, info: list, devices: int) -> dict:
-    """Successive halving over the last snapshots of each stage by worst validation ratio to the prior.
+def select_relative(env: TrackingEnv, config: Config, actors, info: list, devices: int, tuned: dict | None = None,
+                    prior_gains=None) -> dict:
+    """Successive halving over the last snapshots of each stage by worst validation ratio to the prior, scaled per
+    scenario to the strongest classical tracker (relative_choice.classical_factors of the run's tuned baselines).
 
     Round k scores the survivors on the first n_k episodes of one validation list per scenario; the
     episodes of earlier rounds are not flown again (prefix_scores.PrefixScores), and every round
@@ -239,19 +242,22 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
     scores = PrefixScores(pair_evaluator_for(env, config), batch, keys, params, chunk,
                           lambda tree: jax.device_put(tree, split))
     reference_row = len(candidates)
+    factors = classical_factors(tuned, prior_gains, scenarios)
+    factor = np.asarray([factors[s] for s in scenarios])
 
     def score(indices, episodes):
         errors = scores.mean_errors(np.append(indices, reference_row), episodes)  # (S, len + 1)
-        return errors[:, :-1], errors[:, -1]
+        return errors[:, :-1], errors[:, -1] * factor  # the prior, scaled to the strongest classical tracker
 
     result = successive_halving(score, len(candidates), config.eval.selection_first_episodes, total)
     return {"chosen": int(candidates[result["chosen"]]), "worst_ratio_to_prior": result["worst_ratio"],
             "beats_prior_on_validation": result["worst_ratio"] < 1.0,
             "candidates": candidates.tolist(), "rounds": result["rounds"], "episodes": total,
-            "episodes_flown": int(scores.pairs_flown) * len(scenarios),
+            "episodes_flown": int(scores.pairs_flown) * len(scenarios), "classical_factors": factors,
             "criterion": "the best worst-scenario ratio of validation mean image error to the run's PD+FF prior "
-                         "(successive halving over the last snapshots of each stage, on prefixes of one "
-                         "validation episode list per scenario)"}
+                         "times classical_factors (the strongest classical tracker's tuning error over the "
+                         "prior's; 1 where the run has no tuned baselines) (successive halving over the last "
+                         "snapshots of each stage, on prefixes of one validation episode list per scenario)"}
 
 
 def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
@@ -266,7 +272,9 @@ def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | No
     rule = selection_rule(config, actors)
     scenarios = validation_scenarios(config, rule)
     if rule == "relative":
-        relative = select_relative(env, config, actors, info, devices)
+        tuned = ckpt.read_json(run.file("baselines.json"))["tuned"] if run.has("baselines.json") else None
+        prior = ckpt.read_json(run.file("prior.json"))["gains"] if run.has("prior.json") else None
+        relative = select_relative(env, config, actors, info, devices, tuned, prior)
         chosen, front, scores = relative["chosen"], np.asarray([relative["chosen"]]), _first_round_scores(relative, info)
     else:
         relative = {}
@@ -322,7 +330,7 @@ def plot_saved_selection(run_dir: pathlib.Path) -> pathlib.Path:
     path = run.file("selection.png")
     if result.get("rule") == "relative":
         plot_relative_selection(path, scores["worst_ratio_to_prior"], result["chosen"],
-                                f"{label}: worst-scenario error ratio to the PD+FF prior, "
+                                f"{label}: worst-scenario error ratio to the strongest classical (prior-scaled), "
                                 f"{result['rounds'][0]['episodes']} episodes (first round)")
         return path
     plot_selection(path, scores, np.asarray(result["pareto_front"], np.int64), result["chosen"],
@@ -357,8 +365,9 @@ def _select_cli(args) -> int:
     where = f"chosen agent {c} (stage {result['chosen_info']['stage']}, epoch {result['chosen_info']['epoch']})"
     if result.get("rule") == "relative":
         verdict = "beats" if result["beats_prior_on_validation"] else "does not beat"
-        print(f"{where}: worst-scenario error ratio to the PD+FF prior {result['worst_ratio_to_prior']:.3f} on "
-              f"{result['episodes']} validation episodes ({verdict} the prior on every validation scenario)")
+        print(f"{where}: worst-scenario error ratio to the strongest classical tracker (the PD+FF prior scaled "
+              f"per scenario by classical_factors) {result['worst_ratio_to_prior']:.3f} on {result['episodes']} "
+              f"validation episodes ({verdict} it on every validation scenario)")
     else:
         print(f"{where}: arrival {s['arrival_time_s'][c]:.2f} s, hold {100 * s['hold_fraction'][c]:.1f} %, "
               f"mean error {s['mean_error'][c]:.4f}")

@@ -23,7 +23,7 @@ from uavjax.config import Config
 from uavjax.deploy.numpy_policy import squash
 from uavjax.env.observation import ACTION_SIZE, OBS_SIZE, OBS_SLICES
 from uavjax.env.tracking import TrackingEnv
-from uavjax.evaluation.baselines import tune_on_average
+from uavjax.evaluation.baselines import classical_policy, tune_on_average
 from uavjax.evaluation.pd_tuning import TUNING_SCENARIOS
 
 
@@ -48,10 +48,14 @@ def soft_clip_prior_policy(gains: jnp.ndarray, obs: jnp.ndarray) -> jnp.ndarray:
 
 
 PRIOR_POLICIES = {"tanh": prior_policy, "soft_clip": soft_clip_prior_policy}  # by td3.actor_squash
+# The policy each squash's prior is tuned as: under soft_clip the prior is the clipped PD+FF baseline wherever
+# |action| <= 0.9, so it is tuned as that baseline, on the points the baselines' search flies anyway
+# (evaluation/baselines.known_scores); under tanh it is a different tracker, tuned as itself.
+TUNING_POLICIES = {"tanh": prior_policy, "soft_clip": classical_policy}
 
 
 def tune_prior(env: TrackingEnv, config: Config, scenarios=TUNING_SCENARIOS) -> tuple[np.ndarray, dict]:
     """The prior's (kp, kd, kff) of least mean image error averaged over scenarios, on the grid that widens at its
-    edge, for the run's actor squash."""
+    edge, for the run's actor squash (TUNING_POLICIES)."""
     axes = {"kp": tuple(config.pd.tune_kp), "kd": tuple(config.pd.tune_kd), "kff": tuple(config.pd.tune_kff)}
-    return tune_on_average(env, config, PRIOR_POLICIES[config.td3.actor_squash], axes, scenarios)
+    return tune_on_average(env, config, TUNING_POLICIES[config.td3.actor_squash], axes, scenarios)

@@ -14,7 +14,11 @@ simulator's own gradient is exact for the metric.
 Loss per episode: mean over steps of tracking_metrics.smooth_step_errors (the image error with
 its norm smoothed at 0, a failed step counting FAILED_ERROR as in evaluation), divided by the starting actor's mean error on that episode's
 scenario (measured once on reference episodes), so every scenario weighs by its relative error,
-as the selection judges agents. `snapshot_every` steps run as one compiled lax.scan (one host
+as the selection judges agents. With refine.episode_seconds each training (and reference) episode is
+flown and scored over its first seconds only: the policy sees no clock, so what it learns on the
+approach, the first jumps and corners and the first seconds of steady tracking holds later too, at a
+fraction of the cost of a step (the test metric stays the whole episode; benchmarks/RESULTS.md
+measures it). `snapshot_every` steps run as one compiled lax.scan (one host
 sync per chunk); each chunk's actor joins the run's pool as stage "refine", so the selection
 chooses among TD3's snapshots and the refined ones on the validation episodes, and a refinement
 that does not help is never chosen.
@@ -39,19 +43,28 @@ from uavjax.td3 import make_td3
 REFINE_STREAM = 0x5EF1  # folded into the training seed: the refinement's episodes are their own stream
 
 
-def episode_errors(env: TrackingEnv, policy: Callable, actor_params, keys, env_params):
-    """(smoothed mean image error (N,), scenario id (N,)) of closed-loop episodes, differentiable in actor_params."""
-    trace = run_episodes(env, policy, actor_params, keys, env_params, remat=True)
+def episode_errors(env: TrackingEnv, policy: Callable, actor_params, keys, env_params, num_steps: int | None = None):
+    """(smoothed mean image error (N,), scenario id (N,)) of closed-loop episodes (their first num_steps steps,
+    default all), differentiable in actor_params."""
+    trace = run_episodes(env, policy, actor_params, keys, env_params, num_steps=num_steps, remat=True)
     return smooth_step_errors(trace).mean(axis=0), trace.scenario_id
 
 
-def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: int, steps: int):
+def flown_steps(config: Config, env: TrackingEnv) -> int:
+    """Env steps of each refinement episode: refine.episode_seconds of it (0 = the whole episode), at most all."""
+    seconds = config.refine.episode_seconds
+    return env.episode_steps if not seconds else max(1, min(env.episode_steps, int(round(seconds / env.dt))))
+
+
+def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: int, steps: int,
+                      num_steps: int | None = None):
     """jit(chunk(actor_params, opt_state, key, scale (S,), env_params) -> (actor_params, opt_state, losses (steps,))).
 
-    scale[s] is 1 / the reference error of scenario id s (0 for scenarios not trained on)."""
+    scale[s] is 1 / the reference error of scenario id s (0 for scenarios not trained on); each episode is
+    flown for num_steps env steps (default: the whole episode)."""
 
     def loss(actor_params, keys, scale, env_params):
-        error, scenario = episode_errors(env, policy, actor_params, keys, env_params)
+        error, scenario = episode_errors(env, policy, actor_params, keys, env_params, num_steps)
         return jnp.mean(error * scale[scenario])
 
     def chunk(actor_params, opt_state, key, scale, env_params):
@@ -69,14 +82,23 @@ def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: i
     return jax.jit(chunk)
 
 
+def learning_rate_schedule(settings):
+    """refine.learning_rate, ramped up linearly over the first refine.warmup_steps (Adam's first steps are its
+    largest), from learning_rate / (warmup_steps + 1) at step 0."""
+    rate, warmup = settings.learning_rate, settings.warmup_steps
+    return optax.linear_schedule(rate / (warmup + 1), rate, warmup) if warmup else rate
+
+
 def refined_env_steps(config: Config, env: TrackingEnv, refine_steps: int) -> int:
-    """Transitions simulated by refine_steps steps (each flies refine.episodes whole episodes)."""
-    return refine_steps * config.refine.episodes * env.episode_steps
+    """Transitions simulated by refine_steps steps (each flies refine.episodes episodes of flown_steps)."""
+    return refine_steps * config.refine.episodes * flown_steps(config, env)
 
 
-def reference_scale(env: TrackingEnv, policy: Callable, actor_params, key, env_params, episodes: int) -> np.ndarray:
-    """(len(SCENARIOS),) 1 / the actor's mean error per scenario on `episodes` reference episodes (0 where none)."""
-    error, scenario = jax.jit(lambda p, k: episode_errors(env, policy, p, k, env_params))(
+def reference_scale(env: TrackingEnv, policy: Callable, actor_params, key, env_params, episodes: int,
+                    num_steps: int | None = None) -> np.ndarray:
+    """(len(SCENARIOS),) 1 / the actor's mean error per scenario on `episodes` reference episodes (their first
+    num_steps steps; 0 where none)."""
+    error, scenario = jax.jit(lambda p, k: episode_errors(env, policy, p, k, env_params, num_steps))(
         actor_params, jax.random.split(key, episodes))
     error, scenario = np.asarray(error), np.asarray(scenario)
     scale = np.zeros(len(SCENARIOS), np.float32)
@@ -96,13 +118,14 @@ def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callab
     policy = make_td3(config.td3, env.observation_size, env.action_size).act
     env_params = env.make_params(scenario_weights=dict(settings.scenario_weights))
     optimizer = optax.chain(optax.zero_nans(), optax.clip_by_global_norm(settings.max_grad_norm),
-                            optax.adam(settings.learning_rate))
+                            optax.adam(learning_rate_schedule(settings)))
     key = jax.random.fold_in(key, REFINE_STREAM)
     reference_key, key = jax.random.split(key)
+    num_steps = flown_steps(config, env)
     scale = jnp.asarray(reference_scale(env, policy, actor_params, reference_key, env_params,
-                                        settings.reference_episodes))
+                                        settings.reference_episodes, num_steps))
     chunk_steps = settings.snapshot_every  # config.validate: iterations is a whole number of chunks
-    chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, chunk_steps)
+    chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, chunk_steps, num_steps)
     opt_state = optimizer.init(actor_params)
     snapshots, done = [], 0
     while done < settings.iterations:
