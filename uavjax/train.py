@@ -168,8 +168,10 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     if not resume:
         write_run_config(run_dir, config, run_label(config))
     tick = time.time()
-    if evaluate and not resume:  # first: the run's PD and prior are then searched on points the baselines' grid
-        # flew already (a resume has its pd.json and prior.json, and writes nothing before its checkpoint loads)
+    if evaluate and not resume and config.train.actor_prior != "none":
+        # the baselines first: the run's PD and prior are then searched on points their grid flew already (a plain
+        # run's PD alone gains little from it; a resume has its pd.json and prior.json, and writes nothing before
+        # its checkpoint loads)
         load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
     pd_gains = tuned_pd_gains(env, config, run_dir)
     prior_gains = tuned_prior_gains(env, config, run_dir)

@@ -22,8 +22,8 @@ times; a choice still on the edge after that is reported (`at_edge`), never hidd
 at 0) and the residual actor's squashed prior (training/prior.tune_prior) are tuned on it as well
 (`tune_on_average`: least mean image error averaged over the tuning scenarios). Every point flown is
 remembered for the process (`known_scores`), and the stored baselines keep their per-point errors
-(`scores`), so train, which tunes or loads the baselines first, searches the run's PD and the clipped
-prior on points already flown.
+(`scores`), so train, which tunes or loads the baselines first for a residual run, searches the run's PD
+and the clipped prior on points already flown.
 """
 
 from __future__ import annotations
