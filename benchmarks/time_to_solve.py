@@ -59,11 +59,11 @@ from uavjax.evaluation.rollout import run_episodes  # noqa: E402
 from uavjax.evaluation.tracking_metrics import episode_metrics  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
 from uavjax.training.prior import prior_matrix  # noqa: E402
-from uavjax.evaluation.baselines import PD_TUNED, baseline_rows, load_or_tune_baselines, pd_gains3  # noqa: E402
+from uavjax.evaluation.baselines import PD_TUNED, baseline_rows, classical_factors, load_or_tune_baselines, pd_gains3  # noqa: E402
 from uavjax.evaluation.compare import compare, summarise  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
-from uavjax.evaluation.relative_choice import classical_factors, worst_ratio  # noqa: E402
+from uavjax.evaluation.relative_choice import worst_ratio  # noqa: E402
 from uavjax.presets import SIZES, preset, sized  # noqa: E402, F401  (SIZES: the --size choices, also of the scripts built on this)
 from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scenarios, prior_actor,  # noqa: E402
                                          selection_rule, validation_keys, validation_scenarios, validation_seed)
@@ -287,8 +287,8 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     if rule == "relative":  # the prior alone (output layer zeroed) on the same validation and test episodes
         tick = time.perf_counter()
         val, test = score(prior_actor(jax.tree.map(lambda x: np.asarray(x)[None], state.td3.actor_params)))
-        factors = classical_factors(tuned, prior_gains, validation_scenarios(config, rule))  # as uavjax.select
-        prior = {"validation_errors": (val["mean_error"].mean(axis=1) * np.asarray(list(factors.values()))).tolist(),
+        factors = classical_factors(tuned, prior_gains, scenarios)  # as uavjax.select
+        prior = {"validation_errors": (val["mean_error"].mean(axis=1) * np.asarray([factors[s] for s in scenarios])).tolist(),
                  "test_errors": test, "classical_factors": factors}
         clock.add("eval_s", time.perf_counter() - tick)
     scores: dict[str, list] = {"arrival_time_s": [], "hold_fraction": [], "mean_error": [], "worst_ratio_to_prior": []}

@@ -176,3 +176,13 @@ def test_the_baseline_store_key_ignores_the_selection_settings_but_not_the_tunin
     assert bl.fingerprint(same) == bl.fingerprint(config)
     assert bl.fingerprint(override(config, ["eval.seed=7"])) != bl.fingerprint(config)
     assert bl.fingerprint(override(config, ["pd.tune_episodes=8"])) != bl.fingerprint(config)
+
+
+def test_classical_factors_scale_the_prior_to_the_strongest_classical_tracker():
+    """Per scenario: least tuning error of the grid / the prior's point's; 1 where the prior is the best or unknown."""
+    tuned = {"scores": {"fixed": [[8.0, 1.2, 1.0, 0.025], [12.0, 2.0, 0.0, 0.020], [16.0, 3.333, 0.0, 0.030]],
+                        "square": [[8.0, 1.2, 1.0, 0.035], [12.0, 2.0, 0.0, 0.050]]}}
+    factors = bl.classical_factors(tuned, [8.0, 1.2000000476837158, 1.0], ("fixed", "square", "random"))
+    assert factors == pytest.approx({"fixed": 0.8, "square": 1.0, "random": 1.0})
+    assert bl.classical_factors(None, [8.0, 1.2, 1.0], ("fixed",)) == {"fixed": 1.0}  # no baselines: the prior itself
+    assert bl.classical_factors(tuned, [9.0, 1.2, 1.0], ("fixed",)) == {"fixed": 1.0}  # the prior not on the grid

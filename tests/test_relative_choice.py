@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 
-from uavjax.evaluation.relative_choice import (classical_factors, halving_rounds, last_snapshots,
-                                              successive_halving, worst_ratio)
+from uavjax.evaluation.relative_choice import halving_rounds, last_snapshots, successive_halving, worst_ratio
 
 
 def test_worst_ratio_is_the_largest_per_scenario_ratio():
@@ -16,16 +15,6 @@ def test_worst_ratio_is_the_largest_per_scenario_ratio():
 def test_worst_ratio_refuses_mismatched_shapes():
     with pytest.raises(ValueError, match="errors must be"):
         worst_ratio(np.ones((2, 3)), np.ones(3))
-
-
-def test_classical_factors_scale_the_prior_to_the_strongest_classical_tracker():
-    """Per scenario: least tuning error of the grid / the prior's point's; 1 where the prior is the best or unknown."""
-    tuned = {"scores": {"fixed": [[8.0, 1.2, 1.0, 0.025], [12.0, 2.0, 0.0, 0.020], [16.0, 3.333, 0.0, 0.030]],
-                        "square": [[8.0, 1.2, 1.0, 0.035], [12.0, 2.0, 0.0, 0.050]]}}
-    factors = classical_factors(tuned, [8.0, 1.2000000476837158, 1.0], ("fixed", "square", "random"))
-    assert factors == pytest.approx({"fixed": 0.8, "square": 1.0, "random": 1.0})
-    assert classical_factors(None, [8.0, 1.2, 1.0], ("fixed",)) == {"fixed": 1.0}  # no baselines: the prior itself
-    assert classical_factors(tuned, [9.0, 1.2, 1.0], ("fixed",)) == {"fixed": 1.0}  # the prior not on the grid
 
 
 def test_halving_rounds_double_episodes_and_halve_candidates_to_the_full_count():

@@ -662,7 +662,7 @@ RULES: dict[str, Rule] = {
     "bound.store_dir": Rule(why="folder of stored bounds, '' = ~/.cache/uavjax/bounds"),
     "bound.time_budget_s": Rule(0, 1e6, "optimisation seconds per scenario, 0 = none"),
     "refine.iterations": Rule(0, 1e6, "Adam steps on the actor after TD3, 0 = off"),
-    "refine.episodes": Rule(1, MAX_BATCH_ENVS, "closed-loop episodes per step, each through the whole episode"),
+    "refine.episodes": Rule(1, MAX_BATCH_ENVS, "closed-loop episodes per step (over refine.episode_seconds of each)"),
     "refine.learning_rate": _positive(1.0, "Adam step on the actor's parameters"),
     "refine.max_grad_norm": _positive(1e6, "global norm of one step's gradient"),
     "refine.warmup_steps": Rule(0, 1e6, "steps over which the learning rate ramps up from 0"),

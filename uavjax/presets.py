@@ -14,13 +14,13 @@ PRESETS: dict[str, dict] = {
     # (train.actor_prior, kept near it TD3+BC style, its pool snapshots averaged), with a reward equal
     # to the test metric (-image error, scaled) plus a log term steep near zero error, a termination
     # penalty of the order of the error a lost episode is charged, a LayerNorm critic; gamma and tau
-    # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (25k updates);
+    # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (12.3k updates);
     # the soft_clip output squash, under which the prior is the clipped PD+FF itself below |0.9| (3 seeds:
     # -4..-8% on square, circle, random against tanh, +0.4% / +0.9% on fixed / blinking; RESULTS.md "soft_clip").
     # Then the refinement through the simulator (training/refine.py): 100 Adam steps of 32 closed-loop episodes,
     # each flown and scored over its first 5 s, on the gradient of the image error (RESULTS.md "Issue 15:
-    # refinement" and "refinement on shorter episodes": as good as 120 steps of whole 8 s episodes at half the
-    # cost); TD3's budget halved for it, because on this CPU TD3 adds nothing measurable to the prior (refined
+    # refinement through the simulator" and "Issue 15: the default run in about 5 minutes": as good as 60 steps of
+    # whole 8 s episodes at the same cost, better on the moving paths); TD3's budget halved for it, because on this CPU TD3 adds nothing measurable to the prior (refined
     # from the prior alone: within 1%).
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,

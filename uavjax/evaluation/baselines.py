@@ -191,7 +191,8 @@ def known_scores(env, policy, scenario: str, keys) -> dict:
     return per_env.setdefault((policy, scenario, np.asarray(jax.device_get(keys)).tobytes()), {})
 
 
-def _point(values) -> tuple:
+def grid_point(values) -> tuple:
+    """A gain point (kp, kd, kff) as the key of known_scores and stored_scores: float32 values as Python floats."""
     return tuple(float(np.float32(v)) for v in values)
 
 
@@ -202,7 +203,7 @@ def tuning_scorer(env, config: Config, scenarios, chunk: int, policy=classical_p
     params = {s: env.make_params(scenario_weights={s: 1.0}) for s in scenarios}
 
     def score(points):
-        points = [_point(p) for p in np.asarray(points, np.float32).reshape(-1, 3)]
+        points = [grid_point(p) for p in np.asarray(points, np.float32).reshape(-1, 3)]
         columns = []
         for s in scenarios:
             known = known_scores(env, policy, s, keys[s])
@@ -217,11 +218,33 @@ def tuning_scorer(env, config: Config, scenarios, chunk: int, policy=classical_p
     return score
 
 
+def stored_scores(tuned: dict | None, scenario: str) -> dict:
+    """{grid_point: mean tuning error} of tuned baselines on a scenario (tune_baselines' "scores"; {} if none)."""
+    rows = {} if tuned is None else tuned.get("scores", {})
+    return {grid_point(row[:3]): float(row[3]) for row in rows.get(scenario, [])}
+
+
 def remember_scores(env, config: Config, tuned: dict) -> None:
     """Adds tuned baselines' per-point tuning errors (tune_baselines' "scores") to known_scores."""
-    for scenario, rows in tuned.get("scores", {}).items():
+    for scenario in tuned.get("scores", {}):
         keys = episode_keys(config, "tuning", scenario, tuned["episodes"])
-        known_scores(env, classical_policy, scenario, keys).update((_point(r[:3]), float(r[3])) for r in rows)
+        known_scores(env, classical_policy, scenario, keys).update(stored_scores(tuned, scenario))
+
+
+def classical_factors(tuned: dict | None, prior_gains, scenarios) -> dict[str, float]:
+    """{scenario: strongest classical tuning error / the prior's} from tuned baselines' per-point scores.
+
+    The prior is flown on the validation episodes beside the candidates (evaluation/selection.py); times
+    this factor it estimates the strongest classical tracker's error on the same episodes (the PD+FF
+    tuned per scenario is the least error of the grid; the prior's gains are a point of it, flown as the
+    clipped PD+FF). 1.0 where the scores or the prior's point are missing (then the ratio is to the
+    prior itself)."""
+    point = None if prior_gains is None else grid_point(prior_gains)
+    factors = {}
+    for scenario in scenarios:
+        rows = stored_scores(tuned, scenario)
+        factors[scenario] = min(rows.values()) / rows[point] if point in rows and rows[point] > 0 else 1.0
+    return factors
 
 
 def tune_baselines(env, config: Config, scenarios=BASELINE_SCENARIOS, log=None) -> dict:

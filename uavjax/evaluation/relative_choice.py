@@ -2,7 +2,7 @@
 
 The reference of a residual run is its PD+FF prior, flown on the same validation episodes, scaled per
 scenario by how far the prior is from the strongest classical tracker on the tuning episodes
-(`classical_factors`), so a ratio below 1 on every scenario estimates a win over the strongest
+(`evaluation.baselines.classical_factors`), so a ratio below 1 on every scenario estimates a win over the strongest
 classical tracker of each, which is what the test asks.
 
 The test asks one question per scenario: is the agent's mean image error below the strongest
@@ -31,22 +31,6 @@ def worst_ratio(errors: np.ndarray, reference: np.ndarray) -> np.ndarray:
     if errors.ndim != 2 or reference.shape != (errors.shape[0],):
         raise ValueError(f"errors must be (S, P) and reference (S,), got {errors.shape} and {reference.shape}")
     return np.max(errors / np.maximum(reference[:, None], 1e-12), axis=0)
-
-
-def classical_factors(tuned: dict | None, prior_gains, scenarios) -> dict[str, float]:
-    """{scenario: strongest classical tuning error / the prior's} from tuned baselines' per-point scores.
-
-    The prior is flown on the validation episodes beside the candidates; times this factor it estimates
-    the strongest classical tracker's error on the same episodes (the PD+FF tuned per scenario is the
-    least error of the grid; the prior's gains are a point of it, flown as the clipped PD+FF). 1.0 where
-    the scores or the prior's point are missing (then the ratio is to the prior itself)."""
-    scores = {} if tuned is None else tuned.get("scores", {})
-    point = None if prior_gains is None else tuple(float(np.float32(g)) for g in prior_gains)
-    factors = {}
-    for scenario in scenarios:
-        rows = {tuple(float(np.float32(v)) for v in row[:3]): float(row[3]) for row in scores.get(scenario, [])}
-        factors[scenario] = min(rows.values()) / rows[point] if point in rows and rows[point] > 0 else 1.0
-    return factors
 
 
 def halving_rounds(candidates: int, first_episodes: int, episodes: int) -> list[tuple[int, int]]:

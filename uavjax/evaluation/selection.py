@@ -30,7 +30,8 @@ from uavjax.evaluation.prefix_scores import PrefixScores, pair_evaluator
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
 from uavjax.training.rundir import RunDir
-from uavjax.evaluation.relative_choice import classical_factors, last_snapshots, successive_halving
+from uavjax.evaluation.baselines import classical_factors
+from uavjax.evaluation.relative_choice import last_snapshots, successive_halving
 
 AGENT_CHUNK = 256  # pool agents scored at once (each with all episodes of a scenario)
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
@@ -221,7 +222,7 @@ def pair_evaluator_for(env: TrackingEnv, config: Config):
 def select_relative(env: TrackingEnv, config: Config, actors, info: list, devices: int, tuned: dict | None = None,
                     prior_gains=None) -> dict:
     """Successive halving over the last snapshots of each stage by worst validation ratio to the prior, scaled per
-    scenario to the strongest classical tracker (relative_choice.classical_factors of the run's tuned baselines).
+    scenario to the strongest classical tracker (baselines.classical_factors of the run's tuned baselines).
 
     Round k scores the survivors on the first n_k episodes of one validation list per scenario; the
     episodes of earlier rounds are not flown again (prefix_scores.PrefixScores), and every round
