@@ -4,8 +4,8 @@
     XLA_FLAGS=--xla_cpu_use_fusion_emitters=false python benchmarks/refine_cost.py RUN_DIR ...   # an XLA flag's cost
 
 Starts from the run's last pool snapshot with the run's refine section and the --set overrides:
-times the reference pass (compile included), compiles the chunk ahead of time (compile s), runs
-it twice and reports the second run's seconds per step, with its losses (so two settings that
+compiles the reference pass and the chunk ahead of time (compile s, both: refine.compile_refinement),
+times the reference pass, runs the chunk twice and reports the second run's seconds per step, with its losses (so two settings that
 must agree, such as XLA flags, can be compared bit for bit). Prints one JSON line; no persistent
 compile cache is used, so compile seconds are cold.
 """
@@ -25,12 +25,10 @@ if str(ROOT) not in sys.path:
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
-import optax  # noqa: E402
 
 from uavjax import cli  # noqa: E402
 from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import make_env  # noqa: E402
-from uavjax.td3 import make_td3  # noqa: E402
 from uavjax.training import refine  # noqa: E402
 from uavjax.training.rundir import RunDir  # noqa: E402
 
@@ -49,20 +47,16 @@ def _measure(args) -> int:
     env, settings = make_env(config), config.refine
     pool, _ = run.pool()
     actor = jax.tree.map(lambda x: np.asarray(x[-1]), pool)
-    policy = make_td3(config.td3, env.observation_size, env.action_size).act
-    env_params = env.make_params(scenario_weights=dict(settings.scenario_weights))
-    num_steps = refine.flown_steps(config, env)
     tick = time.perf_counter()
-    scale = jnp.asarray(refine.reference_scale(env, policy, actor, jax.random.PRNGKey(1), env_params,
-                                               settings.reference_episodes, num_steps))
-    reference_s = time.perf_counter() - tick
-    optimizer = optax.chain(optax.zero_nans(), optax.clip_by_global_norm(settings.max_grad_norm),
-                            optax.adam(refine.learning_rate_schedule(settings)))
-    chunk = refine.make_refine_chunk(env, policy, optimizer, settings.episodes, settings.snapshot_every, num_steps)
-    inputs = (actor, optimizer.init(actor), jax.random.PRNGKey(2), scale, env_params)
-    tick = time.perf_counter()
-    compiled = chunk.lower(*inputs).compile()
+    programs = refine.compile_refinement(env, config, actor)  # the reference pass and the chunk
     compile_s = time.perf_counter() - tick
+    tick = time.perf_counter()
+    scale = jnp.asarray(refine.reference_scale(programs.reference, actor, jax.random.PRNGKey(1),
+                                               settings.reference_episodes))
+    reference_s = time.perf_counter() - tick
+    num_steps = refine.flown_steps(config, env)
+    inputs = (actor, programs.optimizer.init(actor), jax.random.PRNGKey(2), scale, programs.env_params)
+    compiled = programs.chunk
     seconds = []
     for key in (2, 3):
         tick = time.perf_counter()

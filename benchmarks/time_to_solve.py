@@ -69,7 +69,8 @@ from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scena
                                          selection_rule, validation_keys, validation_scenarios, validation_seed)
 from uavjax.train import tuned_prior_gains  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
-from uavjax.training.refine import refine, refined_env_steps  # noqa: E402
+from uavjax.training.background import Background  # noqa: E402
+from uavjax.training.refine import compile_refinement, refine, refined_env_steps  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
@@ -345,6 +346,10 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
             + " ".join(f"{s} {selected[s]:.4f}" for s in TEST_SCENARIOS))
         return (outcome["solved"] is not None and stop_when_solved) or (time_cap_s is not None and wall > time_cap_s)
 
+    refinement = None  # its programs compile on the core TD3 leaves idle, as in train (training/background.py)
+    if config.refine.iterations:
+        refinement = Background(lambda: compile_refinement(env, config, state_shape.td3.averaged_actor_params),
+                                "uavjax-refine-compile")
     # the training loop's snapshot rule: every eval_every epochs of a stage and at each stage's end
     result = run_loop(LoopFns(epoch, restart), plan, stage_params, epochs, state, snapshot_every=eval_every,
                       on_epoch=on_epoch, on_snapshot=on_snapshot)
@@ -355,7 +360,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
             return judge(jax.tree.map(lambda x: x[None], actor_params), count, "refine",
                          count * per_epoch + refined_env_steps(config, env, done), float(losses.mean()))
 
-        refine(env, config, jax.device_get(result.state.td3.averaged_actor_params), key0, on_chunk)
+        refine(env, config, jax.device_get(result.state.td3.averaged_actor_params), key0, on_chunk, refinement.result)
     solved, hindsight = outcome["solved"], outcome["hindsight"]
     total = time.perf_counter() - LAUNCH
     accounted = sum(clock.totals.values())

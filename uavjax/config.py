@@ -597,7 +597,7 @@ RULES: dict[str, Rule] = {
     "pd.tune_kff": _at_least_zero(100.0, "grid of feedforward gains", max_items=1024),
     "pd.tune_episodes": Rule(1, MAX_BATCH_ENVS, "episodes per gain pair; the grid x episodes run at once"),
     "pd.tune_max_extensions": Rule(0, 16, "geometric extensions of a gain grid axis whose best gain sits on its edge"),
-    "pd.baseline_store": Rule(why="folder of the tuned-baseline cache, \"\" = off"),
+    "pd.baseline_store": Rule(why="folder of the tuned-baseline cache, \"\" = off (no store read, not even the package's)"),
     "td3.hidden_sizes": Rule(1, 4096, "layer widths; parameters grow with width squared", max_items=8),
     "td3.actor_lr": _positive(1.0),
     "td3.critic_lr": _positive(1.0),

@@ -39,12 +39,13 @@ from uavjax.training.learner import make_stage, make_train
 from uavjax.training.loop import (EpochRecord, LoopFns, Position, RunCheckpointer, Snapshot,  # noqa: F401
                                   TrainingError, check_finite, epochs_per_stage, run_loop)
 from uavjax.training.prior import prior_matrix, tune_prior
-from uavjax.training.refine import refine, refined_env_steps
+from uavjax.training.background import Background
+from uavjax.training.refine import compile_refinement, refine, refined_env_steps
 from uavjax.training.rundir import (RunDir, RunLock, clear_run_dir, is_empty_run_dir, read_pd_gains,
                                     write_run_config)
 from uavjax.evaluation.baselines import baseline_rows, load_or_tune_baselines
-from uavjax.evaluation.compare import compare, summarise
-from uavjax.evaluation.selection import RELATIVE_SCENARIOS, select, selection_rule
+from uavjax.evaluation.compare import compare, compile_comparison, summarise
+from uavjax.evaluation.selection import RELATIVE_SCENARIOS, compile_relative_selection, select, selection_rule
 from uavjax.reporting import markdown
 from uavjax.training.xla_flags import apply_xla_flags
 
@@ -168,11 +169,12 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     if not resume:
         write_run_config(run_dir, config, run_label(config))
     tick = time.time()
+    tuned = None
     if evaluate and not resume and config.train.actor_prior != "none":
         # the baselines first: the run's PD and prior are then searched on points their grid flew already (a plain
         # run's PD alone gains little from it; a resume has its pd.json and prior.json, and writes nothing before
         # its checkpoint loads)
-        load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
+        tuned = load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
     pd_gains = tuned_pd_gains(env, config, run_dir)
     prior_gains = tuned_prior_gains(env, config, run_dir)
     tuning_s = time.time() - tick
@@ -188,6 +190,11 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
         state = sharding.place(state, compiled.shardings)
         print(f"resumed {run_dir} at epoch {position.epoch} (stage {position.stage + 1}, "
               f"{int(state.env_steps)} env steps)")
+
+    refinement = None
+    if config.refine.iterations:  # its programs compile on the idle core while TD3 trains
+        actor_shape = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state.td3.averaged_actor_params)
+        refinement = Background(lambda: compile_refinement(env, config, actor_shape), "uavjax-refine-compile")
 
     log = MetricsLog(run_dir)
     bar = _progress_bar(sum(epochs), position.epoch, progress)
@@ -224,10 +231,16 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
                "first_epoch_s_incl_compile": first_epoch_s[0] if first_epoch_s else None,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     refined = []
+    closing = None
+    if evaluate and config.refine.iterations:  # the selection's and the closing table's programs compile meanwhile
+        stages_of_pool = [s.info["stage"] for s in result.pool] + [len(plan) + 1] * (
+            config.refine.iterations // config.refine.snapshot_every)
+        closing = Background(lambda: compile_closing(env, config, actor_shape, stages_of_pool, tuned, pd_gains),
+                             "uavjax-closing-compile")
     if config.refine.iterations:
         try:
             refined, summary["refine_s"] = refine_stage(config, env, state, run_dir, len(plan) + 1,
-                                                        result.position.epoch, progress)
+                                                        result.position.epoch, progress, refinement.result)
         except KeyboardInterrupt:
             print(f"\ninterrupted during the refinement: TD3 is saved (epoch {result.position.epoch}); "
                   f"python -m uavjax.train --resume {run_dir} refines again from there", file=sys.stderr)
@@ -237,6 +250,12 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
         checkpointer.publish(pool)
     if evaluate:
         tick = time.time()
+        if closing is not None:
+            try:
+                closing.result()
+            except Exception as error:  # only a head start: the programs compile when used
+                print(f"warning: the selection's and closing table's programs did not compile ahead ({error}); "
+                      f"they compile now", file=sys.stderr)
         agents = {"RL (final)": jax.device_get(state.td3.averaged_actor_params)}
         if refined:
             agents["RL (refined)"] = refined[-1].actor_params
@@ -254,10 +273,25 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     return summary
 
 
+def compile_closing(env: TrackingEnv, config: Config, actor_shape, stages_of_pool: list[int], tuned: dict | None,
+                    pd_gains) -> None:
+    """Compiles, into the persistent cache, the programs train's end runs after a refinement: the relative
+    selection's (for a pool of these stages) and the closing table's (the selected, final and refined agents
+    against the classical rows of the tuned baselines; skipped where they are not known yet)."""
+    relative = selection_rule(config, actor_shape) == "relative"
+    if relative:
+        compile_relative_selection(env, config, actor_shape, stages_of_pool)
+    if tuned is not None:
+        scenario = CLOSING_SCENARIOS[0]
+        rows = baseline_rows(tuned, scenario, (config.pd.kp, config.pd.kd), pd_gains)
+        compile_comparison(env, config, scenario, actor_shape, 2 + relative, len(rows))
+
+
 def refine_stage(config: Config, env: TrackingEnv, state, run_dir: pathlib.Path, stage: int, epoch: int,
-                 progress: bool) -> tuple[list[Snapshot], float]:
+                 progress: bool, programs=None) -> tuple[list[Snapshot], float]:
     """Refines TD3's final (averaged) actor through the simulator (uavjax/training/refine.py); returns its
     snapshots as pool stage `stage` ("refine") and the seconds it took. Each chunk is logged to refine.jsonl.
+    programs: refine's compiled programs, or a function returning them (train's background compile).
 
     Not checkpointed inside: a resume after a crash here restarts the refinement from the saved end of TD3
     (the same keys, so the same result); TD3's work is never lost."""
@@ -277,7 +311,7 @@ def refine_stage(config: Config, env: TrackingEnv, state, run_dir: pathlib.Path,
 
     try:
         snapshots = refine(env, config, jax.device_get(state.td3.averaged_actor_params),
-                           jax.random.PRNGKey(config.train.seed), on_chunk)
+                           jax.random.PRNGKey(config.train.seed), on_chunk, programs)
     finally:
         bar.close()
     base = {"stage": stage, "stage_name": "refine", "epoch": epoch}

@@ -24,6 +24,12 @@ at 0) and the residual actor's squashed prior (training/prior.tune_prior) are tu
 remembered for the process (`known_scores`), and the stored baselines keep their per-point errors
 (`scores`), so train, which tunes or loads the baselines first for a residual run, searches the run's PD
 and the clipped prior on points already flown.
+
+Stores (`load_or_tune_baselines`): the run's baselines.json, the shared pd.baseline_store (default
+~/.cache/uavjax/baselines), then the package's read-only uavjax/stores/baselines (the default plant's,
+written by `python -m uavjax.pd_baseline --ship`), each keyed by a hash of `fingerprint`: a fresh
+install on the default plant loads instead of spending minutes on the grid. pd.baseline_store "" reads
+no store and always tunes.
 """
 
 from __future__ import annotations
@@ -53,6 +59,7 @@ GRID_CHUNK = 40  # gain points per compiled call (padded): every extension round
 PD_DEFAULT, PD_TUNED = "PD default", "PD tuned"  # config pd.kp/kd; the run's pd.json gains (what it trained with)
 PD_AVG, PD_PER_SCENARIO = "PD avg", "PD per-scenario"
 FF_AVG, FF_PER_SCENARIO = "PD+FF avg", "PD+FF per-scenario"
+SHIPPED_STORE = pathlib.Path(__file__).resolve().parent.parent / "stores" / "baselines"  # package data, read-only
 TUNED_BASELINES = {PD_AVG: ("pd", "average"), PD_PER_SCENARIO: ("pd", "scenario"),
                    FF_AVG: ("ff", "average"), FF_PER_SCENARIO: ("ff", "scenario")}
 
@@ -338,31 +345,50 @@ def store_path(config: Config, wanted: dict) -> pathlib.Path | None:
     """The shared store's file for a fingerprint (pd.baseline_store/<hash>.json), None where the store is off."""
     if not config.pd.baseline_store:
         return None
-    digest = hashlib.sha256(json.dumps(wanted, sort_keys=True).encode()).hexdigest()[:20]
-    return pathlib.Path(config.pd.baseline_store).expanduser() / f"{digest}.json"
+    return pathlib.Path(config.pd.baseline_store).expanduser() / f"{fingerprint_hash(wanted)}.json"
+
+
+def shipped_path(wanted: dict) -> pathlib.Path:
+    """The file of a fingerprint in the package's read-only store (uavjax/stores/baselines), present or not."""
+    return SHIPPED_STORE / f"{fingerprint_hash(wanted)}.json"
+
+
+def fingerprint_hash(wanted: dict) -> str:
+    """The store key of a fingerprint: sha256 of its sorted JSON (first 20 hex digits)."""
+    return hashlib.sha256(json.dumps(wanted, sort_keys=True).encode()).hexdigest()[:20]
 
 
 def load_or_tune_baselines(env, config: Config, path: pathlib.Path | None, scenarios=BASELINE_SCENARIOS,
                            log=None) -> dict:
-    """Tuned baselines from path (JSON) or the shared store where either holds them for this config and scenarios,
-    else tuned; saved to both (the store keyed by a hash of the fingerprint, so every run on the plant reuses them)."""
+    """Tuned baselines from path (JSON), the shared store or the package's store where one holds them for this config
+    and scenarios, else tuned; saved to path and the shared store (keyed by a hash of the fingerprint, so every run
+    on the plant reuses them)."""
     scenarios = tuple(dict.fromkeys(tuple(BASELINE_SCENARIOS) + tuple(scenarios)))
     wanted = fingerprint(config, scenarios)
     shared = store_path(config, wanted)
-    for candidate in (path, shared):
+    shipped = shipped_path(wanted) if shared is not None else None  # pd.baseline_store "" = no store: tune
+    for candidate in (path, shared, shipped):
         if candidate is not None and pathlib.Path(candidate).is_file():
             saved = read_json(candidate)
             if saved.get("fingerprint") == wanted and set(scenarios) <= set(saved["tuned"]["scenarios"]):
-                if path is not None and candidate != path:
-                    write_json(pathlib.Path(path), saved)
+                for target in (path, shared):
+                    if target is not None and candidate != target:
+                        _write_quietly(pathlib.Path(target), saved, log)
+                if log and candidate == shipped:
+                    log(f"classical baselines: the package's, tuned for this plant and config ({candidate.name})")
                 remember_scores(env, config, saved["tuned"])
                 return saved["tuned"]
     tuned = tune_baselines(env, config, scenarios, log)
     for target in (path, shared):
         if target is not None:
-            try:
-                write_json(pathlib.Path(target), {"fingerprint": wanted, "tuned": tuned})
-            except OSError as error:  # a read-only store costs only the reuse
-                if log:
-                    log(f"baselines not stored in {target}: {error}")
+            _write_quietly(pathlib.Path(target), {"fingerprint": wanted, "tuned": tuned}, log)
     return tuned
+
+
+def _write_quietly(target: pathlib.Path, saved: dict, log=None) -> None:
+    """write_json, where a read-only store costs only the reuse (logged)."""
+    try:
+        write_json(target, saved)
+    except OSError as error:
+        if log:
+            log(f"baselines not stored in {target}: {error}")

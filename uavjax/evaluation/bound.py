@@ -17,7 +17,9 @@ warm-start PD's replayed actions, so it is never above the PD. It is a feasible 
 upper bound on the optimum, which a causal controller may not reach (the bound knows the future).
 
 Stored once per plant, scenario and key set under bound.store_dir (default ~/.cache/uavjax/bounds)
-as <hash>.json (+ <hash>.npz, the actions); `load_stored_bound(config, scenario, keys)` reads it.
+as <hash>.json (+ <hash>.npz, the actions); `load_stored_bound(config, scenario, keys)` reads it, from
+there or else from the package's store (uavjax/stores/bounds: the bounds of the default plant's test
+episodes, computed on a GPU by benchmarks/gpu_bound_session.sh and copied in).
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ from uavjax.training.compile_cache import enable_compilation_cache
 
 BOUND_FORMAT = 1  # bump when the env or the metric changes what a stored bound means
 DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "bounds"
+SHIPPED_STORE = pathlib.Path(__file__).resolve().parent.parent / "stores" / "bounds"  # package data, read-only
 WARM_START_LIMIT = 0.9999  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
 
 
@@ -291,9 +294,12 @@ PER_EPISODE = ("bound", "pd_kept", "relative_improvement", "converged", "warm_ga
 
 
 def load_stored_result(config: Config, scenario: str, keys) -> dict | None:
-    """The stored bound record of (plant, scenario, keys) with its actions, or None."""
-    stem = store_directory(config) / bound_hash(config, scenario, keys)
-    if not (stem.with_suffix(".json").is_file() and stem.with_suffix(".npz").is_file()):
+    """The stored bound record of (plant, scenario, keys) with its actions (bound.store_dir first, then the
+    package's store), or None."""
+    name = bound_hash(config, scenario, keys)
+    stems = [folder / name for folder in (store_directory(config), SHIPPED_STORE)]
+    stem = next((s for s in stems if s.with_suffix(".json").is_file() and s.with_suffix(".npz").is_file()), None)
+    if stem is None:
         return None
     record = ckpt.read_json(stem.with_suffix(".json"))
     with np.load(stem.with_suffix(".npz")) as data:

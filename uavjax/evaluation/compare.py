@@ -81,6 +81,17 @@ def controller_batch(actors: list, gains: list) -> ControllerParams:
                                                                      np.float32))
 
 
+def compile_comparison(env, config: Config, scenario: str, actor_shape, rl_rows: int, classical_rows: int,
+                       episodes: int | None = None, purpose: str = "test") -> None:
+    """Compiles fly's program for rl_rows actors (of actor_shape) and classical_rows gains on a scenario's episodes,
+    into the persistent compilation cache (train calls it in the background; the closing table then loads it)."""
+    tracer = tracer_for(env, actor_policy_for(config, env), tuple(config.td3.hidden_sizes))
+    actor = jax.tree.map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), actor_shape)
+    batch = controller_batch([actor] * rl_rows, [np.zeros(3, np.float32)] * classical_rows)
+    keys = episode_keys(config, purpose, scenario, episodes)
+    tracer.lower(batch, keys, env.make_params(scenario_weights={scenario: 1.0})).compile()
+
+
 def fly(env, config: Config, scenario: str, actors: dict, classical: dict, keys, params=None) -> dict[str, Trace]:
     """{controller name: Trace (T, N, ...)} of RL actors {name: params} and classical rows {name: gains} on keys.
 

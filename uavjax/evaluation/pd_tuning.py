@@ -1,7 +1,9 @@
 """The PD baseline: the PD tracker as a policy, and a vmapped grid search that tunes its gains.
 
 Every comparison in uavjax is made against both the default gains (config pd.kp, pd.kd) and the
-gains tuned here on the same plant and scenarios. `python -m uavjax.pd_baseline` prints both.
+gains tuned here on the same plant and scenarios. `python -m uavjax.pd_baseline` prints both;
+`python -m uavjax.pd_baseline --ship` tunes (or loads) every classical baseline of the config and writes
+them to the package's store (uavjax/stores/baselines), which a fresh install reads instead of tuning.
 """
 
 from __future__ import annotations
@@ -17,11 +19,12 @@ import numpy as np
 
 from uavjax import cli
 from uavjax.training.compile_cache import enable_compilation_cache
-from uavjax.config import Config
+from uavjax.config import Config, override
 from uavjax.control.pd import pd_action
 from uavjax.env.observation import obs_field
 from uavjax.env.tracking import TrackingEnv, make_env
-from uavjax.evaluation.baselines import classical_policy, search_record, tune_gains
+from uavjax.evaluation.baselines import (SHIPPED_STORE, classical_policy, load_or_tune_baselines, search_record,
+                                         tune_gains)
 from uavjax.evaluation.episode_keys import scenario_keys
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.presets import DEFAULT_PRESET, PRESETS, build_config
@@ -78,12 +81,26 @@ def main(argv=None) -> int:
     parser.add_argument("--config", help="TOML or JSON file of overrides (and its `preset`), applied after the preset")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
     parser.add_argument("--json", help="write the results to this JSON file")
+    parser.add_argument("--ship", action="store_true",
+                        help=f"tune every classical baseline and write it to the package's store ({SHIPPED_STORE})")
     return cli.run(parser, _pd_baseline_cli, argv)
+
+
+def ship_baselines(config: Config) -> None:
+    """Tunes (or loads) the config's classical baselines and writes them to the package's store."""
+    config = override(config, [f"pd.baseline_store={SHIPPED_STORE}"])
+    tuned = load_or_tune_baselines(make_env(config), config, None, log=print)
+    for family in ("pd", "ff"):
+        print(f"{family} average: {tuned[family]['average']['gains']}")
+    print(f"stored in {SHIPPED_STORE}")
 
 
 def _pd_baseline_cli(args) -> int:
     """The CLI's work on parsed arguments."""
     config = build_config(args.preset, args.config, args.set)
+    if args.ship:
+        ship_baselines(config)
+        return 0
     env = make_env(config)
     start = time.time()
     tuned, search = tune_pd(env, config)

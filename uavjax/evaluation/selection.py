@@ -219,6 +219,27 @@ def pair_evaluator_for(env: TrackingEnv, config: Config):
     return per_env[key]
 
 
+def relative_chunk(config: Config, candidates: int, device_count: int) -> int:
+    """(agent, episode) pairs per call of the relative selection: half the candidates on the first round's episodes,
+    rounded up to a multiple of the device count."""
+    chunk = max(1, candidates // 2) * config.eval.selection_first_episodes
+    return -(-chunk // device_count) * device_count
+
+
+def compile_relative_selection(env: TrackingEnv, config: Config, actor_shape, stages: list[int],
+                               devices: int | None = None) -> None:
+    """Compiles select_relative's program for a pool whose snapshots have these stages, into the persistent
+    compilation cache (train calls it in the background; select then loads instead of compiling)."""
+    devices = config.train.devices if devices is None else devices
+    split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
+    candidates = len(last_snapshots(stages, config.eval.selection_last_per_stage))
+    chunk = relative_chunk(config, candidates, split.mesh.size)
+    agents = jax.tree.map(lambda leaf: np.zeros((chunk, *leaf.shape), leaf.dtype), actor_shape)
+    keys = validation_keys(validation_seed(config), 0, chunk)
+    params = env.make_params(scenario_weights={validation_scenarios(config, "relative")[0]: 1.0})
+    pair_evaluator_for(env, config).lower(jax.device_put(agents, split), jax.device_put(keys, split), params).compile()
+
+
 def select_relative(env: TrackingEnv, config: Config, actors, info: list, devices: int, tuned: dict | None = None,
                     prior_gains=None) -> dict:
     """Successive halving over the last snapshots of each stage by worst validation ratio to the prior, scaled per
@@ -238,8 +259,7 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
     keys = {s: validation_keys(validation_seed(config), index, total) for index, s in enumerate(scenarios)}
     params = {s: env.make_params(scenario_weights={s: 1.0}) for s in scenarios}
     split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
-    chunk = max(1, len(candidates) // 2) * config.eval.selection_first_episodes
-    chunk = -(-chunk // split.mesh.size) * split.mesh.size  # a multiple of the device count
+    chunk = relative_chunk(config, len(candidates), split.mesh.size)
     scores = PrefixScores(pair_evaluator_for(env, config), batch, keys, params, chunk,
                           lambda tree: jax.device_put(tree, split))
     reference_row = len(candidates)

@@ -27,7 +27,7 @@ that does not help is never chosen.
 from __future__ import annotations
 
 import time
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -94,12 +94,15 @@ def refined_env_steps(config: Config, env: TrackingEnv, refine_steps: int) -> in
     return refine_steps * config.refine.episodes * flown_steps(config, env)
 
 
-def reference_scale(env: TrackingEnv, policy: Callable, actor_params, key, env_params, episodes: int,
-                    num_steps: int | None = None) -> np.ndarray:
-    """(len(SCENARIOS),) 1 / the actor's mean error per scenario on `episodes` reference episodes (their first
-    num_steps steps; 0 where none)."""
-    error, scenario = jax.jit(lambda p, k: episode_errors(env, policy, p, k, env_params, num_steps))(
-        actor_params, jax.random.split(key, episodes))
+def make_reference(env: TrackingEnv, policy: Callable, env_params, num_steps: int | None = None):
+    """jit(reference(actor_params, keys (N, 2)) -> (error (N,), scenario id (N,))): the reference pass's episodes."""
+    return jax.jit(lambda params, keys: episode_errors(env, policy, params, keys, env_params, num_steps))
+
+
+def reference_scale(reference: Callable, actor_params, key, episodes: int) -> np.ndarray:
+    """(len(SCENARIOS),) 1 / the actor's mean error per scenario on `episodes` reference episodes (make_reference's
+    program; 0 where none)."""
+    error, scenario = reference(actor_params, jax.random.split(key, episodes))
     error, scenario = np.asarray(error), np.asarray(scenario)
     scale = np.zeros(len(SCENARIOS), np.float32)
     for index in range(len(SCENARIOS)):
@@ -109,23 +112,54 @@ def reference_scale(env: TrackingEnv, policy: Callable, actor_params, key, env_p
     return scale
 
 
-def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callable | None = None) -> list:
-    """config.refine.iterations Adam steps on the actor; returns [(actor_params, info)] after every chunk.
+class RefinePrograms(NamedTuple):
+    """The refinement's compiled programs and what they were built for (compile_refinement)."""
 
-    on_chunk(done_steps, losses (chunk,), seconds, actor_params) is called after each chunk (progress, logging,
-    scoring); a truthy return stops the refinement there."""
+    optimizer: optax.GradientTransformation
+    env_params: object
+    reference: Callable  # make_reference's program
+    chunk: Callable  # make_refine_chunk's program
+
+
+def _optimizer(settings) -> optax.GradientTransformation:
+    """Adam on the clipped gradient (NaN steps zeroed), refine.learning_rate with its warm-up."""
+    return optax.chain(optax.zero_nans(), optax.clip_by_global_norm(settings.max_grad_norm),
+                       optax.adam(learning_rate_schedule(settings)))
+
+
+def compile_refinement(env: TrackingEnv, config: Config, actor_shape) -> RefinePrograms:
+    """The reference pass and the chunk AOT-compiled for actor parameters of actor_shape (a pytree of arrays or
+    jax.ShapeDtypeStruct): train builds them in a background thread while TD3 trains, on the core it leaves idle."""
     settings = config.refine
     policy = make_td3(config.td3, env.observation_size, env.action_size).act
     env_params = env.make_params(scenario_weights=dict(settings.scenario_weights))
-    optimizer = optax.chain(optax.zero_nans(), optax.clip_by_global_norm(settings.max_grad_norm),
-                            optax.adam(learning_rate_schedule(settings)))
+    optimizer = _optimizer(settings)
+    num_steps = flown_steps(config, env)
+    actor = jax.tree.map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), actor_shape)  # as refine passes them
+    key = jax.random.PRNGKey(0)
+    reference = make_reference(env, policy, env_params, num_steps).lower(
+        actor, jax.random.split(key, settings.reference_episodes)).compile()
+    chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, settings.snapshot_every, num_steps).lower(
+        actor, optimizer.init(actor), key, jnp.zeros(len(SCENARIOS), jnp.float32), env_params).compile()
+    return RefinePrograms(optimizer, env_params, reference, chunk)
+
+
+def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callable | None = None,
+           programs: RefinePrograms | Callable[[], RefinePrograms] | None = None) -> list:
+    """config.refine.iterations Adam steps on the actor; returns [(actor_params, info)] after every chunk.
+
+    on_chunk(done_steps, losses (chunk,), seconds, actor_params) is called after each chunk (progress, logging,
+    scoring); a truthy return stops the refinement there. programs: compile_refinement's for this config and
+    actor (or a function returning them, e.g. a background compile's result), else compiled here."""
+    settings = config.refine
+    actor_params = jax.tree.map(np.asarray, actor_params)
+    programs = programs() if callable(programs) else programs
+    programs = programs or compile_refinement(env, config, actor_params)
+    optimizer, env_params, chunk = programs.optimizer, programs.env_params, programs.chunk
     key = jax.random.fold_in(key, REFINE_STREAM)
     reference_key, key = jax.random.split(key)
-    num_steps = flown_steps(config, env)
-    scale = jnp.asarray(reference_scale(env, policy, actor_params, reference_key, env_params,
-                                        settings.reference_episodes, num_steps))
+    scale = jnp.asarray(reference_scale(programs.reference, actor_params, reference_key, settings.reference_episodes))
     chunk_steps = settings.snapshot_every  # config.validate: iterations is a whole number of chunks
-    chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, chunk_steps, num_steps)
     opt_state = optimizer.init(actor_params)
     snapshots, done = [], 0
     while done < settings.iterations:
