@@ -21,11 +21,12 @@ arrival time and hold % (choose).
 each of fixed, square and blinking: per scenario the least test error among every classical row of
 uavjax.evaluation.baselines.baseline_rows (PD default, the run's PD, PD and PD+FF tuned on the average
 and per scenario on the widening grid), flown by uavjax.evaluation.compare on the same test keys as the
-agent. The baselines are tuned once at start-up (load_or_tune_baselines, cached in pd.baseline_store).
+agent. The baselines are tuned once at start-up (load_or_tune_baselines, cached in pd.baseline_store;
+the default plant's ship with the package, uavjax/stores).
 
 Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, in
 --compile-threads threads (XLA compiles with the GIL released), together with the baselines' test
-episodes, so the report splits the wall-clock into start-up, PD tuning (only with --pd-gains tune),
+episodes, and the refinement's programs on a background thread while TD3 trains, so the report splits the wall-clock into start-up, PD tuning (only with --pd-gains tune),
 prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
 epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock,
 test errors of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.

@@ -54,3 +54,20 @@ def test_no_store_means_no_shipped_baselines_either(monkeypatch):
     monkeypatch.setattr(bl, "tune_baselines", lambda *args, **kwargs: {"tuned": "fresh"})
     config = override(build_config(DEFAULT_PRESET), ["pd.baseline_store="])
     assert bl.load_or_tune_baselines(make_env(config), config, None) == {"tuned": "fresh"}
+
+
+def test_every_shipped_bound_is_the_default_plants_and_loads_for_its_test_episodes():
+    """A shipped bound (uavjax/stores/bounds, from benchmarks/gpu_bound_session.sh) must match the default config;
+    after a change of the plant or the env, recompute it (or delete it): the tables would show a stale bound."""
+    from uavjax.evaluation import bound
+    from uavjax.evaluation.pd_tuning import scenario_keys
+
+    config = build_config(DEFAULT_PRESET)
+    for path in sorted((STORES / "bounds").glob("*.json")):
+        record = read_json(path)
+        scenario, episodes = record["scenario"], int(record["episodes"])
+        keys = scenario_keys(config.eval.seed, scenario, episodes)
+        assert record["identity"] == bound.bound_identity(config, scenario, keys), f"{path.name} is stale"
+        assert path.with_suffix(".npz").is_file(), f"{path.name} has no actions (.npz)"
+        stored = bound.load_stored_bound(override(config, ["bound.store_dir=/nonexistent"]), scenario, keys)
+        assert stored is not None and len(stored) == episodes
