@@ -5,6 +5,8 @@ import pathlib
 import numpy as np
 import pytest
 
+from uavjax.evaluation.baselines import classical_policy
+
 from uavjax.config import Config, override
 from uavjax.evaluation import bound
 from uavjax.evaluation.pd_tuning import scenario_keys
@@ -75,6 +77,12 @@ def test_unknown_scenario_is_a_one_line_error(tmp_path, capsys):
     assert not any(tmp_path.iterdir())  # failed before any work
 
 
+def test_agent_warm_start_needs_a_run(tmp_path, capsys):
+    assert bound.main(["--agent", "--episodes", "2", "--gains", "12,1.2", "--store", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--agent" in err and "--run" in err and "\n" not in err
+
+
 @pytest.mark.slow
 def test_bound_is_feasible_and_never_above_the_pd(tmp_path):
     from uavjax.env.tracking import TrackingEnv
@@ -83,7 +91,10 @@ def test_bound_is_feasible_and_never_above_the_pd(tmp_path):
     env = TrackingEnv(config)
     keys = scenario_keys(config.eval.seed, "fixed", 2)
     gains = np.array([[12.0, 1.2], [1.0, 0.05]], np.float32)
-    result = bound.compute_bound(env, config, "fixed", keys, gains)
+    agent = (lambda params, obs: classical_policy(params, obs), np.array([16.0, 2.7, 1.0], np.float32))  # a PD+FF
+    result = bound.compute_bound(env, config, "fixed", keys, gains, warm_actor=agent)
+    assert result["pd_errors"].shape == (3, 2)  # the two PDs, then the agent's closed-loop episodes
+    assert "agent" in bound.summary_row(result)
     best_pd = result["pd_errors"].min(axis=0)
     assert np.all(result["bound"] <= best_pd)  # exact: the PD's own actions are the fallback
     assert np.mean(result["bound"]) < np.mean(best_pd)  # the optimiser improves on the PD somewhere

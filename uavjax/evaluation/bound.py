@@ -2,10 +2,12 @@
 
     python -m uavjax.bound --scenarios fixed,square --episodes 8 --gains 12,1.2
     python -m uavjax.bound --run runs/F-exp+ach-20261213-031500      # warm start from the run's pd.json
+    python -m uavjax.bound --run RUN --agent --scenarios fixed       # ... and from its selected agent
 
 For each test episode of a scenario (the same keys as evaluation: pd_tuning.scenario_keys) the
 action sequence is optimised through the differentiable MJX env with the whole target path known:
-Adam on pre-tanh actions u (action = tanh u), warm-started from the best PD's actions, every
+Adam on pre-tanh actions u (action = tanh u), warm-started from the best PD's actions (or a trained
+agent's, `--agent`, where that is better on the episode), every
 episode of the batch at once (the loss is a sum over episodes, and Adam is per coordinate, so the
 episodes are independent problems). One compiled program: a lax.scan of `check_every` optimiser
 steps, each the value_and_grad of evaluation's own rollout (rollout.run_episodes, open loop, with
@@ -66,18 +68,24 @@ def _scenario_params(env: TrackingEnv, scenario: str):
     return env.make_params(scenario_weights={scenario: 1.0})
 
 
-def make_pd_warm_start(env: TrackingEnv):
-    """jit(fn(gains (G, 3), keys (N,), params) -> (actions (G, N, T, 2), mean_error (G, N))): the classical
-    trackers' episodes (kp, kd, kff: the PD where kff = 0, else the PD+FF; baselines.classical_policy)."""
+def make_warm_start(env: TrackingEnv, policy=classical_policy):
+    """jit(fn(policy params (G, ...), keys (N,), params) -> (actions (G, N, T, 2), mean_error (G, N))): closed-loop
+    episodes of each controller, by default the classical trackers (gains kp, kd, kff: the PD where kff = 0,
+    else the PD+FF; baselines.classical_policy)."""
 
-    def warm_start(gains, keys, params):
+    def warm_start(policy_params, keys, params):
         def one(trace):
             metrics = episode_metrics(trace, env.config.env.tolerance, env.dt)
             return jnp.swapaxes(trace.action, 0, 1), metrics["mean_error"]
 
-        return jax.vmap(one)(per_policy_episodes(env, classical_policy, gains, keys, params))
+        return jax.vmap(one)(per_policy_episodes(env, policy, policy_params, keys, params))
 
     return jax.jit(warm_start)
+
+
+def make_pd_warm_start(env: TrackingEnv):
+    """make_warm_start of the classical trackers: gains (G, 3)."""
+    return make_warm_start(env)
 
 
 def make_replay(env: TrackingEnv):
@@ -216,17 +224,25 @@ def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params,
     }
 
 
-def compute_bound(env: TrackingEnv, config: Config, scenario: str, keys, warm_gains, log=None) -> dict:
-    """The bound of each episode (keys (N,)) of a scenario, warm-started from the best of warm_gains (G, 2 or 3).
+def compute_bound(env: TrackingEnv, config: Config, scenario: str, keys, warm_gains, log=None,
+                  warm_actor=None) -> dict:
+    """The bound of each episode (keys (N,)) of a scenario, warm-started from the best of warm_gains (G, 2 or 3)
+    and, where given, warm_actor = (policy, actor params): a trained agent's closed-loop episodes (row G).
 
     Per episode: the lower of the optimised actions' error (evaluation's metric of those actions run
-    through env.step, in the optimiser's program) and the best warm-start PD's closed-loop error.
+    through env.step, in the optimiser's program) and the best warm-start controller's closed-loop error.
     """
     params = _scenario_params(env, scenario)
     gains = np.asarray(warm_gains, np.float32)
     gains = gains.reshape(-1, gains.shape[-1] if gains.ndim else 2)
     gains = np.concatenate([gains, np.zeros((len(gains), 3 - gains.shape[1]), np.float32)], axis=1)  # kff 0: a PD
     pd_actions, pd_errors = jax.device_get(make_pd_warm_start(env)(jnp.asarray(gains), keys, params))
+    if warm_actor is not None:
+        policy, actor = warm_actor
+        batch = jax.tree.map(lambda x: np.asarray(x)[None], actor)
+        actor_actions, actor_errors = jax.device_get(make_warm_start(env, policy)(batch, keys, params))
+        pd_actions = np.concatenate([pd_actions, actor_actions])
+        pd_errors = np.concatenate([pd_errors, actor_errors])
     pd_errors = np.asarray(pd_errors, np.float64)
     best_gain = np.argmin(pd_errors, axis=0)  # (N,)
     episodes = np.arange(len(best_gain))
@@ -342,10 +358,13 @@ def store_bound(config: Config, result: dict, keys) -> pathlib.Path:
 
 def summary_row(result: dict) -> dict:
     """Means over episodes and the convergence flag of one scenario's bound."""
-    best_warm = float(np.min(np.mean(result["pd_errors"], axis=1)))  # the best warm-start tracker on average
+    warm_errors = np.mean(np.asarray(result["pd_errors"], np.float64), axis=1)  # (G [+ 1 agent],)
+    classical = len(np.atleast_2d(np.asarray(result["warm_gains"])))  # rows of gains; an agent after them
+    best_warm = float(np.min(warm_errors[:classical]))  # the best classical warm-start tracker on average
     bound = float(np.mean(result["bound"]))
     converged = np.asarray(result["converged"], bool)
-    return {"scenario": result["scenario"], "episodes": int(result["episodes"]), "pd": best_warm, "bound": bound,
+    agent = {"agent": float(warm_errors[classical])} if len(warm_errors) > classical else {}
+    return {"scenario": result["scenario"], "episodes": int(result["episodes"]), "pd": best_warm, **agent, "bound": bound,
             "reduction_percent": 100 * (best_warm - bound) / best_warm if best_warm > 0 else float("nan"),
             "iterations": int(result["iterations"]),
             "last_relative_improvement": float(np.max(result["relative_improvement"])),
@@ -357,13 +376,26 @@ def print_table(rows: list[dict]) -> None:
     """The bound table: an upper bound on the optimum (a feasible trajectory), non-causal."""
     print("bound = lowest mean image error found with the target path known (a feasible trajectory: an upper "
           "bound on the optimum; non-causal)")
-    print("PD = the best warm-start tracker (--gains) on average over the episodes")
-    print(f"{'scenario':9s} {'N':>4s} {'PD':>8s} {'bound':>8s} {'red. %':>7s} {'iters':>6s} {'last rel':>9s} "
+    print("PD = the best classical warm-start tracker (--gains) on average over the episodes; agent = the run's "
+          "selected agent (--agent), also a warm start; PD kept = episodes where a warm start beat the optimiser")
+    print(f"{'scenario':9s} {'N':>4s} {'PD':>8s} {'agent':>8s} {'bound':>8s} {'red. %':>7s} {'iters':>6s} {'last rel':>9s} "
           f"{'conv.':>6s} {'PD kept':>7s}  flag")
     for r in rows:
-        print(f"{r['scenario']:9s} {r['episodes']:4d} {r['pd']:8.4f} {r['bound']:8.4f} {r['reduction_percent']:7.1f} "
+        agent = f"{r['agent']:8.4f}" if "agent" in r else f"{'-':>8s}"
+        print(f"{r['scenario']:9s} {r['episodes']:4d} {r['pd']:8.4f} {agent} {r['bound']:8.4f} {r['reduction_percent']:7.1f} "
               f"{r['iterations']:6d} {r['last_relative_improvement']:9.2e} {r['converged_episodes']:3d}/{r['episodes']:<2d} "
               f"{r['pd_kept_episodes']:7d}  {r['flag']}")
+
+
+def run_agent(run_dir: pathlib.Path, config: Config, env: TrackingEnv) -> tuple:
+    """(policy, actor params) of a run's selected agent (selection.json's choice; else its last pool snapshot)."""
+    from uavjax.evaluation.selection import actor_policy_for
+    from uavjax.training.rundir import RunDir
+
+    run = RunDir(run_dir)
+    actors, info = run.pool()
+    index = ckpt.read_json(run.file("selection.json"))["chosen"] if run.has("selection.json") else len(info) - 1
+    return actor_policy_for(config, env), jax.tree.map(lambda x: np.asarray(x[index]), actors)
 
 
 def warm_start_gains(args, env: TrackingEnv, config: Config) -> np.ndarray:
@@ -396,6 +428,8 @@ def main(argv=None) -> int:
     parser.add_argument("--config", help="TOML or JSON file of overrides")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="config overrides")
     parser.add_argument("--run", help="run directory: its config.json and pd.json (warm-start gains)")
+    parser.add_argument("--agent", action="store_true",
+                        help="also warm-start from the --run's selected agent (selection.json; else its last snapshot)")
     parser.add_argument("--scenarios", default="fixed,square,blinking,circle", help="comma-separated scenarios")
     parser.add_argument("--episodes", type=int, help="episodes per scenario (default bound.episodes or eval.episodes)")
     parser.add_argument("--gains", action="append", metavar="KP,KD[,KFF]",
@@ -423,6 +457,9 @@ def _bound_cli(args) -> int:
     env = make_env(config)
     for scenario in scenarios:
         _scenario_params(env, scenario)  # unknown scenario / csv without a trajectory: fail before any work
+    if args.agent and not args.run:
+        raise ConfigError("--agent warm-starts from a run's selected agent: give the run with --run")
+    warm_actor = run_agent(pathlib.Path(args.run), config, env) if args.agent else None
     gains = None
     rows = []
     for scenario in scenarios:
@@ -432,7 +469,8 @@ def _bound_cli(args) -> int:
             gains = warm_start_gains(args, env, config) if gains is None else gains
             print(f"{scenario}: optimising {episodes} episodes from classical gains (kp, kd, kff) "
                   f"{', '.join(f'({kp:g}, {kd:g}, {kff:g})' for kp, kd, kff in gains)}", flush=True)
-            result = compute_bound(env, config, scenario, keys, gains, log=lambda line: print(line, flush=True))
+            result = compute_bound(env, config, scenario, keys, gains, log=lambda line: print(line, flush=True),
+                                   warm_actor=warm_actor)
             path = store_bound(config, result, keys)
             print(f"{scenario}: compile {result['compile_s']:.1f} s, optimise {result['optimise_s']:.1f} s "
                   f"({result['iterations']} iterations); stored {path}", flush=True)
