@@ -29,8 +29,14 @@ def _comparison():
     return {"square": {"traces": traces, "keys": None, "rl": ["RL"], "classical": ["PD default", "PD+FF per-scenario"]}}
 
 
+def _bound(value, converged=EPISODES):
+    """A bound loader of a stored bound `value` on every episode, converged on the first `converged`."""
+    return lambda config, scenario, keys: {"bound": np.full(EPISODES, value),
+                                           "converged": np.arange(EPISODES) < converged}
+
+
 def test_summary_pd_best_bound_and_headroom_closed():
-    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=lambda c, s, k: np.full(EPISODES, 0.05))
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05))
     entry = summary["square"]
     assert entry["controllers"]["RL"]["mean_error"] == pytest.approx(0.1)  # 0.2 for 5 of 10 steps
     assert entry["controllers"]["RL"]["steady_error"] == pytest.approx(0.0)  # after arrival
@@ -54,7 +60,7 @@ def test_failed_steps_count_as_error_two():
 
 
 def test_comparison_table_lists_every_controller_bound_and_headroom():
-    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=lambda c, s, k: np.full(EPISODES, 0.05))
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05))
     lines = markdown.comparison_table(summary)
     header = [c.strip() for c in lines[0].strip("|").split("|")]
     assert header == ["scenario", "RL", "PD default", "PD+FF per-scenario", "bound", "headroom closed"]
@@ -62,3 +68,10 @@ def test_comparison_table_lists_every_controller_bound_and_headroom():
     assert cells == ["square", "0.1000", "0.3000", "**0.2000**", "0.0500", "0.67"]
     steady = [c.strip() for c in markdown.comparison_table(summary, "steady_error")[2].strip("|").split("|")]
     assert steady[:4] == ["square", "0.0000", "0.3000", "**0.2000**"] and steady[4:] == ["", ""]
+
+
+def test_a_bound_not_converged_everywhere_is_marked_in_the_table():
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05, converged=EPISODES - 1))
+    assert summary["square"]["bound_converged"] == [EPISODES - 1, EPISODES]
+    cells = [c.strip() for c in markdown.comparison_table(summary)[2].strip("|").split("|")]
+    assert cells[4] == "0.0500*" and "marked *" in markdown.COMPARISON_NOTE

@@ -335,6 +335,15 @@ def load_stored_bound(config: Config, scenario: str, keys) -> np.ndarray | None:
     return None if record is None else np.asarray(record["bound"], np.float64)
 
 
+def load_stored_bound_table(config: Config, scenario: str, keys) -> dict | None:
+    """{"bound": (N,) mean image errors, "converged": (N,) bool} stored for (plant, scenario, keys), or None: what
+    the comparison tables show (a bound whose optimiser did not converge everywhere is marked there)."""
+    record = load_stored_result(config, scenario, keys)
+    if record is None:
+        return None
+    return {"bound": np.asarray(record["bound"], np.float64), "converged": np.asarray(record["converged"], bool)}
+
+
 def store_bound(config: Config, result: dict, keys) -> pathlib.Path:
     """Writes result (compute_bound's) to the store, keeping per episode the lower of it and any stored bound."""
     old = load_stored_result(config, result["scenario"], keys)

@@ -31,9 +31,9 @@ from uavjax.evaluation.tracking_metrics import episode_metrics
 SUMMARY_METRICS = ("mean_error", "steady_error", "mean_position_error_m", "arrival_time_s", "hold_fraction", "failed")
 
 try:  # the optimal-control bound (helper module); without it no bound is stored
-    from uavjax.evaluation.bound import load_stored_bound
+    from uavjax.evaluation.bound import load_stored_bound_table
 except ImportError:  # pragma: no cover - depends on the checkout
-    def load_stored_bound(config, scenario, keys):
+    def load_stored_bound_table(config, scenario, keys):
         """No bound module: no bound stored."""
         return None
 
@@ -135,8 +135,10 @@ def per_episode_metrics(comparison: dict, tolerance: float, dt_s: float) -> dict
             for scenario, entry in comparison.items()}
 
 
-def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Callable = load_stored_bound) -> dict:
-    """{scenario: {"controllers": {name: {metric: mean}}, "pd_best", "bound", "headroom_closed": {rl: value}}}."""
+def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Callable = load_stored_bound_table) -> dict:
+    """{scenario: {"controllers": {name: {metric: mean}}, "pd_best", "bound", "bound_converged": [k, N] or None,
+    "headroom_closed": {rl: value}}}; bound_loader(config, scenario, keys) -> {"bound": (N,), "converged": (N,)}
+    or None."""
     metrics = per_episode_metrics(comparison, config.env.tolerance, dt_s)
     summary = {}
     for scenario, entry in comparison.items():
@@ -144,13 +146,15 @@ def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Calla
                 for name, m in metrics[scenario].items()}
         errors = {name: rows[name]["mean_error"] for name in entry["classical"]}
         pd_best_name = min(errors, key=errors.get) if errors else None
-        bound = bound_loader(config, scenario, entry["keys"])
-        bound_mean = None if bound is None else float(np.mean(bound))
+        stored = bound_loader(config, scenario, entry["keys"])
+        bound_mean = None if stored is None else float(np.mean(stored["bound"]))
+        converged = None if stored is None else [int(np.sum(stored["converged"])), len(stored["converged"])]
         summary[scenario] = {
             "controllers": rows,
             "rl": entry["rl"], "classical": entry["classical"],
             "pd_best": pd_best_name,
             "bound": bound_mean,
+            "bound_converged": converged,
             "headroom_closed": {name: headroom_closed(errors[pd_best_name], rows[name]["mean_error"], bound_mean)
                                 for name in entry["rl"]} if pd_best_name else {},
         }

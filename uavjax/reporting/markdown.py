@@ -32,7 +32,9 @@ def comparison_table(summary: dict, metric: str = "mean_error") -> list[str]:
             (n for n in entry["classical"] if values.get(n) is not None), key=values.get, default=None)
         for name in names:
             cells.append(f"**{number(values[name])}**" if name == best else number(values[name]))
-        cells.append(number(entry["bound"]) if metric == "mean_error" else "")
+        converged = entry.get("bound_converged")
+        flag = "*" if converged and converged[0] < converged[1] else ""
+        cells.append(number(entry["bound"]) + flag if metric == "mean_error" else "")
         cells += [number(entry["headroom_closed"].get(n), 2) if metric == "mean_error" else "" for n in rl]
         rows.append(cells)
     return table(header, rows)
@@ -41,4 +43,5 @@ def comparison_table(summary: dict, metric: str = "mean_error") -> list[str]:
 COMPARISON_NOTE = ("Same test episodes for every controller; a failed step counts as error 2. Bold: the best classical "
                    "baseline (PD_best, by mean error; in other tables the lowest classical value). bound: the stored optimal-control bound (an upper bound on the optimum: a "
                    "feasible trajectory that knows the future; '-' where none is stored). headroom closed = "
-                   "(PD_best - RL) / (PD_best - bound).")
+                   "(PD_best - RL) / (PD_best - bound). A bound marked * did not converge on every episode: the "
+                   "optimum may be lower, and headroom closed is then overstated.")
