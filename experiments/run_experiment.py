@@ -37,7 +37,8 @@ from uavjax.env.tracking import TrackingEnv, make_env  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
 from uavjax.evaluation.baselines import (FF_AVG, FF_PER_SCENARIO, PD_AVG, PD_DEFAULT, PD_PER_SCENARIO,  # noqa: E402
                                          PD_TUNED, baseline_rows, load_or_tune_baselines)
-from uavjax.evaluation.compare import compare, load_stored_bound, per_episode_metrics  # noqa: E402
+from uavjax.evaluation.bound import load_stored_bound  # noqa: E402
+from uavjax.evaluation.compare import compare, per_episode_metrics  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
 from uavjax.presets import SIZES, sized  # noqa: E402
