@@ -26,8 +26,8 @@ the default plant's ship with the package, uavjax/stores).
 
 Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, in
 --compile-threads threads (XLA compiles with the GIL released), together with the baselines' test
-episodes, and the refinement's programs on a background thread while TD3 trains, so the report splits the wall-clock into start-up, PD tuning (only with --pd-gains tune),
-prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
+episodes, and the refinement's programs on a background thread while TD3 trains, so the report
+splits the wall-clock into start-up, PD tuning (only with --pd-gains tune), prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
 epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock,
 test errors of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
 """

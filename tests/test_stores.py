@@ -46,8 +46,12 @@ def test_a_fresh_store_loads_the_shipped_baselines_without_tuning(tmp_path, monk
     lines = []
     tuned = bl.load_or_tune_baselines(make_env(config), config, tmp_path / "baselines.json", log=lines.append)
     assert tuned["pd"]["average"]["gains"] and (tmp_path / "baselines.json").is_file()
-    assert list((tmp_path / "store").glob("*.json")), "the shipped baselines are copied to the user's store"
+    copies = list((tmp_path / "store").glob("*.json")) + [tmp_path / "baselines.json"]
+    assert len(copies) == 2, "the shipped baselines are copied to the user's store"
     assert any("the package's" in line for line in lines)
+    written = [c.stat().st_mtime_ns for c in copies]
+    assert bl.load_or_tune_baselines(make_env(config), config, tmp_path / "baselines.json") == tuned
+    assert [c.stat().st_mtime_ns for c in copies] == written, "a store that holds them already is not rewritten"
 
 
 def test_no_store_means_no_shipped_baselines_either(monkeypatch):

@@ -368,21 +368,28 @@ def load_or_tune_baselines(env, config: Config, path: pathlib.Path | None, scena
     shared = store_path(config, wanted)
     shipped = shipped_path(wanted) if shared is not None else None  # pd.baseline_store "" = no store: tune
     for candidate in (path, shared, shipped):
-        if candidate is not None and pathlib.Path(candidate).is_file():
-            saved = read_json(candidate)
-            if saved.get("fingerprint") == wanted and set(scenarios) <= set(saved["tuned"]["scenarios"]):
-                for target in (path, shared):
-                    if target is not None and candidate != target:
-                        _write_quietly(pathlib.Path(target), saved, log)
-                if log and candidate == shipped:
-                    log(f"classical baselines: the package's, tuned for this plant and config ({candidate.name})")
-                remember_scores(env, config, saved["tuned"])
-                return saved["tuned"]
+        saved = _saved_for(candidate, wanted, scenarios)
+        if saved is not None:
+            for target in (path, shared):  # copied where it is missing (the run's file, the user's store)
+                if target is not None and target != candidate and _saved_for(target, wanted, scenarios) is None:
+                    _write_quietly(pathlib.Path(target), saved, log)
+            if log and candidate == shipped:
+                log(f"classical baselines: the package's, tuned for this plant and config ({candidate.name})")
+            remember_scores(env, config, saved["tuned"])
+            return saved["tuned"]
     tuned = tune_baselines(env, config, scenarios, log)
     for target in (path, shared):
         if target is not None:
             _write_quietly(pathlib.Path(target), {"fingerprint": wanted, "tuned": tuned}, log)
     return tuned
+
+
+def _saved_for(path: pathlib.Path | None, wanted: dict, scenarios) -> dict | None:
+    """The saved baselines at path if they are for this fingerprint and cover the scenarios, else None."""
+    if path is None or not pathlib.Path(path).is_file():
+        return None
+    saved = read_json(path)
+    return saved if saved.get("fingerprint") == wanted and set(scenarios) <= set(saved["tuned"]["scenarios"]) else None
 
 
 def _write_quietly(target: pathlib.Path, saved: dict, log=None) -> None:

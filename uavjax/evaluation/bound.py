@@ -21,7 +21,7 @@ upper bound on the optimum, which a causal controller may not reach (the bound k
 Stored once per plant, scenario and key set under bound.store_dir (default ~/.cache/uavjax/bounds)
 as <hash>.json (+ <hash>.npz, the actions); `load_stored_bound(config, scenario, keys)` reads it, from
 there or else from the package's store (uavjax/stores/bounds: the bounds of the default plant's test
-episodes, computed on a GPU by benchmarks/gpu_bound_session.sh and copied in).
+episodes, copied in from a store this CLI filled; uavjax/stores/README.md says how each was computed).
 """
 
 from __future__ import annotations
@@ -81,11 +81,6 @@ def make_warm_start(env: TrackingEnv, policy=classical_policy):
         return jax.vmap(one)(per_policy_episodes(env, policy, policy_params, keys, params))
 
     return jax.jit(warm_start)
-
-
-def make_pd_warm_start(env: TrackingEnv):
-    """make_warm_start of the classical trackers: gains (G, 3)."""
-    return make_warm_start(env)
 
 
 def make_replay(env: TrackingEnv):
@@ -236,7 +231,7 @@ def compute_bound(env: TrackingEnv, config: Config, scenario: str, keys, warm_ga
     gains = np.asarray(warm_gains, np.float32)
     gains = gains.reshape(-1, gains.shape[-1] if gains.ndim else 2)
     gains = np.concatenate([gains, np.zeros((len(gains), 3 - gains.shape[1]), np.float32)], axis=1)  # kff 0: a PD
-    pd_actions, pd_errors = jax.device_get(make_pd_warm_start(env)(jnp.asarray(gains), keys, params))
+    pd_actions, pd_errors = jax.device_get(make_warm_start(env)(jnp.asarray(gains), keys, params))
     if warm_actor is not None:
         policy, actor = warm_actor
         batch = jax.tree.map(lambda x: np.asarray(x)[None], actor)

@@ -27,6 +27,7 @@ from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.rollout import Trace, per_policy_episodes
 from uavjax.evaluation.selection import actor_policy_for
 from uavjax.evaluation.tracking_metrics import episode_metrics
+from uavjax.leaves import zeros_of
 
 SUMMARY_METRICS = ("mean_error", "steady_error", "mean_position_error_m", "arrival_time_s", "hold_fraction", "failed")
 
@@ -86,7 +87,7 @@ def compile_comparison(env, config: Config, scenario: str, actor_shape, rl_rows:
     """Compiles fly's program for rl_rows actors (of actor_shape) and classical_rows gains on a scenario's episodes,
     into the persistent compilation cache (train calls it in the background; the closing table then loads it)."""
     tracer = tracer_for(env, actor_policy_for(config, env), tuple(config.td3.hidden_sizes))
-    actor = jax.tree.map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), actor_shape)
+    actor = zeros_of(actor_shape)
     batch = controller_batch([actor] * rl_rows, [np.zeros(3, np.float32)] * classical_rows)
     keys = episode_keys(config, purpose, scenario, episodes)
     tracer.lower(batch, keys, env.make_params(scenario_weights={scenario: 1.0})).compile()

@@ -20,6 +20,7 @@ import weakref
 import jax
 import numpy as np
 
+from uavjax.leaves import zeros_of
 from uavjax import cli
 from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training import checkpoint as ckpt
@@ -234,7 +235,7 @@ def compile_relative_selection(env: TrackingEnv, config: Config, actor_shape, st
     split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
     candidates = len(last_snapshots(stages, config.eval.selection_last_per_stage))
     chunk = relative_chunk(config, candidates, split.mesh.size)
-    agents = jax.tree.map(lambda leaf: np.zeros((chunk, *leaf.shape), leaf.dtype), actor_shape)
+    agents = zeros_of(actor_shape, (chunk,))
     keys = validation_keys(validation_seed(config), 0, chunk)
     params = env.make_params(scenario_weights={validation_scenarios(config, "relative")[0]: 1.0})
     pair_evaluator_for(env, config).lower(jax.device_put(agents, split), jax.device_put(keys, split), params).compile()

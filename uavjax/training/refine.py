@@ -38,6 +38,7 @@ from uavjax.config import SCENARIOS, Config
 from uavjax.env.tracking import TrackingEnv
 from uavjax.evaluation.rollout import run_episodes
 from uavjax.evaluation.tracking_metrics import smooth_step_errors
+from uavjax.leaves import zeros_of
 from uavjax.td3 import make_td3
 
 REFINE_STREAM = 0x5EF1  # folded into the training seed: the refinement's episodes are their own stream
@@ -135,7 +136,7 @@ def compile_refinement(env: TrackingEnv, config: Config, actor_shape) -> RefineP
     env_params = env.make_params(scenario_weights=dict(settings.scenario_weights))
     optimizer = _optimizer(settings)
     num_steps = flown_steps(config, env)
-    actor = jax.tree.map(lambda leaf: np.zeros(leaf.shape, leaf.dtype), actor_shape)  # as refine passes them
+    actor = zeros_of(actor_shape)  # numpy, as refine passes them
     key = jax.random.PRNGKey(0)
     reference = make_reference(env, policy, env_params, num_steps).lower(
         actor, jax.random.split(key, settings.reference_episodes)).compile()
