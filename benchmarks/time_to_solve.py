@@ -53,7 +53,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from uavjax import cli  # noqa: E402
-from uavjax.config import Config, ConfigError, override  # noqa: E402
+from uavjax.config import Config, ConfigError  # noqa: E402
 from uavjax.training.curriculum import run_label, stages  # noqa: E402
 from uavjax.env.tracking import TrackingEnv  # noqa: E402
 from uavjax.evaluation.rollout import run_episodes  # noqa: E402
@@ -65,7 +65,7 @@ from uavjax.evaluation.compare import compare, summarise  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
 from uavjax.evaluation.relative_choice import worst_ratio  # noqa: E402
-from uavjax.presets import SIZES, preset, sized  # noqa: E402, F401  (SIZES: the --size choices, also of the scripts built on this)
+from uavjax.presets import SIZES, learner_config, sized  # noqa: E402, F401  (SIZES: the --size choices, also of the scripts built on this)
 from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scenarios, prior_actor,  # noqa: E402
                                          selection_rule, validation_keys, validation_scenarios, validation_seed)
 from uavjax.train import tuned_prior_gains  # noqa: E402
@@ -76,17 +76,6 @@ from uavjax.training.refine import compile_refinement, refine, refined_env_steps
 TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
 
-# the benchmark's config per size: a preset's learning setup (residual actor on the PD+FF prior), then changes
-PRESET_OF_SIZE = {"gpu": "gpu", "cpu": "cpu", "smoke": "cpu"}
-SIZE_CHANGES = {"gpu": {}, "cpu": {},
-                "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
-                          "train": {"num_envs": 4, "total_env_steps": 240, "vector_steps_per_epoch": 10,
-                                    "warmup_env_steps": 40, "snapshot_every_epochs": 1},
-                          "env": {"episode_seconds": 2.0},
-                          "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2,
-                                 "tune_max_extensions": 1},
-                          "eval": {"episodes": 3, "selection_episodes": 4, "selection_first_episodes": 2},
-                          "refine": {"iterations": 2, "snapshot_every": 1, "episodes": 2, "reference_episodes": 2}}}
 EVAL_EVERY = {"gpu": 5, "cpu": 20, "smoke": 1}  # epochs between snapshots (gpu: 51k env steps)
 
 # the method's agent type (plain TD3, FM-multistage, achievement reward) on the experiment sizes of
@@ -97,8 +86,9 @@ BUDGETS = {"gpu": {"train": {"total_env_steps": 2_000_000}}, "cpu": {"eval": {"e
 
 
 def build_config(size: str, sets: list[str]) -> Config:
-    """The size's preset (gpu / cpu; smoke: cpu at toy sizes) with the size's changes, then --set overrides."""
-    return override(override(preset(PRESET_OF_SIZE[size]), SIZE_CHANGES[size]), list(sets))
+    """The project's learner at the size (presets.learner_config: gpu / cpu; smoke: cpu at toy sizes), then --set
+    overrides."""
+    return learner_config(size, list(sets))
 
 
 def method_config(size: str, sets: list[str]) -> Config:

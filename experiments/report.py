@@ -135,12 +135,36 @@ def claims(results: dict) -> list[str]:
                     for label in agents for sc in ("fixed", "square", "blinking")), key=lambda t: t[2])
         lines.append(f"- **Maximum error reduction against the {name} (paper: 86%).** {best[2]:.0f}% "
                      f"({best[0]} on {best[1]}).")
+    lines += strongest_classical_claim(results)
     losses = [f"{label} on {sc} ({mean(label, sc):.4f} vs {_pd_mean(results, sc, 'pd_tuned', 'mean_error'):.4f})"
               for label in agents for sc in ("fixed", "square", "blinking")
               if mean(label, sc) >= _pd_mean(results, sc, "pd_tuned", "mean_error")]
     lines.append(f"- **Where RL does not beat the tuned PD** ({len(losses)} of {3 * len(agents)} agent type x "
                  f"scenario cells): " + ("; ".join(losses) if losses else "none") + ".")
     return lines + [""]
+
+
+def strongest_classical(results: dict, scenario: str) -> tuple[str, float]:
+    """(name, mean test error) of the best classical row of a scenario (the yardstick; '' if none is stored)."""
+    first = next(iter(results["agents"].values()))
+    rows = [(name, _pd_mean(results, scenario, key, "mean_error")) for key, name in BASELINES
+            if key in first["test"][scenario]]
+    return min(rows, key=lambda row: row[1]) if rows else ("", float("nan"))
+
+
+def strongest_classical_claim(results: dict) -> list[str]:
+    """One line per scenario: the best agent type against the strongest classical baseline (not the method's claim:
+    the yardstick a learned tracker has to beat)."""
+    if not any(k in next(iter(results["agents"].values()))["test"]["fixed"] for k, _ in BASELINES[2:]):
+        return []  # older results: the two PDs only
+    cells = []
+    for scenario in first_agent_scenarios(results):
+        name, classical = strongest_classical(results, scenario)
+        label, rl = min(((label, float(_seed_means(agent, scenario, "mean_error").mean()))
+                         for label, agent in results["agents"].items()), key=lambda row: row[1])
+        cells.append(f"{scenario}: {label} {rl:.4f} vs {name} {classical:.4f} ({_reduction(rl, classical):+.1f}%)")
+    return ["- **Against the strongest classical baseline** (the best of every PD and PD+FF row, per scenario; "
+            "positive: the agent type is better): " + "; ".join(cells) + "."]
 
 
 def first_agent_scenarios(results: dict) -> list[str]:
@@ -155,6 +179,9 @@ def write_report(results: dict, out: pathlib.Path) -> pathlib.Path:
     lines = ["# Experiment report", "",
              f"Device: {results['device']}, jax {results['jax']}; seeds {results['seeds']}; size preset "
              f"'{results['size']}' ({json.dumps(results['config'])}); wall-clock {results.get('wall_s', 0):.0f} s.",
+             *([f"{results['learner']['label']}: the project's learner, preset '{results['learner']['preset']}' "
+                f"(uavjax.presets.learner_config; one `uavjax.train` run per seed in {results['learner']['runs']})."]
+               if "learner" in results else []),
              f"Tuned PD gains kp={results['pd_gains'][0]:.2f}, kd={results['pd_gains'][1]:.2f}; default "
              f"kp={results['pd_default'][0]}, kd={results['pd_default'][1]}.",
              "Errors are normalized image-plane offsets (1 = image edge; 0.01 is about 1.3 cm at the 2 m "

@@ -65,3 +65,20 @@ def test_no_train_state_leaf_is_weak_typed_so_a_resume_reuses_the_compiled_epoch
     weak = [jax.tree_util.keystr(path) for path, leaf in jax.tree_util.tree_flatten_with_path(abstract)[0]
             if leaf.weak_type]
     assert weak == []
+
+
+def test_actors_of_other_squashes_on_one_env_get_their_own_compiled_programs():
+    """The env is shared across learner settings, so the compiled actor programs are keyed by what the forward pass
+    depends on: a soft_clip actor flown through a tanh actor's tracer would be scored as the wrong policy."""
+    from uavjax.evaluation.compare import tracer_for
+    from uavjax.evaluation.selection import actor_evaluator, actor_network, actor_policy_for
+
+    tanh = preset("tiny")
+    soft = override(tanh, {"td3": {"actor_squash": "soft_clip"}})
+    env = make_env(tanh)
+    assert make_env(soft) is env
+    assert actor_network(tanh) != actor_network(soft)
+    assert actor_evaluator(env, soft) is not actor_evaluator(env, tanh)
+    assert actor_evaluator(env, override(tanh, {"train": {"seed": 3}})) is actor_evaluator(env, tanh)
+    assert tracer_for(env, actor_policy_for(soft, env), actor_network(soft)) is not \
+        tracer_for(env, actor_policy_for(tanh, env), actor_network(tanh))

@@ -111,7 +111,7 @@ SIZES: dict[str, dict] = {
     "cpu": {"td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000},
             "train": {"num_envs": 32, "total_env_steps": 300_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                       "warmup_env_steps": 5_000, "pd_mix_steps": 150_000, "snapshot_every_epochs": 10},
-            "eval": {"episodes": 32}},
+            "eval": {"episodes": 64}},
     "smoke": {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
               "train": {"num_envs": 4, "total_env_steps": 160, "vector_steps_per_epoch": 10, "warmup_env_steps": 40,
                         "pd_mix_steps": 100, "snapshot_every_epochs": 1},
@@ -119,6 +119,33 @@ SIZES: dict[str, dict] = {
               "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.2], "tune_episodes": 2}, "eval": {"episodes": 3}},
 }
 
+
+# The project's own learner (a preset's learning setup: the residual actor on the PD+FF prior, the refinement,
+# the relative selection) at each experiment size: (preset, changes). benchmarks/time_to_solve.py times it and
+# experiments/run_experiment.py runs it beside the method's agent types.
+LEARNER_SIZES: dict[str, tuple[str, dict]] = {
+    "gpu": ("gpu", {}),
+    "cpu": ("cpu", {}),
+    "smoke": ("cpu", {"td3": {"hidden_sizes": [16, 16], "batch_size": 32, "buffer_size": 4096},
+                      "train": {"num_envs": 4, "total_env_steps": 240, "vector_steps_per_epoch": 10,
+                                "warmup_env_steps": 40, "snapshot_every_epochs": 1},
+                      "env": {"episode_seconds": 2.0},
+                      "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2,
+                             "tune_max_extensions": 1},
+                      "eval": {"episodes": 3, "selection_episodes": 4, "selection_first_episodes": 2},
+                      "refine": {"iterations": 2, "snapshot_every": 1, "episodes": 2, "reference_episodes": 2}}),
+}
+
+
+def learner_config(size: str, *changes) -> Config:
+    """The project's learner at an experiment size (LEARNER_SIZES), then each change (dict or --set list)."""
+    if size not in LEARNER_SIZES:
+        raise ConfigError(f"unknown size '{size}' (known: {', '.join(LEARNER_SIZES)})")
+    name, size_changes = LEARNER_SIZES[size]
+    config = override(preset(name), size_changes)
+    for change in changes:
+        config = override(config, change)
+    return config
 
 # The residual sweep's sizes (benchmarks/residual_sweep.py, issue 15's measurement), also on top of preset
 # cpu-method; the sweep's variants add the residual learning setup.

@@ -25,7 +25,7 @@ from uavjax.config import Config
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.rollout import Trace, per_policy_episodes
-from uavjax.evaluation.selection import actor_policy_for
+from uavjax.evaluation.selection import actor_network, actor_policy_for
 from uavjax.evaluation.tracking_metrics import episode_metrics
 from uavjax.leaves import zeros_of
 
@@ -66,7 +66,8 @@ _TRACERS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
 def tracer_for(env, actor_policy: Callable | None, network: tuple = ()):
-    """The env's compiled tracer of mixed (actor + classical) or classical-only batches, built once per network."""
+    """The env's compiled tracer of mixed (actor + classical) or classical-only batches, built once per actor network
+    (selection.actor_network)."""
     per_env = _TRACERS.setdefault(env, {})
     if network not in per_env:
         policy = classical_policy if actor_policy is None else controller_policy(actor_policy, classical_policy)
@@ -86,7 +87,7 @@ def compile_comparison(env, config: Config, scenario: str, actor_shape, rl_rows:
                        episodes: int | None = None, purpose: str = "test") -> None:
     """Compiles fly's program for rl_rows actors (of actor_shape) and classical_rows gains on a scenario's episodes,
     into the persistent compilation cache (train calls it in the background; the closing table then loads it)."""
-    tracer = tracer_for(env, actor_policy_for(config, env), tuple(config.td3.hidden_sizes))
+    tracer = tracer_for(env, actor_policy_for(config, env), actor_network(config))
     actor = zeros_of(actor_shape)
     batch = controller_batch([actor] * rl_rows, [np.zeros(3, np.float32)] * classical_rows)
     keys = episode_keys(config, purpose, scenario, episodes)
@@ -100,7 +101,7 @@ def fly(env, config: Config, scenario: str, actors: dict, classical: dict, keys,
     """
     params = env.make_params(scenario_weights={scenario: 1.0}) if params is None else params
     if actors:
-        tracer = tracer_for(env, actor_policy_for(config, env), tuple(config.td3.hidden_sizes))
+        tracer = tracer_for(env, actor_policy_for(config, env), actor_network(config))
         batch = controller_batch(list(actors.values()), list(classical.values()))
     else:
         tracer = tracer_for(env, None)

@@ -53,7 +53,7 @@ from uavjax.evaluation.compare import fly, summarise
 from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.rollout import Trace
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, axis_errors, episode_metrics, step_errors
-from uavjax.evaluation.selection import actor_policy_for, ensure_selection
+from uavjax.evaluation.selection import actor_network, actor_policy_for, ensure_selection
 from uavjax.reporting import markdown
 from uavjax.sim.model import resolve_mjcf
 from uavjax.training.rundir import RunDir
@@ -206,10 +206,10 @@ def classical_rows(pd_gains: dict, tuned: dict, scenario: str, config: Config) -
 
 
 def network_groups(runs: list[RunAgent]) -> list[list[int]]:
-    """Run indices grouped by network shape (one compiled tracer each)."""
+    """Run indices grouped by actor network (selection.actor_network: one compiled tracer each)."""
     groups: dict[tuple, list[int]] = {}
     for index, run in enumerate(runs):
-        groups.setdefault(tuple(run.config.td3.hidden_sizes), []).append(index)
+        groups.setdefault(actor_network(run.config), []).append(index)
     return list(groups.values())
 
 

@@ -65,6 +65,12 @@ def load_run(run_dir: pathlib.Path) -> tuple[Config, TrackingEnv]:
     return config, make_env(config)
 
 
+def actor_network(config: Config) -> tuple:
+    """What an actor's forward pass depends on beyond its parameters (hidden sizes, output squash): the key of
+    every compiled actor program, so agents of different squashes never share one."""
+    return tuple(config.td3.hidden_sizes), config.td3.actor_squash
+
+
 def actor_policy_for(config: Config, env: TrackingEnv):
     """policy(actor_params, obs) for the run's network shape."""
     td3 = make_td3(config.td3, env.observation_size, env.action_size)
@@ -77,7 +83,7 @@ _EVALUATORS: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDic
 def actor_evaluator(env: TrackingEnv, config: Config):
     """One compiled actor evaluator per env and network shape, reused across calls."""
     per_env = _EVALUATORS.setdefault(env, {})
-    key = tuple(config.td3.hidden_sizes)
+    key = actor_network(config)
     if key not in per_env:
         per_env[key] = make_evaluator(env, actor_policy_for(config, env))
     return per_env[key]
@@ -214,7 +220,7 @@ def plot_relative_selection(path: pathlib.Path, worst_ratio: np.ndarray, chosen:
 def pair_evaluator_for(env: TrackingEnv, config: Config):
     """One compiled (agent, episode)-pair evaluator per env and network shape (prefix_scores.pair_evaluator)."""
     per_env = _EVALUATORS.setdefault(env, {})
-    key = ("pairs", tuple(config.td3.hidden_sizes))
+    key = ("pairs",) + actor_network(config)
     if key not in per_env:
         per_env[key] = pair_evaluator(env, actor_policy_for(config, env))
     return per_env[key]
