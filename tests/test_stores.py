@@ -67,6 +67,8 @@ def test_every_shipped_bound_is_the_default_plants_and_loads_for_its_test_episod
     from uavjax.evaluation.pd_tuning import scenario_keys
 
     config = build_config(DEFAULT_PRESET)
+    shipped = {read_json(path)["scenario"] for path in (STORES / "bounds").glob("*.json")}
+    assert shipped == {"fixed", "square", "blinking", "circle", "random"}  # every built-in path, once
     for path in sorted((STORES / "bounds").glob("*.json")):
         record = read_json(path)
         scenario, episodes = record["scenario"], int(record["episodes"])
