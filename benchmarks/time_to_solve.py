@@ -26,7 +26,9 @@ the default plant's ship with the package, uavjax/stores).
 
 Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, in
 --compile-threads threads (XLA compiles with the GIL released), together with the baselines' test
-episodes, and the refinement's programs on a background thread while TD3 trains, so the report
+episodes; TD3 starts as soon as its init and epoch are compiled, while the evaluator compiles, the
+baselines fly and the refinement's programs compile (the first judgement waits for what it needs;
+compile_s is the time the run waited on compiles), so the report
 splits the wall-clock into start-up, PD tuning (only with --pd-gains tune), prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
 epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock,
 test errors of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
@@ -239,50 +241,62 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     policy = actor_policy_for(config, env)
     clock.add("startup_s", time.perf_counter() - tick)
 
-    # ---- AOT compile of everything the loop calls (timed apart); in threads: XLA compiles with the GIL released
-    tick = time.perf_counter()
+    # ---- AOT compile of everything the loop calls, in threads (XLA compiles with the GIL released): the loop's own
+    # programs first; TD3 starts once they are ready while the evaluator compiles and the classical baselines fly,
+    # and the first judgement waits for those. compile_s is the time the run waited on them.
     actor_shape = jax.eval_shape(lambda p: jax.tree.map(lambda x: x[None], p), state_shape.td3.actor_params)
     jobs = {
+        "init": lambda: jax.jit(trainer.init).lower(key0, stage_params[0]).compile(),
         "epoch": lambda: jax.jit(trainer.epoch, donate_argnums=0).lower(state_shape, stage_params[0]).compile(),
         "evaluate": lambda: jax.jit(make_group_evaluator(env, policy)).lower(actor_shape, key_groups,
                                                                              param_groups).compile(),
-        "init": lambda: jax.jit(trainer.init).lower(key0, stage_params[0]).compile(),
         "restart": lambda: jax.jit(functools.partial(trainer.restart, clear_buffer=not config.curriculum.keep_buffer)
                                    ).lower(state_shape, stage_params[0]).compile(),
         "baselines": lambda: baseline_test_errors(env, config, rows),  # every classical row's test errors
     }
-    if compile_threads > 1:
-        with concurrent.futures.ThreadPoolExecutor(compile_threads) as pool:
-            futures = {name: pool.submit(job) for name, job in jobs.items()}
-            compiled = {name: future.result() for name, future in futures.items()}
-    else:
-        compiled = {name: job() for name, job in jobs.items()}
-    init, epoch, restart, evaluate = (compiled[k] for k in ("init", "epoch", "restart", "evaluate"))
-    baseline_errors = compiled.pop("baselines")
-    best = strongest_baselines(baseline_errors)
-    pd_errors = {s: baseline_errors[s][PD_TUNED] for s in TEST_SCENARIOS}
-    clock.add("compile_s", time.perf_counter() - tick)
-    log(f"compiled init, epoch, restart, evaluator and flew the classical baselines in {clock.totals['compile_s']:.1f} s "
-        f"({compile_threads} threads); strongest classical test error "
-        + ", ".join(f"{s} {b['mean_error']:.4f} ({b['name']})" for s, b in best.items()))
+    threads = concurrent.futures.ThreadPoolExecutor(max(1, compile_threads), thread_name_prefix="uavjax-aot")
+    futures = {name: threads.submit(job) for name, job in jobs.items()}  # in this order on one thread
+    threads.shutdown(wait=False)
+    compiled: dict = {}
 
-    state = init(key0, stage_params[0])
+    def ready(name: str):
+        """The job's result, waited for (and the wait counted as compile) the first time."""
+        if name not in compiled:
+            tick = time.perf_counter()
+            compiled[name] = futures[name].result()
+            clock.add("compile_s", time.perf_counter() - tick)
+        return compiled[name]
+
+    state = ready("init")(key0, stage_params[0])
+    initial_actor = jax.tree.map(lambda x: np.asarray(x)[None], state.td3.actor_params)  # before the epoch donates it
+    ready("epoch")
+    log(f"compiled init and epoch in {clock.totals['compile_s']:.1f} s ({compile_threads} threads); the evaluator "
+        f"compiles and the classical baselines fly while TD3 trains")
     scenarios = validation_scenarios(config, rule)
+    yardstick: dict = {}  # best (strongest classical per scenario), pd_errors, prior: at the first judgement
 
     def score(actor) -> tuple[dict, dict]:
         """(validation metrics {name: (S, N)}, test errors {scenario: mean}) of one actor (1, ...)."""
-        val, test = jax.device_get(evaluate(actor, key_groups, param_groups))
+        val, test = jax.device_get(ready("evaluate")(actor, key_groups, param_groups))
         val = {k: np.asarray(v)[:, 0] for k, v in val.items()}
         return val, {s: float(np.mean(np.asarray(test["mean_error"])[i, 0])) for i, s in enumerate(TEST_SCENARIOS)}
 
-    prior = {}
-    if rule == "relative":  # the prior alone (output layer zeroed) on the same validation and test episodes
-        tick = time.perf_counter()
-        val, test = score(prior_actor(jax.tree.map(lambda x: np.asarray(x)[None], state.td3.actor_params)))
-        factors = classical_factors(tuned, prior_gains, scenarios)  # as uavjax.select
-        prior = {"validation_errors": (val["mean_error"].mean(axis=1) * np.asarray([factors[s] for s in scenarios])).tolist(),
-                 "test_errors": test, "classical_factors": factors}
-        clock.add("eval_s", time.perf_counter() - tick)
+    def measure_yardstick() -> None:
+        """The strongest classical test errors and (relative rule) the prior alone on the same episodes, once."""
+        baseline_errors = ready("baselines")
+        yardstick.update(baseline_errors=baseline_errors, best=strongest_baselines(baseline_errors),
+                         pd_errors={s: baseline_errors[s][PD_TUNED] for s in TEST_SCENARIOS}, prior={})
+        log(f"compiles done ({clock.totals['compile_s']:.1f} s waited); strongest classical test error "
+            + ", ".join(f"{s} {b['mean_error']:.4f} ({b['name']})" for s, b in yardstick["best"].items()))
+        if rule == "relative":  # the prior alone (output layer zeroed) on the same validation and test episodes
+            tick = time.perf_counter()
+            val, test = score(prior_actor(initial_actor))
+            factors = classical_factors(tuned, prior_gains, scenarios)  # as uavjax.select
+            yardstick["prior"] = {
+                "validation_errors": (val["mean_error"].mean(axis=1) * np.asarray([factors[s] for s in scenarios])
+                                      ).tolist(), "test_errors": test, "classical_factors": factors}
+            clock.add("eval_s", time.perf_counter() - tick)
+
     scores: dict[str, list] = {"arrival_time_s": [], "hold_fraction": [], "mean_error": [], "worst_ratio_to_prior": []}
     test_errors: list[dict] = []
     curve: list[dict] = []
@@ -299,6 +313,9 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
 
     def judge(actor, epoch: int, stage_name: str, env_steps: int, train_image_error: float) -> bool:
         """Scores one snapshot (1, ...), updates the selection and the curve; True when the run should stop."""
+        if not yardstick:
+            measure_yardstick()
+        best, prior = yardstick["best"], yardstick["prior"]
         tick = time.perf_counter()
         val, test = score(actor)
         clock.add("eval_s", time.perf_counter() - tick)
@@ -342,8 +359,8 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
         refinement = Background(lambda: compile_refinement(env, config, state_shape.td3.averaged_actor_params),
                                 "uavjax-refine-compile")
     # the training loop's snapshot rule: every eval_every epochs of a stage and at each stage's end
-    result = run_loop(LoopFns(epoch, restart), plan, stage_params, epochs, state, snapshot_every=eval_every,
-                      on_epoch=on_epoch, on_snapshot=on_snapshot)
+    result = run_loop(LoopFns(compiled["epoch"], lambda s, p: ready("restart")(s, p)), plan, stage_params, epochs,
+                      state, snapshot_every=eval_every, on_epoch=on_epoch, on_snapshot=on_snapshot)
     count = result.position.epoch
     if config.refine.iterations and not result.stopped:  # then the refinement, each chunk judged as a snapshot
         def on_chunk(done: int, losses, seconds: float, actor_params) -> bool:
@@ -351,7 +368,17 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
             return judge(jax.tree.map(lambda x: x[None], actor_params), count, "refine",
                          count * per_epoch + refined_env_steps(config, env, done), float(losses.mean()))
 
-        refine(env, config, jax.device_get(result.state.td3.averaged_actor_params), key0, on_chunk, refinement.result)
+        def refinement_programs():
+            tick = time.perf_counter()  # the wait for the background compile, if it is still running
+            programs = refinement.result()
+            clock.add("compile_s", time.perf_counter() - tick)
+            return programs
+
+        refine(env, config, jax.device_get(result.state.td3.averaged_actor_params), key0, on_chunk,
+               refinement_programs)
+    if not yardstick:  # no snapshot was judged (a cap hit first): the result still carries the yardstick
+        measure_yardstick()
+    best, prior, pd_errors, baseline_errors = (yardstick[k] for k in ("best", "prior", "pd_errors", "baseline_errors"))
     solved, hindsight = outcome["solved"], outcome["hindsight"]
     total = time.perf_counter() - LAUNCH
     accounted = sum(clock.totals.values())
