@@ -145,3 +145,39 @@ def test_time_budget_shortens_the_schedule_to_the_chunks_that_fit(monkeypatch):
     assert schedules == [20.0, 4.0]  # the cosine decay ends at the shortened total
     unbounded = override(Config(), ["bound.iterations=6", "bound.check_every=2"]).bound
     assert bound.optimise_actions(None, unbounded, np.zeros((3, 5, 2), np.float32), None, None)["iterations"] == 6
+
+
+def test_the_causal_cut_keeps_every_value_and_stops_the_gradient_of_errors_after_a_jump_into_earlier_actions(tmp_path):
+    import jax
+    import jax.numpy as jnp
+
+    from uavjax.env.tracking import TrackingEnv
+    from uavjax.evaluation.rollout import run_episodes
+
+    config = _config(tmp_path, "env.episode_seconds=0.6", "env.blink_period_s=0.3,0.3")  # a jump at 0.3 s
+    env = TrackingEnv(config)
+    params = env.make_params(scenario_weights={"blinking": 1.0})
+    keys = scenario_keys(config.eval.seed, "blinking", 1)
+    actions = jnp.full((1, env.episode_steps, 2), 0.3, jnp.float32)
+    jump = env.episode_steps // 2  # the first step that sees the new target (0.3 s at 25 Hz, checked below)
+
+    def gradient_after_jump(cut):
+        """(errors (T,), targets (T, 2), d(sum of the errors from the jump on) / d actions (T, 2))."""
+        def loss(actions):
+            trace = run_episodes(env, None, None, keys, params, actions=actions, cut_at_jump_m=cut)
+            errors = jnp.linalg.norm(trace.image_offset, axis=-1)[:, 0]
+            return errors[jump:].sum(), (errors, trace.target_yz_m[:, 0])
+
+        (_, (errors, targets)), grad = jax.jit(jax.value_and_grad(loss, has_aux=True))(actions)
+        return np.asarray(errors), np.asarray(targets), np.asarray(grad[0])
+
+    plain, targets, plain_grad = gradient_after_jump(0.0)
+    cut, _, cut_grad = gradient_after_jump(bound.CAUSAL_JUMP_M)
+    moves = np.linalg.norm(np.diff(targets, axis=0), axis=-1)
+    assert np.flatnonzero(moves > bound.CAUSAL_JUMP_M)[0] + 1 == jump
+    np.testing.assert_array_equal(plain, cut)  # the cut changes no value
+    assert np.abs(plain_grad[:jump]).max() > 0  # the non-causal bound prepares for the jump ...
+    np.testing.assert_array_equal(cut_grad[:jump], 0.0)  # ... the causal one cannot
+    assert np.abs(cut_grad[jump:]).max() > 0  # and still optimises after it
+    causal = override(config, ["bound.causal=true"])
+    assert bound.bound_hash(causal, "blinking", keys) != bound.bound_hash(config, "blinking", keys)  # stored apart

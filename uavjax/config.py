@@ -258,6 +258,7 @@ class BoundConfig:
     store_dir: str = ""  # where bounds are stored; "" = ~/.cache/uavjax/bounds
     time_budget_s: float = 0.0  # optimisation seconds per scenario (compile excluded); 0 = none. The first
     # chunk's time decides how many chunks fit, and the step schedule is shortened to them
+    causal: bool = False  # the causal bound: the gradient through the state is cut at every target jump (bound.py)
 
 
 @dataclass(frozen=True)
@@ -661,6 +662,7 @@ RULES: dict[str, Rule] = {
     "bound.episodes": Rule(0, MAX_BATCH_ENVS, "test episodes per scenario, 0 = eval.episodes"),
     "bound.store_dir": Rule(why="folder of stored bounds, '' = ~/.cache/uavjax/bounds"),
     "bound.time_budget_s": Rule(0, 1e6, "optimisation seconds per scenario, 0 = none"),
+    "bound.causal": Rule(),
     "refine.iterations": Rule(0, 1e6, "Adam steps on the actor after TD3, 0 = off"),
     "refine.episodes": Rule(1, MAX_BATCH_ENVS, "closed-loop episodes per step (over refine.episode_seconds of each)"),
     "refine.learning_rate": _positive(1.0, "Adam step on the actor's parameters"),

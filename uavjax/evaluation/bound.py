@@ -13,6 +13,14 @@ episodes are independent problems). One compiled program: a lax.scan of `check_e
 steps, each the value_and_grad of evaluation's own rollout (rollout.run_episodes, open loop, with
 jax.checkpoint on each env step), reused by a host loop that judges convergence after every chunk.
 
+The causal bound (`--set bound.causal=true`, stored apart): the same optimisation with the gradient
+through the state cut at every target jump (rollout.run_episodes cut_at_jump_m = CAUSAL_JUMP_M), so no
+error after a jump is differentiated into an action before it: each segment's actions are optimised for
+that segment's errors, knowing the current target exactly but neither where the next jump lands nor when.
+It is the feasible trajectory of such a controller (an upper bound on its optimum; one that hedges on the
+jump distribution could be lower), and equals the bound on paths without jumps. It measures how much of
+the blinking bound's headroom is foresight.
+
 The reported bound of an episode is the error of the actions actually replayed through env.step
 and scored by evaluation's episode_metrics (failed steps count 2), and the lower of that and the
 warm-start PD's replayed actions, so it is never above the PD. It is a feasible trajectory: an
@@ -54,6 +62,7 @@ BOUND_FORMAT = 1  # bump when the env or the metric changes what a stored bound 
 DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "bounds"
 SHIPPED_STORE = pathlib.Path(__file__).resolve().parent.parent / "stores" / "bounds"  # package data, read-only
 WARM_START_LIMIT = 0.9999  # |PD action| is clipped to this before arctanh (a saturated PD action is +-1)
+CAUSAL_JUMP_M = 0.1  # m per policy step: a target moving more is a jump (the smooth paths move <= 0.02 m per step)
 
 
 # ----------------------------------------------------------------------------- compiled pieces
@@ -93,9 +102,11 @@ def make_replay(env: TrackingEnv):
     return jax.jit(replay)
 
 
-def episode_loss(env: TrackingEnv, pre_tanh, keys, params):
-    """(sum over episodes of the smoothed mean image error, exact per-episode mean error (N,)) of tanh(pre_tanh)."""
-    trace = run_episodes(env, None, None, keys, params, actions=jnp.tanh(pre_tanh), remat=True)
+def episode_loss(env: TrackingEnv, pre_tanh, keys, params, causal: bool = False):
+    """(sum over episodes of the smoothed mean image error, exact per-episode mean error (N,)) of tanh(pre_tanh);
+    causal: the gradient is cut at every target jump (the causal bound)."""
+    trace = run_episodes(env, None, None, keys, params, actions=jnp.tanh(pre_tanh), remat=True,
+                         cut_at_jump_m=CAUSAL_JUMP_M if causal else 0.0)
     smooth = smooth_step_errors(trace)  # (T, N)
     exact = episode_metrics(trace, env.config.env.tolerance, env.dt)["mean_error"]
     return smooth.mean(axis=0).sum(), jax.lax.stop_gradient(exact)
@@ -122,13 +133,15 @@ def init_carry(pre_tanh) -> Carry:
     return Carry(pre_tanh, ADAM.init(pre_tanh), jnp.zeros((), jnp.int32), inf(), jnp.copy(pre_tanh), inf())
 
 
-def make_chunk(env: TrackingEnv, check_every: int):
+def make_chunk(env: TrackingEnv, check_every: int, causal: bool = False):
     """jit(chunk(carry, keys (N,), params, schedule (4,)) -> carry): check_every Adam steps on every episode at once.
 
     schedule = (learning rate, final fraction, total iterations, warm-up iterations) of a linearly
     warmed-up, cosine-decayed step: arguments, not constants, so changing them reuses the compiled program.
+    causal: the gradient is cut at every target jump (episode_loss).
     """
-    value_and_grad = jax.value_and_grad(lambda u, keys, params: episode_loss(env, u, keys, params), has_aux=True)
+    value_and_grad = jax.value_and_grad(lambda u, keys, params: episode_loss(env, u, keys, params, causal),
+                                        has_aux=True)
 
     def chunk(carry: Carry, keys, params, schedule):
         def one_step(carry: Carry, _):
@@ -150,14 +163,15 @@ def make_chunk(env: TrackingEnv, check_every: int):
 _COMPILED: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDictionary()
 
 
-def compiled_chunk(env: TrackingEnv, check_every: int, carry: Carry, keys, params, schedule):
-    """(compiled chunk, compile seconds): compiled once per env, check_every and shapes, reused by every scenario."""
-    signature = (check_every, tuple((x.shape, str(x.dtype)) for x in jax.tree.leaves((carry, keys, params))))
+def compiled_chunk(env: TrackingEnv, check_every: int, carry: Carry, keys, params, schedule, causal: bool = False):
+    """(compiled chunk, compile seconds): compiled once per env, check_every, causality and shapes, reused by every
+    scenario."""
+    signature = (check_every, causal, tuple((x.shape, str(x.dtype)) for x in jax.tree.leaves((carry, keys, params))))
     cache = _COMPILED.setdefault(env, {})
     if signature in cache:
         return cache[signature], 0.0
     start = time.perf_counter()
-    cache[signature] = make_chunk(env, check_every).lower(carry, keys, params, schedule).compile()
+    cache[signature] = make_chunk(env, check_every, causal).lower(carry, keys, params, schedule).compile()
     return cache[signature], time.perf_counter() - start
 
 
@@ -178,7 +192,8 @@ def optimise_actions(env: TrackingEnv, bound_config, warm_actions, keys, params,
     schedule = _schedule(bound_config, chunks)
     warm = jnp.arctanh(jnp.clip(jnp.asarray(warm_actions, jnp.float32), -WARM_START_LIMIT, WARM_START_LIMIT))
     carry = init_carry(warm)
-    compiled, compile_s = compiled_chunk(env, bound_config.check_every, carry, keys, params, schedule)
+    compiled, compile_s = compiled_chunk(env, bound_config.check_every, carry, keys, params, schedule,
+                                         bound_config.causal)
     start = time.perf_counter()
     previous, converged = None, np.zeros(len(warm), bool)
     relative = np.full(len(warm), np.inf)
@@ -287,6 +302,8 @@ def bound_identity(config: Config, scenario: str, keys) -> dict:
                 "keys_sha256": hashlib.sha256(_key_bytes(keys)).hexdigest()}
     if scenario == "csv":
         identity["trajectory_sha256"] = file_sha256(config.env.trajectory_csv)
+    if config.bound.causal:  # another quantity, stored apart (the non-causal bound's key is unchanged)
+        identity["causal_jump_m"] = CAUSAL_JUMP_M
     return identity
 
 
@@ -376,10 +393,11 @@ def summary_row(result: dict) -> dict:
             "flag": "ok" if converged.all() else f"NOT CONVERGED ({int((~converged).sum())} of {len(converged)})"}
 
 
-def print_table(rows: list[dict]) -> None:
-    """The bound table: an upper bound on the optimum (a feasible trajectory), non-causal."""
+def print_table(rows: list[dict], causal: bool = False) -> None:
+    """The bound table: an upper bound on the optimum (a feasible trajectory), non-causal unless causal."""
     print("bound = lowest mean image error found with the target path known (a feasible trajectory: an upper "
-          "bound on the optimum; non-causal)")
+          "bound on the optimum; " + ("causal: the gradient is cut at every target jump, so no action prepares for "
+                                       "a jump)" if causal else "non-causal)"))
     print("PD = the best classical warm-start tracker (--gains) on average over the episodes; agent = the run's "
           "selected agent (--agent), also a warm start; PD kept = episodes where a warm start beat the optimiser")
     print(f"{'scenario':9s} {'N':>4s} {'PD':>8s} {'agent':>8s} {'bound':>8s} {'red. %':>7s} {'iters':>6s} {'last rel':>9s} "
@@ -485,7 +503,7 @@ def _bound_cli(args) -> int:
             rows[-1]["replay_difference"] = float(np.max(np.abs(replayed - stored["bound"])))
             print(f"{scenario}: replayed actions differ from the stored bound by at most "
                   f"{rows[-1]['replay_difference']:.1e}", flush=True)
-    print_table(rows)
+    print_table(rows, config.bound.causal)
     if args.json:
         ckpt.write_json(pathlib.Path(args.json), {"rows": rows})
     return 0

@@ -31,12 +31,14 @@ class Trace:
 
 def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, env_params=None,
                  num_steps: int | None = None, actions: jax.Array | None = None, remat: bool = False,
-                 starts=None) -> Trace:
+                 starts=None, cut_at_jump_m: float = 0.0) -> Trace:
     """Runs len(keys) episodes of num_steps (default: the env's episode length) without reset.
 
     With `actions` (N, T, 2) the episodes replay those actions open loop (policy is ignored);
     remat=True rematerialises each env step in the backward pass (for gradients through the episode);
-    `starts` are the episodes' reset states if already made (start_states).
+    `starts` are the episodes' reset states if already made (start_states). cut_at_jump_m > 0 stops the
+    gradient through the state at every step where the target moves by more than that (a blinking jump):
+    the values are unchanged, but no error after a jump is differentiated into an action before it.
     """
     num_steps = env.episode_steps if num_steps is None else num_steps
     params = env.params if env_params is None else env_params
@@ -49,7 +51,11 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
         def body(carry, planned_action):
             state, alive = carry
             action = planned_action if planned_action.shape[-1] else policy(policy_params, state.obs)
+            target_before = state.info["target_position_m"]
             state = env.step(state, action, params)
+            if cut_at_jump_m > 0:  # static: off in every rollout but the causal bound's
+                jumped = jnp.linalg.norm(state.info["target_position_m"] - target_before) > cut_at_jump_m
+                state = jax.tree.map(lambda x: jnp.where(jumped, jax.lax.stop_gradient(x), x), state)
             failed = state.info["failed"] > 0
             record = (state.info["image_offset"], state.pipeline_state.qpos[1:3],
                       state.info["target_position_m"][1:], action, alive, failed & (alive > 0))
