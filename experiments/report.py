@@ -63,24 +63,26 @@ def scenario_table(results: dict, scenario: str) -> list[str]:
     return [f"### {scenario}", ""] + markdown.table(header, rows) + [""]
 
 
-def headroom_table(results: dict) -> list[str]:
-    """Per agent type and scenario: headroom closed = (PD_best - RL) / (PD_best - bound), '-' where no bound is stored."""
+def headroom_table(results: dict, causal: bool = False) -> list[str]:
+    """Per agent type and scenario: headroom closed = (PD_best - RL) / (PD_best - bound), '-' where no bound is stored;
+    causal: against the causal bound (no action prepared for a target jump it cannot foresee)."""
     scenarios = first_agent_scenarios(results)
-    first = next(iter(results["agents"].values()))
-    bounds = results.get("bound", {})
-    best = {sc: min(_pd_mean(results, sc, k, "mean_error") for k, _ in BASELINES if k in first["test"][sc])
-            for sc in scenarios}
+    bounds = results.get("causal_bound" if causal else "bound") or {}
+    best = {sc: strongest_classical(results, sc)[1] for sc in scenarios}
     rows = [["PD_best (best classical)"] + [f"{best[sc]:.4f}" for sc in scenarios],
-            ["bound (stored)"] + [markdown.number(bounds.get(sc)) for sc in scenarios]]
+            [f"{'causal bound' if causal else 'bound'} (stored)"] + [markdown.number(bounds.get(sc)) for sc in scenarios]]
     for label, agent in results["agents"].items():
         cells = [label]
         for sc in scenarios:
             rl, bound = float(_seed_means(agent, sc, "mean_error").mean()), bounds.get(sc)
             cells.append("-" if bound is None or best[sc] <= bound else f"{(best[sc] - rl) / (best[sc] - bound):+.2f}")
         rows.append(cells)
-    return ["### Headroom closed", "", "(PD_best - RL) / (PD_best - bound) on the mean error: 0 = no better than "
-            "the best classical baseline, 1 = at the optimal-control bound (an upper bound on the optimum).", ""] + \
-        markdown.table(["agent type"] + scenarios, rows) + [""]
+    title, line = (("### Headroom closed against the causal bound", "the causal bound: the same optimisation with no "
+                    "action prepared for a target jump it cannot foresee (on paths without jumps it is the bound)")
+                   if causal else ("### Headroom closed", "the optimal-control bound: an upper bound on the optimum "
+                                   "that knows the whole target path"))
+    return [title, "", "(PD_best - RL) / (PD_best - bound) on the mean error: 0 = no better than the best classical "
+            f"baseline, 1 = at the bound; {line}.", ""] + markdown.table(["agent type"] + scenarios, rows) + [""]
 
 
 def boxplot(results: dict, scenario: str, path: pathlib.Path) -> pathlib.Path:
@@ -195,6 +197,8 @@ def write_report(results: dict, out: pathlib.Path) -> pathlib.Path:
     if any(k in next(iter(results["agents"].values()))["test"][first_agent_scenarios(results)[0]]
            for k, _ in BASELINES[2:]):
         lines += headroom_table(results)
+        if any(v is not None for v in (results.get("causal_bound") or {}).values()):
+            lines += headroom_table(results, causal=True)
     lines += ["## Figures", ""] + [f"![{p.stem}]({p.name})" for p in figures] + [""]
     path = out / "report.md"
     path.write_text("\n".join(lines))

@@ -152,8 +152,10 @@ def test_controllers(env: TrackingEnv, config: Config, chosen, pd_gains, tuned: 
     return out
 
 
-def stored_bounds(config: Config) -> dict:
-    """{scenario: mean stored optimal-control bound on the test episodes, or None where none is stored}."""
+def stored_bounds(config: Config, causal: bool = False) -> dict:
+    """{scenario: mean stored optimal-control bound (causal: the causal bound) on the test episodes, or None where
+    none is stored}."""
+    config = override(config, ["bound.causal=true"]) if causal else config
     bounds = {s: load_stored_bound(config, s, episode_keys(config, "test", s)) for s in TEST_SCENARIOS}
     return {s: None if b is None else float(np.mean(b)) for s, b in bounds.items()}
 
@@ -181,7 +183,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
                "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd],
                "config": {section: to_dict(base)[section] for section in SIZES[size]},
                "baselines": {k: tuned[k] for k in ("axes", "extensions", "pd", "ff")},
-               "bound": stored_bounds(base), "agents": {}}
+               "bound": stored_bounds(base), "causal_bound": stored_bounds(base, causal=True), "agents": {}}
 
     def record(label: str, entry: dict, tests: dict) -> None:
         results["agents"][label] = {**entry, "test": {sc: {ctrl: {k: v.tolist() for k, v in m.items()}

@@ -36,7 +36,7 @@ def _bound(value, converged=EPISODES):
 
 
 def test_summary_pd_best_bound_and_headroom_closed():
-    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05))
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05), causal_loader=None)
     entry = summary["square"]
     assert entry["controllers"]["RL"]["mean_error"] == pytest.approx(0.1)  # 0.2 for 5 of 10 steps
     assert entry["controllers"]["RL"]["steady_error"] == pytest.approx(0.0)  # after arrival
@@ -46,7 +46,7 @@ def test_summary_pd_best_bound_and_headroom_closed():
 
 
 def test_no_bound_stored_gives_no_headroom():
-    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=lambda c, s, k: None)
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=lambda c, s, k: None, causal_loader=None)
     assert summary["square"]["bound"] is None and summary["square"]["headroom_closed"] == {"RL": None}
     assert cmp.headroom_closed(0.2, 0.1, 0.2) is None  # a bound no better than the PD: undefined, not inf
 
@@ -55,12 +55,12 @@ def test_failed_steps_count_as_error_two():
     trace = _trace(0.1)
     trace = trace.replace(alive=np.concatenate([np.ones((4, EPISODES)), np.zeros((6, EPISODES))]).astype(np.float32))
     comparison = {"fixed": {"traces": {"PD default": trace}, "keys": None, "rl": [], "classical": ["PD default"]}}
-    summary = cmp.summarise(comparison, Config(), 0.04, bound_loader=lambda c, s, k: None)
+    summary = cmp.summarise(comparison, Config(), 0.04, bound_loader=lambda c, s, k: None, causal_loader=None)
     assert summary["fixed"]["controllers"]["PD default"]["mean_error"] == pytest.approx((4 * 0.1 + 6 * 2.0) / 10)
 
 
 def test_comparison_table_lists_every_controller_bound_and_headroom():
-    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05))
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05), causal_loader=None)
     lines = markdown.comparison_table(summary)
     header = [c.strip() for c in lines[0].strip("|").split("|")]
     assert header == ["scenario", "RL", "PD default", "PD+FF per-scenario", "bound", "headroom closed"]
@@ -71,7 +71,19 @@ def test_comparison_table_lists_every_controller_bound_and_headroom():
 
 
 def test_a_bound_not_converged_everywhere_is_marked_in_the_table():
-    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05, converged=EPISODES - 1))
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05, converged=EPISODES - 1), causal_loader=None)
     assert summary["square"]["bound_converged"] == [EPISODES - 1, EPISODES]
     cells = [c.strip() for c in markdown.comparison_table(summary)[2].strip("|").split("|")]
     assert cells[4] == "0.0500*" and "marked *" in markdown.COMPARISON_NOTE
+
+
+def test_a_stored_causal_bound_adds_its_columns_and_headroom():
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05),
+                            causal_loader=_bound(0.15, converged=EPISODES - 2))
+    entry = summary["square"]
+    assert entry["causal_bound"] == pytest.approx(0.15) and entry["causal_converged"] == [EPISODES - 2, EPISODES]
+    assert entry["headroom_closed_causal"]["RL"] == pytest.approx((0.2 - 0.1) / (0.2 - 0.15))  # 2: past the line
+    lines = markdown.comparison_table(summary)
+    header = [c.strip() for c in lines[0].strip("|").split("|")]
+    assert header[4:] == ["bound", "headroom closed", "causal bound", "headroom closed (causal)"]
+    assert [c.strip() for c in lines[2].strip("|").split("|")][4:] == ["0.0500", "0.67", "0.1500*", "2.00"]

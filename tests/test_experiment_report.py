@@ -19,7 +19,8 @@ def _results() -> dict:
     test = lambda rl: {sc: {"rl": _rows(rl * scale, 2), **{k: _rows(v * scale) for k, v in classical.items()}}  # noqa: E731
                        for sc, scale in (("fixed", 1.0), ("square", 2.0), ("blinking", 4.0))}
     return {"size": "smoke", "seeds": [0, 1], "device": "cpu", "jax": "0", "pd_gains": [12.0, 1.2],
-            "pd_default": [1.0, 0.05], "config": {}, "bound": {"fixed": 0.022, "square": None, "blinking": None}, "wall_s": 1.0,
+            "pd_default": [1.0, 0.05], "config": {}, "bound": {"fixed": 0.022, "square": None, "blinking": None},
+            "causal_bound": {"fixed": None, "square": None, "blinking": 0.09}, "wall_s": 1.0,
             "learner": {"label": "uavjax-default", "preset": "cpu", "runs": "R/learner"},
             "agents": {label: {"test": test(rl), "chosen": [0, 0], "chosen_epoch": [1, 1]}
                        for label, rl in agents.items()}}
@@ -38,3 +39,6 @@ def test_report_has_the_learner_line_and_the_headroom_against_the_bound(tmp_path
     # fixed: (0.026 - 0.024) / (0.026 - 0.022) = +0.50; the method's type is worse than the best classical: -1.50
     assert "| uavjax-default | +0.50 | - | - |" in headroom
     assert "| FM-multistage-exp+ach | -1.50 | - | - |" in headroom
+    causal = text[text.index("### Headroom closed against the causal bound"):]
+    # blinking (x4): PD_best 0.104, the learner 0.096, the causal bound 0.09: (0.104 - 0.096) / (0.104 - 0.09) = 0.57
+    assert "| uavjax-default | - | - | +0.57 |" in causal

@@ -66,11 +66,14 @@ def test_every_shipped_bound_is_the_default_plants_and_loads_for_its_test_episod
     from uavjax.evaluation import bound
     from uavjax.evaluation.pd_tuning import scenario_keys
 
-    config = build_config(DEFAULT_PRESET)
-    shipped = {read_json(path)["scenario"] for path in (STORES / "bounds").glob("*.json")}
-    assert shipped == {"fixed", "square", "blinking", "circle", "random"}  # every built-in path, once
-    for path in sorted((STORES / "bounds").glob("*.json")):
-        record = read_json(path)
+    default = build_config(DEFAULT_PRESET)
+    records = {path: read_json(path) for path in sorted((STORES / "bounds").glob("*.json"))}
+    causal = {path for path, record in records.items() if "causal_jump_m" in record["identity"]}
+    assert sorted(r["scenario"] for p, r in records.items() if p not in causal) == sorted(
+        ["fixed", "square", "blinking", "circle", "random"])  # every built-in path, once
+    assert [records[p]["scenario"] for p in causal] == ["blinking"]  # the causal bound where paths jump
+    for path, record in records.items():
+        config = override(default, ["bound.causal=true"]) if path in causal else default
         scenario, episodes = record["scenario"], int(record["episodes"])
         keys = scenario_keys(config.eval.seed, scenario, episodes)
         assert record["identity"] == bound.bound_identity(config, scenario, keys), f"{path.name} is stale"

@@ -356,6 +356,11 @@ def load_stored_bound_table(config: Config, scenario: str, keys) -> dict | None:
     return {"bound": np.asarray(record["bound"], np.float64), "converged": np.asarray(record["converged"], bool)}
 
 
+def load_stored_causal_bound_table(config: Config, scenario: str, keys) -> dict | None:
+    """load_stored_bound_table of the causal bound (bound.causal: no action prepares for a target jump), or None."""
+    return load_stored_bound_table(override(config, ["bound.causal=true"]), scenario, keys)
+
+
 def store_bound(config: Config, result: dict, keys) -> pathlib.Path:
     """Writes result (compute_bound's) to the store, keeping per episode the lower of it and any stored bound."""
     old = load_stored_result(config, result["scenario"], keys)

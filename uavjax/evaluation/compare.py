@@ -32,11 +32,13 @@ from uavjax.leaves import zeros_of
 SUMMARY_METRICS = ("mean_error", "steady_error", "mean_position_error_m", "arrival_time_s", "hold_fraction", "failed")
 
 try:  # the optimal-control bound (helper module); without it no bound is stored
-    from uavjax.evaluation.bound import load_stored_bound_table
+    from uavjax.evaluation.bound import load_stored_bound_table, load_stored_causal_bound_table
 except ImportError:  # pragma: no cover - depends on the checkout
     def load_stored_bound_table(config, scenario, keys):
         """No bound module: no bound stored."""
         return None
+
+    load_stored_causal_bound_table = load_stored_bound_table
 
 
 @flax.struct.dataclass
@@ -137,10 +139,12 @@ def per_episode_metrics(comparison: dict, tolerance: float, dt_s: float) -> dict
             for scenario, entry in comparison.items()}
 
 
-def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Callable = load_stored_bound_table) -> dict:
+def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Callable = load_stored_bound_table,
+              causal_loader: Callable | None = load_stored_causal_bound_table) -> dict:
     """{scenario: {"controllers": {name: {metric: mean}}, "pd_best", "bound", "bound_converged": [k, N] or None,
-    "headroom_closed": {rl: value}}}; bound_loader(config, scenario, keys) -> {"bound": (N,), "converged": (N,)}
-    or None."""
+    "headroom_closed": {rl: value}, and the same three of the causal bound: "causal_bound", "causal_converged",
+    "headroom_closed_causal"}}; bound_loader / causal_loader (config, scenario, keys) -> {"bound": (N,),
+    "converged": (N,)} or None (causal_loader None: no causal bound)."""
     metrics = per_episode_metrics(comparison, config.env.tolerance, dt_s)
     summary = {}
     for scenario, entry in comparison.items():
@@ -148,16 +152,16 @@ def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Calla
                 for name, m in metrics[scenario].items()}
         errors = {name: rows[name]["mean_error"] for name in entry["classical"]}
         pd_best_name = min(errors, key=errors.get) if errors else None
-        stored = bound_loader(config, scenario, entry["keys"])
-        bound_mean = None if stored is None else float(np.mean(stored["bound"]))
-        converged = None if stored is None else [int(np.sum(stored["converged"])), len(stored["converged"])]
-        summary[scenario] = {
-            "controllers": rows,
-            "rl": entry["rl"], "classical": entry["classical"],
-            "pd_best": pd_best_name,
-            "bound": bound_mean,
-            "bound_converged": converged,
-            "headroom_closed": {name: headroom_closed(errors[pd_best_name], rows[name]["mean_error"], bound_mean)
-                                for name in entry["rl"]} if pd_best_name else {},
-        }
+        summary[scenario] = {"controllers": rows, "rl": entry["rl"], "classical": entry["classical"],
+                             "pd_best": pd_best_name}
+        for prefix, loader in (("", bound_loader), ("causal_", causal_loader)):
+            stored = None if loader is None else loader(config, scenario, entry["keys"])
+            mean = None if stored is None else float(np.mean(stored["bound"]))
+            summary[scenario].update({
+                f"{prefix}bound": mean,
+                f"{prefix or 'bound_'}converged": None if stored is None else [int(np.sum(stored["converged"])),
+                                                                               len(stored["converged"])],
+                "headroom_closed" + ("_causal" if prefix else ""): {
+                    name: headroom_closed(errors[pd_best_name], rows[name]["mean_error"], mean)
+                    for name in entry["rl"]} if pd_best_name else {}})
     return summary

@@ -19,11 +19,17 @@ def number(value, digits: int = 4) -> str:
 
 
 def comparison_table(summary: dict, metric: str = "mean_error") -> list[str]:
-    """Scenario rows x (RL agents, classical baselines, bound, headroom closed per RL agent) of compare.summarise."""
+    """Scenario rows x (RL agents, classical baselines, bound, headroom closed per RL agent; the causal bound and its
+    headroom closed where any scenario has one) of compare.summarise."""
     first = next(iter(summary.values()))
     rl = first["rl"]
     names = rl + [c for c in dict.fromkeys(c for s in summary.values() for c in s["classical"])]
-    header = ["scenario"] + names + ["bound"] + [f"headroom closed{f' ({n})' if len(rl) > 1 else ''}" for n in rl]
+    bounds = [("", "bound", "headroom closed")]
+    if any(entry.get("causal_bound") is not None for entry in summary.values()):
+        bounds.append(("causal_", "causal bound", "headroom closed (causal)"))
+    header = ["scenario"] + names
+    for _, bound_name, closed_name in bounds:
+        header += [bound_name] + [f"{closed_name}{f' ({n})' if len(rl) > 1 else ''}" for n in rl]
     rows = []
     for scenario, entry in summary.items():
         cells = [scenario]
@@ -32,10 +38,12 @@ def comparison_table(summary: dict, metric: str = "mean_error") -> list[str]:
             (n for n in entry["classical"] if values.get(n) is not None), key=values.get, default=None)
         for name in names:
             cells.append(f"**{number(values[name])}**" if name == best else number(values[name]))
-        converged = entry.get("bound_converged")
-        flag = "*" if converged and converged[0] < converged[1] else ""
-        cells.append(number(entry["bound"]) + flag if metric == "mean_error" else "")
-        cells += [number(entry["headroom_closed"].get(n), 2) if metric == "mean_error" else "" for n in rl]
+        for prefix, _, _ in bounds:
+            converged = entry.get(f"{prefix or 'bound_'}converged")
+            flag = "*" if converged and converged[0] < converged[1] else ""
+            closed = entry.get("headroom_closed" + ("_causal" if prefix else ""), {})
+            cells.append(number(entry.get(f"{prefix}bound")) + flag if metric == "mean_error" else "")
+            cells += [number(closed.get(n), 2) if metric == "mean_error" else "" for n in rl]
         rows.append(cells)
     return table(header, rows)
 
@@ -44,4 +52,6 @@ COMPARISON_NOTE = ("Same test episodes for every controller; a failed step count
                    "baseline (PD_best, by mean error; in other tables the lowest classical value). bound: the stored optimal-control bound (an upper bound on the optimum: a "
                    "feasible trajectory that knows the future; '-' where none is stored). headroom closed = "
                    "(PD_best - RL) / (PD_best - bound). A bound marked * did not converge on every episode: the "
-                   "optimum may be lower, and headroom closed is then overstated.")
+                   "optimum may be lower, and headroom closed is then overstated. causal bound (where stored): the "
+                   "same optimisation with no action prepared for a target jump it cannot foresee; on paths "
+                   "without jumps it is the bound.")
