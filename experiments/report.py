@@ -179,6 +179,7 @@ def write_report(results: dict, out: pathlib.Path) -> pathlib.Path:
     out = pathlib.Path(out)
     figures = [boxplot(results, sc, out / f"box_{sc}.png") for sc in first_agent_scenarios(results)]
     lines = ["# Experiment report", "",
+             *([f"Command: `{results['command']}`."] if results.get("command") else []),
              f"Device: {results['device']}, jax {results['jax']}; seeds {results['seeds']}; size preset "
              f"'{results['size']}' ({json.dumps(results['config'])}); wall-clock {results.get('wall_s', 0):.0f} s.",
              *([f"{results['learner']['label']}: the project's learner, preset '{results['learner']['preset']}' "

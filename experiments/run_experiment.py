@@ -152,6 +152,17 @@ def test_controllers(env: TrackingEnv, config: Config, chosen, pd_gains, tuned: 
     return out
 
 
+def rounded(value, digits: int = 6):
+    """value with every float rounded to `digits` significant digits (results.json: errors ~1e-2 to 1e-4, seconds)."""
+    if isinstance(value, float):
+        return float(f"{value:.{digits}g}")
+    if isinstance(value, dict):
+        return {k: rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [rounded(v, digits) for v in value]
+    return value
+
+
 def stored_bounds(config: Config, causal: bool = False) -> dict:
     """{scenario: mean stored optimal-control bound (causal: the causal bound) on the test episodes, or None where
     none is stored}."""
@@ -161,9 +172,9 @@ def stored_bounds(config: Config, causal: bool = False) -> dict:
 
 
 def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, env_steps: int | None = None,
-        types: list[str] | None = None) -> dict:
+        types: list[str] | None = None, command: str = "") -> dict:
     """The whole experiment (or the agent types named in types); returns the results dict also written to
-    out/results.json."""
+    out/results.json (command: the command line, quoted in the report)."""
     base = sized(size, {"train": {"total_env_steps": env_steps}} if env_steps else {})
     method_types = {run_label(override(base, overrides)): overrides for overrides in agent_types(smoke)}
     known = [LEARNER_LABEL, *method_types]
@@ -179,7 +190,8 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
     log(f"tuned PD gains kp={pd_gains[0]:.2f} kd={pd_gains[1]:.2f} ({time.time() - start:.1f} s)")
     tuned = load_or_tune_baselines(env, base, out / "baselines.json", TEST_SCENARIOS)
     log(f"tuned the classical baselines ({tuned['points']} grid points, {time.time() - start:.1f} s)")
-    results = {"size": size, "seeds": seeds, "device": jax.devices()[0].device_kind, "jax": jax.__version__,
+    results = {"command": command, "size": size, "seeds": seeds, "device": jax.devices()[0].device_kind,
+               "jax": jax.__version__,
                "pd_gains": pd_gains.tolist(), "pd_default": [base.pd.kp, base.pd.kd],
                "config": {section: to_dict(base)[section] for section in SIZES[size]},
                "baselines": {k: tuned[k] for k in ("axes", "extensions", "pd", "ff")},
@@ -192,7 +204,7 @@ def run(size: str, seeds: list[int], out: pathlib.Path, smoke: bool, log=print, 
             f"{np.mean(tests['fixed']['rl']['mean_error']):.4f} (tuned PD "
             f"{np.mean(tests['fixed']['pd_tuned']['mean_error']):.4f})")
         results["wall_s"] = time.time() - start
-        (out / "results.json").write_text(json.dumps(results))
+        (out / "results.json").write_text(json.dumps(rounded(results)))
         write_report(results, out)  # after every agent type: a cut-off run still leaves a report
 
     if LEARNER_LABEL in wanted:
@@ -238,7 +250,8 @@ def _experiment_cli(args) -> int:
     enable_compilation_cache()
     size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
     types = None if args.types is None else [name.strip() for name in args.types.split(",") if name.strip()]
-    run(size, list(range(args.seeds)), pathlib.Path(args.out), args.smoke, env_steps=args.env_steps, types=types)
+    run(size, list(range(args.seeds)), pathlib.Path(args.out), args.smoke, env_steps=args.env_steps, types=types,
+        command=" ".join(["python experiments/run_experiment.py", *sys.argv[1:]]))
     print(f"wrote {args.out}/report.md")
     return 0
 
