@@ -26,9 +26,11 @@ the default plant's ship with the package, uavjax/stores).
 
 Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, in
 --compile-threads threads (XLA compiles with the GIL released), together with the baselines' test
-episodes; TD3 starts as soon as its init and epoch are compiled, while the evaluator compiles, the
-baselines fly and the refinement's programs compile (the first judgement waits for what it needs;
-compile_s is the time the run waited on compiles), so the report
+episodes. On an accelerator TD3 starts as soon as its init and epoch are compiled, while the host's
+cores compile the evaluator and fly the baselines (the first judgement waits for what it needs); on a
+CPU, where compiles and TD3 share the same cores, everything compiles first (measured: overlapping
+them on 2 cores made the whole run 27% slower, benchmarks/RESULTS.md). The refinement's programs
+compile on a background thread while TD3 trains; compile_s is the time the run waited on compiles, so the report
 splits the wall-clock into start-up, PD tuning (only with --pd-gains tune), prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
 epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock,
 test errors of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
@@ -267,11 +269,14 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
             clock.add("compile_s", time.perf_counter() - tick)
         return compiled[name]
 
+    overlap = jax.default_backend() != "cpu"  # on a CPU the compiles and TD3 share the cores: nothing to gain
+    for name in jobs if not overlap else ("init", "epoch"):
+        ready(name)
     state = ready("init")(key0, stage_params[0])
     initial_actor = jax.tree.map(lambda x: np.asarray(x)[None], state.td3.actor_params)  # before the epoch donates it
-    ready("epoch")
-    log(f"compiled init and epoch in {clock.totals['compile_s']:.1f} s ({compile_threads} threads); the evaluator "
-        f"compiles and the classical baselines fly while TD3 trains")
+    log(f"compiled {'init and epoch' if overlap else 'everything'} in {clock.totals['compile_s']:.1f} s "
+        f"({compile_threads} threads)" + ("; the evaluator compiles and the classical baselines fly while TD3 trains "
+                                          "on the accelerator" if overlap else ""))
     scenarios = validation_scenarios(config, rule)
     yardstick: dict = {}  # best (strongest classical per scenario), pd_errors, prior: at the first judgement
 
