@@ -28,8 +28,8 @@ Every jitted function is compiled ahead of time (AOT lower + compile) right afte
 --compile-threads threads (XLA compiles with the GIL released), together with the baselines' test
 episodes. On an accelerator TD3 starts as soon as its init and epoch are compiled, while the host's
 cores compile the evaluator and fly the baselines (the first judgement waits for what it needs); on a
-CPU, where compiles and TD3 share the same cores, everything compiles first (measured: overlapping
-them on 2 cores made the whole run 27% slower, benchmarks/RESULTS.md). The refinement's programs
+CPU, where compiles and TD3 share the same cores, everything compiles first (measured on 2 cores, seed
+0: 310 s to solve with the overlap, 304 s without; benchmarks/RESULTS.md). The refinement's programs
 compile on a background thread while TD3 trains; compile_s is the time the run waited on compiles, so the report
 splits the wall-clock into start-up, PD tuning (only with --pd-gains tune), prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
 epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock,
