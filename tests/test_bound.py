@@ -161,14 +161,16 @@ def test_the_causal_cut_keeps_every_value_and_stops_the_gradient_of_errors_after
     actions = jnp.full((1, env.episode_steps, 2), 0.3, jnp.float32)
     jump = env.episode_steps // 2  # the first step that sees the new target (0.3 s at 25 Hz, checked below)
 
+    def loss(actions, cut):
+        trace = run_episodes(env, None, None, keys, params, actions=actions, cut_at_jump_m=cut)
+        errors = jnp.linalg.norm(trace.image_offset, axis=-1)[:, 0]
+        return errors[jump:].sum(), (errors, trace.target_yz_m[:, 0])
+
+    program = jax.jit(jax.value_and_grad(loss, has_aux=True))  # the threshold traced: one compile for both
+
     def gradient_after_jump(cut):
         """(errors (T,), targets (T, 2), d(sum of the errors from the jump on) / d actions (T, 2))."""
-        def loss(actions):
-            trace = run_episodes(env, None, None, keys, params, actions=actions, cut_at_jump_m=cut)
-            errors = jnp.linalg.norm(trace.image_offset, axis=-1)[:, 0]
-            return errors[jump:].sum(), (errors, trace.target_yz_m[:, 0])
-
-        (_, (errors, targets)), grad = jax.jit(jax.value_and_grad(loss, has_aux=True))(actions)
+        (_, (errors, targets)), grad = program(actions, jnp.float32(cut))
         return np.asarray(errors), np.asarray(targets), np.asarray(grad[0])
 
     plain, targets, plain_grad = gradient_after_jump(0.0)

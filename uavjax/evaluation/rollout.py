@@ -38,7 +38,8 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
     remat=True rematerialises each env step in the backward pass (for gradients through the episode);
     `starts` are the episodes' reset states if already made (start_states). cut_at_jump_m > 0 stops the
     gradient through the state at every step where the target moves by more than that (a blinking jump):
-    the values are unchanged, but no error after a jump is differentiated into an action before it.
+    the values are unchanged, but no error after a jump is differentiated into an action before it. It may
+    be traced (one program for any threshold, 0 = no cut); a Python 0 adds nothing to the program.
     """
     num_steps = env.episode_steps if num_steps is None else num_steps
     params = env.params if env_params is None else env_params
@@ -53,8 +54,9 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
             action = planned_action if planned_action.shape[-1] else policy(policy_params, state.obs)
             target_before = state.info["target_position_m"]
             state = env.step(state, action, params)
-            if cut_at_jump_m > 0:  # static: off in every rollout but the causal bound's
-                jumped = jnp.linalg.norm(state.info["target_position_m"] - target_before) > cut_at_jump_m
+            if not (isinstance(cut_at_jump_m, (int, float)) and cut_at_jump_m <= 0):  # a plain 0: no cut traced
+                jumped = ((jnp.linalg.norm(state.info["target_position_m"] - target_before) > cut_at_jump_m)
+                          & (cut_at_jump_m > 0))  # a traced 0 cuts nowhere either
                 state = jax.tree.map(lambda x: jnp.where(jumped, jax.lax.stop_gradient(x), x), state)
             failed = state.info["failed"] > 0
             record = (state.info["image_offset"], state.pipeline_state.qpos[1:3],
