@@ -146,6 +146,12 @@ def claims(results: dict) -> list[str]:
     return lines + [""]
 
 
+def has_yardstick(results: dict) -> bool:
+    """Whether the results hold the tuned classical rows beyond the two PDs (older results have only those)."""
+    first = next(iter(results["agents"].values()))
+    return any(k in first["test"][first_agent_scenarios(results)[0]] for k, _ in BASELINES[2:])
+
+
 def strongest_classical(results: dict, scenario: str) -> tuple[str, float]:
     """(name, mean test error) of the best classical row of a scenario (the yardstick; '' if none is stored)."""
     first = next(iter(results["agents"].values()))
@@ -157,8 +163,8 @@ def strongest_classical(results: dict, scenario: str) -> tuple[str, float]:
 def strongest_classical_claim(results: dict) -> list[str]:
     """One line per scenario: the best agent type against the strongest classical baseline (not the method's claim:
     the yardstick a learned tracker has to beat)."""
-    if not any(k in next(iter(results["agents"].values()))["test"]["fixed"] for k, _ in BASELINES[2:]):
-        return []  # older results: the two PDs only
+    if not has_yardstick(results):
+        return []
     cells = []
     for scenario in first_agent_scenarios(results):
         name, classical = strongest_classical(results, scenario)
@@ -195,8 +201,7 @@ def write_report(results: dict, out: pathlib.Path) -> pathlib.Path:
     lines += ["## Tables", ""]
     for scenario in first_agent_scenarios(results):
         lines += scenario_table(results, scenario)
-    if any(k in next(iter(results["agents"].values()))["test"][first_agent_scenarios(results)[0]]
-           for k, _ in BASELINES[2:]):
+    if has_yardstick(results):
         lines += headroom_table(results)
         if any(v is not None for v in (results.get("causal_bound") or {}).values()):
             lines += headroom_table(results, causal=True)

@@ -42,7 +42,7 @@ from uavjax.env.tracking import TrackingEnv, make_env  # noqa: E402
 from uavjax.training.learner import make_stage, make_train  # noqa: E402
 from uavjax.evaluation.baselines import (FF_AVG, FF_PER_SCENARIO, PD_AVG, PD_DEFAULT, PD_PER_SCENARIO,  # noqa: E402
                                          PD_TUNED, baseline_rows, load_or_tune_baselines)
-from uavjax.evaluation.bound import load_stored_bound  # noqa: E402
+from uavjax.evaluation.bound import causal_config, load_stored_bound  # noqa: E402
 from uavjax.evaluation.compare import compare, per_episode_metrics  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
@@ -166,7 +166,7 @@ def rounded(value, digits: int = 6):
 def stored_bounds(config: Config, causal: bool = False) -> dict:
     """{scenario: mean stored optimal-control bound (causal: the causal bound) on the test episodes, or None where
     none is stored}."""
-    config = override(config, ["bound.causal=true"]) if causal else config
+    config = causal_config(config) if causal else config
     bounds = {s: load_stored_bound(config, s, episode_keys(config, "test", s)) for s in TEST_SCENARIOS}
     return {s: None if b is None else float(np.mean(b)) for s, b in bounds.items()}
 

@@ -356,9 +356,14 @@ def load_stored_bound_table(config: Config, scenario: str, keys) -> dict | None:
     return {"bound": np.asarray(record["bound"], np.float64), "converged": np.asarray(record["converged"], bool)}
 
 
+def causal_config(config: Config) -> Config:
+    """config with bound.causal on: the key (and the optimisation) of the causal bound."""
+    return override(config, ["bound.causal=true"])
+
+
 def load_stored_causal_bound_table(config: Config, scenario: str, keys) -> dict | None:
     """load_stored_bound_table of the causal bound (bound.causal: no action prepares for a target jump), or None."""
-    return load_stored_bound_table(override(config, ["bound.causal=true"]), scenario, keys)
+    return load_stored_bound_table(causal_config(config), scenario, keys)
 
 
 def store_bound(config: Config, result: dict, keys) -> pathlib.Path:

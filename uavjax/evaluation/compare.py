@@ -30,6 +30,9 @@ from uavjax.evaluation.tracking_metrics import episode_metrics
 from uavjax.leaves import zeros_of
 
 SUMMARY_METRICS = ("mean_error", "steady_error", "mean_position_error_m", "arrival_time_s", "hold_fraction", "failed")
+# summarise's keys of each stored bound: (its mean, its [converged, episodes], the headroom closed against it per agent)
+BOUND_KEYS = (("bound", "bound_converged", "headroom_closed"),
+              ("causal_bound", "causal_converged", "headroom_closed_causal"))
 
 try:  # the optimal-control bound (helper module); without it no bound is stored
     from uavjax.evaluation.bound import load_stored_bound_table, load_stored_causal_bound_table
@@ -154,14 +157,12 @@ def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Calla
         pd_best_name = min(errors, key=errors.get) if errors else None
         summary[scenario] = {"controllers": rows, "rl": entry["rl"], "classical": entry["classical"],
                              "pd_best": pd_best_name}
-        for prefix, loader in (("", bound_loader), ("causal_", causal_loader)):
+        for (mean_key, converged_key, closed_key), loader in zip(BOUND_KEYS, (bound_loader, causal_loader)):
             stored = None if loader is None else loader(config, scenario, entry["keys"])
             mean = None if stored is None else float(np.mean(stored["bound"]))
             summary[scenario].update({
-                f"{prefix}bound": mean,
-                f"{prefix or 'bound_'}converged": None if stored is None else [int(np.sum(stored["converged"])),
-                                                                               len(stored["converged"])],
-                "headroom_closed" + ("_causal" if prefix else ""): {
-                    name: headroom_closed(errors[pd_best_name], rows[name]["mean_error"], mean)
-                    for name in entry["rl"]} if pd_best_name else {}})
+                mean_key: mean,
+                converged_key: None if stored is None else [int(np.sum(stored["converged"])), len(stored["converged"])],
+                closed_key: {name: headroom_closed(errors[pd_best_name], rows[name]["mean_error"], mean)
+                             for name in entry["rl"]} if pd_best_name else {}})
     return summary

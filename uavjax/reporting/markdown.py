@@ -21,12 +21,14 @@ def number(value, digits: int = 4) -> str:
 def comparison_table(summary: dict, metric: str = "mean_error") -> list[str]:
     """Scenario rows x (RL agents, classical baselines, bound, headroom closed per RL agent; the causal bound and its
     headroom closed where any scenario has one) of compare.summarise."""
+    from uavjax.evaluation.compare import BOUND_KEYS  # summarise's keys (imported here: this module needs no JAX)
+
     first = next(iter(summary.values()))
     rl = first["rl"]
     names = rl + [c for c in dict.fromkeys(c for s in summary.values() for c in s["classical"])]
-    bounds = [("", "bound", "headroom closed")]
-    if any(entry.get("causal_bound") is not None for entry in summary.values()):
-        bounds.append(("causal_", "causal bound", "headroom closed (causal)"))
+    bounds = [(BOUND_KEYS[0], "bound", "headroom closed")]
+    if any(entry.get(BOUND_KEYS[1][0]) is not None for entry in summary.values()):
+        bounds.append((BOUND_KEYS[1], "causal bound", "headroom closed (causal)"))
     header = ["scenario"] + names
     for _, bound_name, closed_name in bounds:
         header += [bound_name] + [f"{closed_name}{f' ({n})' if len(rl) > 1 else ''}" for n in rl]
@@ -38,11 +40,11 @@ def comparison_table(summary: dict, metric: str = "mean_error") -> list[str]:
             (n for n in entry["classical"] if values.get(n) is not None), key=values.get, default=None)
         for name in names:
             cells.append(f"**{number(values[name])}**" if name == best else number(values[name]))
-        for prefix, _, _ in bounds:
-            converged = entry.get(f"{prefix or 'bound_'}converged")
+        for (mean_key, converged_key, closed_key), _, _ in bounds:
+            converged = entry.get(converged_key)
             flag = "*" if converged and converged[0] < converged[1] else ""
-            closed = entry.get("headroom_closed" + ("_causal" if prefix else ""), {})
-            cells.append(number(entry.get(f"{prefix}bound")) + flag if metric == "mean_error" else "")
+            closed = entry.get(closed_key, {})
+            cells.append(number(entry.get(mean_key)) + flag if metric == "mean_error" else "")
             cells += [number(closed.get(n), 2) if metric == "mean_error" else "" for n in rl]
         rows.append(cells)
     return table(header, rows)
