@@ -11,7 +11,10 @@ is uavjax's (uavjax.training.loop.run_loop over learner.make_train's compiled ep
 updates, one host sync per epoch). Every --eval-every epochs of a stage, and at each stage's end (the
 loop's snapshot rule), the actor is snapshotted and scored in ONE compiled call on the validation
 episodes (fixed, square, blinking; uavjax.select's keys) and on the test episodes (fixed, square,
-blinking; the keys of uavjax.evaluation.compare). The selected agent over all snapshots so far follows
+blinking; the keys of uavjax.evaluation.compare), on a thread of its own while training goes on (the
+evaluator fills the core an epoch or a refinement step leaves idle; --judge-inline judges in the training
+thread, training waiting); the run stops at the first snapshot after a judgement found it solved, and the
+time to solve is the moment that judgement ended. The selected agent over all snapshots so far follows
 uavjax.evaluation.selection.selection_rule: residual runs (train.actor_prior != none) the relative rule
 (least worst-scenario ratio of validation mean error to the run's prior scaled to the strongest classical
 tracker, on eval.selection_episodes paired episodes: select_relative's criterion without its halving), plain runs the Pareto front of
@@ -31,8 +34,10 @@ cores compile the evaluator and fly the baselines (the first judgement waits for
 CPU, where compiles and TD3 share the same cores, everything compiles first (measured on 2 cores, seed
 0: 310 s to solve with the overlap, 304 s without; benchmarks/RESULTS.md). The refinement's programs
 compile on a background thread while TD3 trains; compile_s is the time the run waited on compiles, so the report
-splits the wall-clock into start-up, PD tuning (only with --pd-gains tune), prior tuning (residual runs), baseline tuning, compile (+ the baselines' test episodes), training
-epochs, evaluation and host. Learning-curve records (env steps, wall-clock, training-only wall-clock,
+splits the wall-clock into start-up, PD tuning (only with --pd-gains tune), prior tuning (residual runs), baseline
+tuning, compile (+ the baselines' test episodes), training epochs, refinement, the final wait for the judgements
+still running (judge_wait_s) and host; eval_s and host_s are the judging thread's time, beside the training (in the
+split only with --judge-inline). Learning-curve records (env steps, wall-clock, training-only wall-clock,
 test errors of the latest and of the selected snapshot) go to --json; the markdown tables print at the end.
 """
 
@@ -45,8 +50,10 @@ LAUNCH = time.perf_counter()  # before the heavy imports: "from launch" includes
 import concurrent.futures  # noqa: E402
 import functools  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import pathlib  # noqa: E402
 import sys  # noqa: E402
+import threading  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -74,7 +81,6 @@ from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scena
                                          selection_rule, validation_keys, validation_scenarios, validation_seed)
 from uavjax.train import tuned_prior_gains  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
-from uavjax.training.background import Background  # noqa: E402
 from uavjax.training.refine import compile_refinement, refine, refined_env_steps  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
@@ -120,10 +126,30 @@ def make_set_evaluator(env: TrackingEnv, policy):
 
 def make_group_evaluator(env: TrackingEnv, policy):
     """fn(policy_params (P, ...), (keys (K_g, N_g), ...), (env_params (K_g,), ...)) -> (metrics (K_g, P, N_g), ...):
-    several groups of episode sets (each its own episode count) in one compiled call."""
+    several groups of episode sets (each its own episode count) in one compiled call.
+
+    Every set is cut into sets of n = gcd(N_g) episodes (each with its set's env params), so the program holds
+    ONE trace of the episode rollout whatever the groups (one per group compiled twice as long on CPU: 45.6 s
+    for the cpu preset's 128 validation + 64 test episodes; the episodes and their metrics are the same)."""
     evaluate = make_set_evaluator(env, policy)
-    return lambda params, key_groups, param_groups: tuple(
-        evaluate(params, keys, env_params) for keys, env_params in zip(key_groups, param_groups))
+
+    def evaluate_groups(params, key_groups, param_groups):
+        n = math.gcd(*(keys.shape[1] for keys in key_groups))
+        cuts = [keys.shape[1] // n for keys in key_groups]  # r_g: sets of n episodes per set of group g
+        keys = jnp.concatenate([k.reshape(k.shape[0] * r, n, *k.shape[2:]) for k, r in zip(key_groups, cuts)])
+        env_params = jax.tree.map(lambda *leaves: jnp.concatenate(leaves), *(
+            jax.tree.map(lambda x, r=r: jnp.repeat(x, r, axis=0), p) for p, r in zip(param_groups, cuts)))
+        metrics = evaluate(params, keys, env_params)  # (sum K_g r_g, P, n)
+        out, start = [], 0
+        for k, r in zip(key_groups, cuts):
+            sets = k.shape[0]
+            out.append(jax.tree.map(lambda m, sets=sets, r=r, start=start: jnp.swapaxes(
+                m[start:start + sets * r].reshape(sets, r, *m.shape[1:]), 1, 2).reshape(sets, m.shape[1], r * n),
+                metrics))
+            start += sets * r
+        return tuple(out)
+
+    return evaluate_groups
 
 
 def _stacked(params: list):
@@ -197,20 +223,25 @@ def pd_baseline(env: TrackingEnv, config: Config, gains_arg: str) -> tuple[np.nd
 
 
 class Clock:
-    """Named wall-clock accumulators (seconds)."""
+    """Named wall-clock accumulators (seconds), added to from the training thread and the judging thread."""
 
     def __init__(self):
         self.totals: dict[str, float] = {}
+        self._lock = threading.Lock()
 
     def add(self, name: str, seconds: float) -> None:
         """Adds seconds to a named total."""
-        self.totals[name] = self.totals.get(name, 0.0) + seconds
+        with self._lock:
+            self.totals[name] = self.totals.get(name, 0.0) + seconds
 
 
 def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), eval_every: int = 10,
         stop_when_solved: bool = True, time_cap_s: float | None = None, compile_threads: int = 4,
-        log=print) -> dict:
-    """Trains until solved (or budget / time cap); returns the timing split, curve and outcome."""
+        judge_inline: bool = False, log=print) -> dict:
+    """Trains until solved (or budget / time cap); returns the timing split, curve and outcome.
+
+    Each snapshot is judged on a thread of its own while training goes on (judge_inline: in the training
+    thread, training waiting for it); the run stops at the first snapshot after a judgement said solved."""
     clock = Clock()
     clock.add("startup_s", time.perf_counter() - LAUNCH)
     tick = time.perf_counter()
@@ -250,33 +281,37 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     jobs = {
         "init": lambda: jax.jit(trainer.init).lower(key0, stage_params[0]).compile(),
         "epoch": lambda: jax.jit(trainer.epoch, donate_argnums=0).lower(state_shape, stage_params[0]).compile(),
+        # the refinement's reference pass and chunk (the longest compile), needed when TD3 ends
+        "refine": lambda: compile_refinement(env, config, state_shape.td3.averaged_actor_params),
         "evaluate": lambda: jax.jit(make_group_evaluator(env, policy)).lower(actor_shape, key_groups,
                                                                              param_groups).compile(),
         "restart": lambda: jax.jit(functools.partial(trainer.restart, clear_buffer=not config.curriculum.keep_buffer)
                                    ).lower(state_shape, stage_params[0]).compile(),
         "baselines": lambda: baseline_test_errors(env, config, rows),  # every classical row's test errors
     }
+    if not config.refine.iterations:
+        del jobs["refine"]
     threads = concurrent.futures.ThreadPoolExecutor(max(1, compile_threads), thread_name_prefix="uavjax-aot")
     futures = {name: threads.submit(job) for name, job in jobs.items()}  # in this order on one thread
     threads.shutdown(wait=False)
     compiled: dict = {}
+    compiled_lock = threading.Lock()  # the training and the judging thread both ask
 
     def ready(name: str):
         """The job's result, waited for (and the wait counted as compile) the first time."""
-        if name not in compiled:
-            tick = time.perf_counter()
-            compiled[name] = futures[name].result()
-            clock.add("compile_s", time.perf_counter() - tick)
-        return compiled[name]
+        with compiled_lock:
+            if name not in compiled:
+                tick = time.perf_counter()
+                compiled[name] = futures[name].result()
+                clock.add("compile_s", time.perf_counter() - tick)
+            return compiled[name]
 
-    overlap = jax.default_backend() != "cpu"  # on a CPU the compiles and TD3 share the cores: nothing to gain
-    for name in jobs if not overlap else ("init", "epoch"):
+    for name in ("init", "epoch"):
         ready(name)
     state = ready("init")(key0, stage_params[0])
     initial_actor = jax.tree.map(lambda x: np.asarray(x)[None], state.td3.actor_params)  # before the epoch donates it
-    log(f"compiled {'init and epoch' if overlap else 'everything'} in {clock.totals['compile_s']:.1f} s "
-        f"({compile_threads} threads)" + ("; the evaluator compiles and the classical baselines fly while TD3 trains "
-                                          "on the accelerator" if overlap else ""))
+    log(f"compiled init and epoch in {clock.totals['compile_s']:.1f} s ({compile_threads} threads); the refinement "
+        "and the evaluator compile and the classical baselines fly while TD3 trains")
     scenarios = validation_scenarios(config, rule)
     yardstick: dict = {}  # best (strongest classical per scenario), pd_errors, prior: at the first judgement
 
@@ -311,10 +346,28 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     def on_epoch(record: EpochRecord) -> None:
         clock.add("epochs_s", record.elapsed_s)
 
+    # the judgements, in snapshot order, on one thread: the evaluator's episodes fill the core a training epoch or
+    # refinement step leaves idle (the CPU run used 154% of 2 cores with the judgement inline)
+    judging = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="uavjax-judge")
+    judgements: list[concurrent.futures.Future] = []  # result() re-raises a judgement's error at the end
+
+    def submit_judgement(actor_params, *where) -> bool:
+        """Judges a snapshot (host copy: the next epoch donates the state) inline or on the judging thread; True
+        when the run should stop (solved by a judgement done so far, or past the time cap)."""
+        actor = jax.tree.map(lambda x: np.asarray(x)[None], jax.device_get(actor_params))
+        if judge_inline:
+            return judge(actor, *where)
+        judgements.append(judging.submit(judge, actor, *where))
+        return should_stop()
+
+    def should_stop() -> bool:
+        """Solved (and stopping when solved), or past the time cap."""
+        return ((outcome["solved"] is not None and stop_when_solved)
+                or (time_cap_s is not None and time.perf_counter() - LAUNCH > time_cap_s))
+
     def on_snapshot(snapshot: Snapshot, record: EpochRecord) -> bool:
-        actor = jax.tree.map(lambda x: x[None], record.state.td3.averaged_actor_params)  # evaluated where it lives
-        return judge(actor, record.position.epoch, record.stage.name, record.position.epoch * per_epoch,
-                     float(record.metrics["image_error"]))
+        return submit_judgement(record.state.td3.averaged_actor_params, record.position.epoch, record.stage.name,
+                                record.position.epoch * per_epoch, float(record.metrics["image_error"]))
 
     def judge(actor, epoch: int, stage_name: str, env_steps: int, train_image_error: float) -> bool:
         """Scores one snapshot (1, ...), updates the selection and the curve; True when the run should stop."""
@@ -357,12 +410,8 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
         log(f"epoch {epoch:4d} {stage_name:14s} {entry['env_steps']:9d} steps  {wall:7.1f} s  latest "
             + " ".join(f"{s} {entry['latest'][s]:.4f}" for s in TEST_SCENARIOS) + f"  selected #{chosen} "
             + " ".join(f"{s} {selected[s]:.4f}" for s in TEST_SCENARIOS))
-        return (outcome["solved"] is not None and stop_when_solved) or (time_cap_s is not None and wall > time_cap_s)
+        return should_stop()
 
-    refinement = None  # its programs compile on the core TD3 leaves idle, as in train (training/background.py)
-    if config.refine.iterations:
-        refinement = Background(lambda: compile_refinement(env, config, state_shape.td3.averaged_actor_params),
-                                "uavjax-refine-compile")
     # the training loop's snapshot rule: every eval_every epochs of a stage and at each stage's end
     result = run_loop(LoopFns(compiled["epoch"], lambda s, p: ready("restart")(s, p)), plan, stage_params, epochs,
                       state, snapshot_every=eval_every, on_epoch=on_epoch, on_snapshot=on_snapshot)
@@ -370,23 +419,23 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     if config.refine.iterations and not result.stopped:  # then the refinement, each chunk judged as a snapshot
         def on_chunk(done: int, losses, seconds: float, actor_params) -> bool:
             clock.add("refine_s", seconds)
-            return judge(jax.tree.map(lambda x: x[None], actor_params), count, "refine",
-                         count * per_epoch + refined_env_steps(config, env, done), float(losses.mean()))
-
-        def refinement_programs():
-            tick = time.perf_counter()  # the wait for the background compile, if it is still running
-            programs = refinement.result()
-            clock.add("compile_s", time.perf_counter() - tick)
-            return programs
+            return submit_judgement(actor_params, count, "refine",
+                                    count * per_epoch + refined_env_steps(config, env, done), float(losses.mean()))
 
         refine(env, config, jax.device_get(result.state.td3.averaged_actor_params), key0, on_chunk,
-               refinement_programs)
+               lambda: ready("refine"), log)  # the wait, if its compile still runs, counts as compile
+    tick = time.perf_counter()
+    judging.shutdown(wait=True)  # the judgements still running (each sorted into the curve in snapshot order)
+    for judgement in judgements:
+        judgement.result()
+    clock.add("judge_wait_s", time.perf_counter() - tick)
     if not yardstick:  # no snapshot was judged (a cap hit first): the result still carries the yardstick
         measure_yardstick()
     best, prior, pd_errors, baseline_errors = (yardstick[k] for k in ("best", "prior", "pd_errors", "baseline_errors"))
     solved, hindsight = outcome["solved"], outcome["hindsight"]
     total = time.perf_counter() - LAUNCH
-    accounted = sum(clock.totals.values())
+    overlapped = () if judge_inline else ("eval_s", "host_s")  # spent on the judging thread, beside training
+    accounted = sum(v for k, v in clock.totals.items() if k not in overlapped)
     clock.add("other_host_s", max(0.0, total - accounted))
     return {"label": run_label(config), "device": jax.devices()[0].device_kind, "backend": jax.default_backend(),
             "jax": jax.__version__, "seed": config.train.seed, "selection_rule": rule,
@@ -401,7 +450,8 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
                        "updates_per_step": config.train.updates_per_step, "batch_size": config.td3.batch_size,
                        "hidden_sizes": list(config.td3.hidden_sizes), "actor_prior": config.train.actor_prior,
                        "schedule": config.curriculum.schedule, "eval_every_epochs": eval_every,
-                       "eval_episodes": config.eval.episodes, "compile_threads": compile_threads}}
+                       "eval_episodes": config.eval.episodes, "compile_threads": compile_threads,
+                       "judge_inline": judge_inline}}
 
 
 def _errors(values: dict) -> str:
@@ -466,6 +516,8 @@ def main(argv=None) -> int:
                         "this many threads (1: one after another)")
     parser.add_argument("--compile-cache", help="directory of a persistent XLA compilation cache (a second launch "
                         "loads instead of compiling); default: none, every launch compiles")
+    parser.add_argument("--judge-inline", action="store_true", help="judge each snapshot in the training thread, "
+                        "training waiting (default: on a thread of its own while training goes on)")
     parser.add_argument("--json", help="write the result here")
     args = parser.parse_args(argv)
     size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
@@ -484,7 +536,7 @@ def main(argv=None) -> int:
     print(f"# time to solve  size {size}  {run_label(config)}  jax {jax.__version__}  {jax.devices()[0].device_kind}",
           flush=True)
     result = run(config, args.pd_gains, args.eval_every or EVAL_EVERY[size], not args.no_stop, args.time_cap,
-                 args.compile_threads, log=lambda m: print(m, flush=True))
+                 args.compile_threads, args.judge_inline, log=lambda m: print(m, flush=True))
     result["compile_cache"] = args.compile_cache
     result["size"] = size
     result["argv"] = sys.argv[1:] if argv is None else list(argv)

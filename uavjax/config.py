@@ -25,6 +25,7 @@ PD_MIX_SCHEDULES = ("off", "constant", "linear_decay", "exponential_decay")
 ACTOR_PRIORS = ("none", "pd_ff")
 SELECTIONS = ("auto", "pareto", "relative")
 SCHEDULES = ("multistage", "one-stage")
+REFINE_STARTS = ("trained", "better")
 
 
 class ConfigError(ValueError):
@@ -273,6 +274,7 @@ class RefineConfig:
     max_grad_norm: float = 1.0  # global-norm clip of each step's gradient
     snapshot_every: int = 20  # steps per compiled chunk; each chunk's actor joins the pool (stage "refine")
     reference_episodes: int = 64  # episodes of the starting actor that set each scenario's loss scale
+    start: str = "trained"  # 'trained': TD3's final actor; 'better': its bare prior where that does as well (residual)
     scenario_weights: dict[str, float] = field(
         default_factory=lambda: {"fixed": 1.0, "square": 1.0, "blinking": 1.0, "circle": 1.0, "random": 1.0})
 
@@ -671,6 +673,7 @@ RULES: dict[str, Rule] = {
     "refine.episode_seconds": Rule(0, HOUR_S, "s of each training episode flown and scored (0 = the whole episode)"),
     "refine.snapshot_every": Rule(1, 1e6, "steps per compiled chunk and pool snapshot"),
     "refine.reference_episodes": Rule(1, MAX_BATCH_ENVS, "episodes that set the per-scenario loss scale"),
+    "refine.start": Rule(choices=REFINE_STARTS),
     "refine.scenario_weights": _WEIGHTS,
     "randomization.mass_scale": _FACTOR,
     "randomization.inertia_scale": _FACTOR,

@@ -26,7 +26,7 @@ PRESETS: dict[str, dict] = {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
         "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 32, "learning_rate": 1.5e-3,
-                   "episode_seconds": 5.0},
+                   "episode_seconds": 5.0, "start": "better"},
         "train": {"num_envs": 32, "total_env_steps": 100_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
                   "checkpoint_buffer": True},
@@ -77,7 +77,7 @@ PRESETS: dict[str, dict] = {
         "pd": {"tune_episodes": 64},
         # the cpu preset's refinement with eight times the episodes per step (not yet measured on a GPU)
         "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 256, "learning_rate": 1.5e-3,
-                   "episode_seconds": 5.0},
+                   "episode_seconds": 5.0, "start": "better"},
     },
 }
 

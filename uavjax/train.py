@@ -311,7 +311,7 @@ def refine_stage(config: Config, env: TrackingEnv, state, run_dir: pathlib.Path,
 
     try:
         snapshots = refine(env, config, jax.device_get(state.td3.averaged_actor_params),
-                           jax.random.PRNGKey(config.train.seed), on_chunk, programs)
+                           jax.random.PRNGKey(config.train.seed), on_chunk, programs, log=bar.write)
     finally:
         bar.close()
     base = {"stage": stage, "stage_name": "refine", "epoch": epoch}

@@ -30,6 +30,7 @@ from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.prefix_scores import PrefixScores, pair_evaluator
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
+from uavjax.td3.networks import bare_prior
 from uavjax.training.rundir import RunDir
 from uavjax.evaluation.baselines import classical_factors
 from uavjax.evaluation.relative_choice import last_snapshots, successive_halving
@@ -180,11 +181,7 @@ def plot_selection(path: pathlib.Path, scores: dict, front: np.ndarray, chosen: 
 
 def prior_actor(actors):
     """The residual pool's prior alone, as one actor (1, ...): agent 0 with its MLP's output layer zeroed."""
-    first = jax.tree.map(lambda x: np.asarray(x[:1]), actors)
-    mlp = dict(first["params"]["MLP_0"])
-    last = max(mlp, key=lambda name: int(name.split("_")[1]))
-    mlp[last] = jax.tree.map(np.zeros_like, mlp[last])
-    return {"params": {**first["params"], "MLP_0": mlp}}
+    return bare_prior(jax.tree.map(lambda x: np.asarray(x[:1]), actors))
 
 
 def selection_rule(config: Config, actors) -> str:

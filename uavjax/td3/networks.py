@@ -18,6 +18,7 @@ from typing import Any, Sequence
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from uavjax.deploy.numpy_policy import squash
 
@@ -123,3 +124,12 @@ def first_critic_apply(hidden_sizes: Sequence[int], params: Any, obs: jax.Array,
 def prior_apply(params: Any, obs: jax.Array, squash_kind: str = "tanh") -> jax.Array:
     """The residual actor's prior alone: squash(obs @ prior) (..., act_dim)."""
     return squash(obs @ jax.lax.stop_gradient(params["params"]["prior"]), squash_kind, jnp)
+
+
+def bare_prior(params: Any) -> Any:
+    """A residual actor's parameters with its MLP's output layer zeroed: the actor then flies its prior alone
+    (what a fresh residual actor is). Numpy leaves; a batched actor keeps its leading axis."""
+    mlp = dict(params["params"]["MLP_0"])
+    last = max(mlp, key=lambda name: int(name.split("_")[1]))
+    mlp[last] = jax.tree.map(np.zeros_like, mlp[last])
+    return {"params": {**params["params"], "MLP_0": mlp}}

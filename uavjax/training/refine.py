@@ -11,6 +11,12 @@ estimates dQ/da from the spread of its data, which is too coarse to improve a tr
 already within a few per cent of the best classical one (benchmarks/RESULTS.md, issue 15); the
 simulator's own gradient is exact for the metric.
 
+Start (refine.start): TD3's final actor ('trained'), or ('better') the bare prior of a residual actor
+(its output layer zeroed) unless TD3's actor beats that prior on every trained scenario of the reference
+episodes. On the 2-core CPU TD3 left its prior worse on fixed targets at every seed measured, and
+refinement from there needed all 100 steps to win on fixed at seed 2, against 40 from the prior
+(benchmarks/RESULTS.md, "refinement start").
+
 Loss per episode: mean over steps of tracking_metrics.smooth_step_errors (the image error with
 its norm smoothed at 0, a failed step counting FAILED_ERROR as in evaluation), divided by the starting actor's mean error on that episode's
 scenario (measured once on reference episodes), so every scenario weighs by its relative error,
@@ -40,6 +46,7 @@ from uavjax.evaluation.rollout import run_episodes
 from uavjax.evaluation.tracking_metrics import smooth_step_errors
 from uavjax.leaves import zeros_of
 from uavjax.td3 import make_td3
+from uavjax.td3.networks import bare_prior
 
 REFINE_STREAM = 0x5EF1  # folded into the training seed: the refinement's episodes are their own stream
 
@@ -100,17 +107,37 @@ def make_reference(env: TrackingEnv, policy: Callable, env_params, num_steps: in
     return jax.jit(lambda params, keys: episode_errors(env, policy, params, keys, env_params, num_steps))
 
 
+def reference_errors(reference: Callable, actor_params, key, episodes: int) -> np.ndarray:
+    """(len(SCENARIOS),) the actor's mean smoothed error per scenario on `episodes` reference episodes
+    (make_reference's program; NaN where none)."""
+    error, scenario = reference(actor_params, jax.random.split(key, episodes))
+    error, scenario = np.asarray(error), np.asarray(scenario)
+    return np.array([float(error[scenario == index].mean()) if (scenario == index).any() else np.nan
+                     for index in range(len(SCENARIOS))], np.float32)
+
+
 def reference_scale(reference: Callable, actor_params, key, episodes: int) -> np.ndarray:
     """(len(SCENARIOS),) 1 / the actor's mean error per scenario on `episodes` reference episodes (make_reference's
     program; 0 where none)."""
-    error, scenario = reference(actor_params, jax.random.split(key, episodes))
-    error, scenario = np.asarray(error), np.asarray(scenario)
-    scale = np.zeros(len(SCENARIOS), np.float32)
-    for index in range(len(SCENARIOS)):
-        chosen = scenario == index
-        if chosen.any():
-            scale[index] = 1.0 / max(float(error[chosen].mean()), 1e-6)
-    return scale
+    return scale_of(reference_errors(reference, actor_params, key, episodes))
+
+
+def scale_of(errors: np.ndarray) -> np.ndarray:
+    """1 / each scenario's reference error (0 where it has none): the loss's per-scenario weights."""
+    return np.where(np.isnan(errors), 0.0, 1.0 / np.maximum(np.nan_to_num(errors, nan=1.0), 1e-6)).astype(np.float32)
+
+
+def choose_start(reference: Callable, actor_params, key, episodes: int, start: str):
+    """(actor, its reference errors (S,), 'trained' or 'prior', the trained actor's worst ratio to its prior or None):
+    where the refinement starts. start 'trained': the given actor; 'better': its bare prior instead where the actor
+    has one and does not beat it on every scenario trained on (worst ratio of reference errors >= 1)."""
+    errors = reference_errors(reference, actor_params, key, episodes)
+    if start == "trained" or "prior" not in actor_params["params"]:
+        return actor_params, errors, "trained", None
+    prior = bare_prior(actor_params)
+    prior_errors = reference_errors(reference, prior, key, episodes)
+    worst = float(np.nanmax(errors / prior_errors))
+    return (actor_params, errors, "trained", worst) if worst < 1.0 else (prior, prior_errors, "prior", worst)
 
 
 class RefinePrograms(NamedTuple):
@@ -146,12 +173,14 @@ def compile_refinement(env: TrackingEnv, config: Config, actor_shape) -> RefineP
 
 
 def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callable | None = None,
-           programs: RefinePrograms | Callable[[], RefinePrograms] | None = None) -> list:
+           programs: RefinePrograms | Callable[[], RefinePrograms] | None = None,
+           log: Callable[[str], None] | None = None) -> list:
     """config.refine.iterations Adam steps on the actor; returns [(actor_params, info)] after every chunk.
 
     on_chunk(done_steps, losses (chunk,), seconds, actor_params) is called after each chunk (progress, logging,
     scoring); a truthy return stops the refinement there. programs: compile_refinement's for this config and
-    actor (or a function returning them, e.g. a background compile's result), else compiled here."""
+    actor (or a function returning them, e.g. a background compile's result), else compiled here. The start is
+    refine.start's choice (choose_start), said to log; each snapshot's info names it."""
     settings = config.refine
     actor_params = jax.tree.map(np.asarray, actor_params)
     programs = programs() if callable(programs) else programs
@@ -159,7 +188,12 @@ def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callab
     optimizer, env_params, chunk = programs.optimizer, programs.env_params, programs.chunk
     key = jax.random.fold_in(key, REFINE_STREAM)
     reference_key, key = jax.random.split(key)
-    scale = jnp.asarray(reference_scale(programs.reference, actor_params, reference_key, settings.reference_episodes))
+    actor_params, errors, start, worst = choose_start(programs.reference, actor_params, reference_key,
+                                                      settings.reference_episodes, settings.start)
+    if log is not None and worst is not None:
+        log(f"refinement starts from {'the bare prior' if start == 'prior' else 'the trained actor'}: the trained "
+            f"actor's worst ratio of reference error to its prior's is {worst:.3f}")
+    scale = jnp.asarray(scale_of(errors))
     chunk_steps = settings.snapshot_every  # config.validate: iterations is a whole number of chunks
     opt_state = optimizer.init(actor_params)
     snapshots, done = [], 0
@@ -169,7 +203,8 @@ def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callab
                                                 env_params)
         losses = np.asarray(jax.device_get(losses))  # the chunk's one host sync
         done += chunk_steps
-        snapshots.append((jax.device_get(actor_params), {"refine_steps": done, "loss": float(losses.mean())}))
+        snapshots.append((jax.device_get(actor_params), {"refine_steps": done, "loss": float(losses.mean()),
+                                                         "start": start}))
         if on_chunk is not None and on_chunk(done, losses, time.perf_counter() - start, actor_params):
             break
     return snapshots
