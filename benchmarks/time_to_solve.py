@@ -28,12 +28,10 @@ agent. The baselines are tuned once at start-up (load_or_tune_baselines, cached 
 the default plant's ship with the package, uavjax/stores).
 
 Every jitted function is compiled ahead of time (AOT lower + compile) right after start-up, in
---compile-threads threads (XLA compiles with the GIL released), together with the baselines' test
-episodes. On an accelerator TD3 starts as soon as its init and epoch are compiled, while the host's
-cores compile the evaluator and fly the baselines (the first judgement waits for what it needs); on a
-CPU, where compiles and TD3 share the same cores, everything compiles first (measured on 2 cores, seed
-0: 310 s to solve with the overlap, 304 s without; benchmarks/RESULTS.md). The refinement's programs
-compile on a background thread while TD3 trains; compile_s is the time the run waited on compiles, so the report
+--compile-threads threads (XLA compiles with the GIL released): TD3's init and epoch, the refinement's
+reference pass and chunk, the evaluator, the restart (multistage runs), and the baselines' test episodes. TD3 starts as soon
+as its init and epoch are compiled; the rest compile and fly while it trains, each awaited at its first use
+(the refinement when TD3 ends, the evaluator at the first judgement). compile_s is the time either thread waited on compiles, so the report
 splits the wall-clock into start-up, PD tuning (only with --pd-gains tune), prior tuning (residual runs), baseline
 tuning, compile (+ the baselines' test episodes), training epochs, refinement, the final wait for the judgements
 still running (judge_wait_s) and host; eval_s and host_s are the judging thread's time, beside the training (in the
@@ -291,6 +289,8 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     }
     if not config.refine.iterations:
         del jobs["refine"]
+    if len(plan) == 1:  # no stage to restart into
+        del jobs["restart"]
     threads = concurrent.futures.ThreadPoolExecutor(max(1, compile_threads), thread_name_prefix="uavjax-aot")
     futures = {name: threads.submit(job) for name, job in jobs.items()}  # in this order on one thread
     threads.shutdown(wait=False)

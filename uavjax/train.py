@@ -182,6 +182,10 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)
     compiled = shared_trainer(config, env, mesh, actor_prior, key, stage_params[0])
+    refinement = None
+    if config.refine.iterations:  # its programs compile on the idle core while TD3 compiles and trains
+        actor_shape = jax.eval_shape(compiled.init, key, stage_params[0]).td3.averaged_actor_params
+        refinement = Background(lambda: compile_refinement(env, config, actor_shape), "uavjax-refine-compile")
     state = compiled.init(key, stage_params[0])
     checkpointer = RunCheckpointer(run_dir, config)
     position, pool = Position(), []
@@ -190,11 +194,6 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
         state = sharding.place(state, compiled.shardings)
         print(f"resumed {run_dir} at epoch {position.epoch} (stage {position.stage + 1}, "
               f"{int(state.env_steps)} env steps)")
-
-    refinement = None
-    if config.refine.iterations:  # its programs compile on the idle core while TD3 trains
-        actor_shape = jax.tree.map(lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), state.td3.averaged_actor_params)
-        refinement = Background(lambda: compile_refinement(env, config, actor_shape), "uavjax-refine-compile")
 
     log = MetricsLog(run_dir)
     bar = _progress_bar(sum(epochs), position.epoch, progress)
