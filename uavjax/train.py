@@ -288,7 +288,8 @@ def compile_closing(env: TrackingEnv, config: Config, actor_shape, stages_of_poo
 
 def refine_stage(config: Config, env: TrackingEnv, state, run_dir: pathlib.Path, stage: int, epoch: int,
                  progress: bool, programs=None) -> tuple[list[Snapshot], float]:
-    """Refines TD3's final (averaged) actor through the simulator (uavjax/training/refine.py); returns its
+    """Refines TD3's final (averaged) actor, or its bare prior (refine.start), through the simulator
+    (uavjax/training/refine.py); returns its
     snapshots as pool stage `stage` ("refine") and the seconds it took. Each chunk is logged to refine.jsonl.
     programs: refine's compiled programs, or a function returning them (train's background compile).
 
