@@ -214,6 +214,7 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
         np.testing.assert_array_equal(chosen, on_disk[-1])
     refined = [row for row in info if row["stage_name"] == "refine"]
     assert [row["refine_steps"] for row in refined] == [4, 8]
+    assert [row["start"] for row in refined] == ["trained", "trained"]  # the tiny preset's actor has no prior
     # each step flies 4 episodes of their first 1.2 s (30 steps at 25 Hz) of the tiny preset's 2 s
     assert refined[1]["env_steps"] - refined[0]["env_steps"] == 4 * 4 * 30
     assert {row["stage"] for row in refined} == {len(stages(config)) + 1}

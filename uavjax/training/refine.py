@@ -188,10 +188,10 @@ def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callab
     optimizer, env_params, chunk = programs.optimizer, programs.env_params, programs.chunk
     key = jax.random.fold_in(key, REFINE_STREAM)
     reference_key, key = jax.random.split(key)
-    actor_params, errors, start, worst = choose_start(programs.reference, actor_params, reference_key,
-                                                      settings.reference_episodes, settings.start)
+    actor_params, errors, origin, worst = choose_start(programs.reference, actor_params, reference_key,
+                                                       settings.reference_episodes, settings.start)
     if log is not None and worst is not None:
-        log(f"refinement starts from {'the bare prior' if start == 'prior' else 'the trained actor'}: the trained "
+        log(f"refinement starts from {'the bare prior' if origin == 'prior' else 'the trained actor'}: the trained "
             f"actor's worst ratio of reference error to its prior's is {worst:.3f}")
     scale = jnp.asarray(scale_of(errors))
     chunk_steps = settings.snapshot_every  # config.validate: iterations is a whole number of chunks
@@ -204,7 +204,7 @@ def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callab
         losses = np.asarray(jax.device_get(losses))  # the chunk's one host sync
         done += chunk_steps
         snapshots.append((jax.device_get(actor_params), {"refine_steps": done, "loss": float(losses.mean()),
-                                                         "start": start}))
+                                                         "start": origin}))
         if on_chunk is not None and on_chunk(done, losses, time.perf_counter() - start, actor_params):
             break
     return snapshots
