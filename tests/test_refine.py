@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from uavjax.config import SCENARIOS, ConfigError, override, Config
-from uavjax.td3.networks import actor_init, bare_prior
+from uavjax.td3.networks import actor_init, bare_prior, layer_names
 from uavjax.training.refine import choose_start, scale_of
 
 FIXED, SQUARE = SCENARIOS.index("fixed"), SCENARIOS.index("square")
@@ -16,7 +16,7 @@ def _residual_actor(output_scale: float):
     params = actor_init((8,), 4, 2, jax.random.PRNGKey(0), prior=np.ones((4, 2), np.float32))
     params = jax.tree.map(np.asarray, params)
     mlp = dict(params["params"]["MLP_0"])
-    last = max(mlp, key=lambda name: int(name.split("_")[1]))
+    last = layer_names(mlp)[-1]
     mlp[last] = jax.tree.map(lambda x: np.full_like(x, output_scale), mlp[last])
     return {"params": {**params["params"], "MLP_0": mlp}}
 
@@ -24,8 +24,7 @@ def _residual_actor(output_scale: float):
 def _output_layer_zero(params) -> bool:
     """Whether every leaf of the actor's MLP output layer is zero."""
     mlp = params["params"]["MLP_0"]
-    last = max(mlp, key=lambda name: int(name.split("_")[1]))
-    return all(not np.any(leaf) for leaf in jax.tree.leaves(mlp[last]))
+    return all(not np.any(leaf) for leaf in jax.tree.leaves(mlp[layer_names(mlp)[-1]]))
 
 
 def _reference(trained_errors: dict, prior_errors: dict):
@@ -68,7 +67,7 @@ def test_better_start_without_a_prior_is_the_trained_actor():
 def test_bare_prior_zeroes_only_the_output_layer():
     actor = _residual_actor(0.1)
     prior = bare_prior(actor)
-    layers = sorted(actor["params"]["MLP_0"], key=lambda name: int(name.split("_")[1]))
+    layers = layer_names(actor["params"]["MLP_0"])
     assert _output_layer_zero(prior) and not _output_layer_zero(actor)
     for name in layers[:-1]:
         for a, b in zip(jax.tree.leaves(actor["params"]["MLP_0"][name]), jax.tree.leaves(prior["params"]["MLP_0"][name])):

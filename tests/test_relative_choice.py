@@ -53,6 +53,7 @@ def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
     """A tiny residual run: select halves over the last snapshots, scores them against the prior, says so."""
     from uavjax.config import override
     from uavjax.evaluation.selection import prior_actor
+    from uavjax.td3.networks import layer_names
     from uavjax.presets import preset
     from uavjax.train import train
     from uavjax.training import checkpoint as ckpt
@@ -78,5 +79,5 @@ def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
     actors, _ = RunDir(tmp_path).pool()
     prior = prior_actor(actors)  # the zeroed-output actor acts as tanh(obs @ prior) exactly
     np.testing.assert_array_equal(prior["params"]["prior"][0], np.asarray(actors["params"]["prior"][0]))
-    last = max(prior["params"]["MLP_0"], key=lambda name: int(name.split("_")[1]))
+    last = layer_names(prior["params"]["MLP_0"])[-1]
     assert not np.any(prior["params"]["MLP_0"][last]["kernel"])

@@ -184,7 +184,7 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     compiled = shared_trainer(config, env, mesh, actor_prior, key, stage_params[0])
     refinement = None
     if config.refine.iterations:  # its programs compile on the idle core while TD3 compiles and trains
-        actor_shape = jax.eval_shape(compiled.init, key, stage_params[0]).td3.averaged_actor_params
+        actor_shape = compiled.state_shape.td3.averaged_actor_params
         refinement = Background(lambda: compile_refinement(env, config, actor_shape), "uavjax-refine-compile")
     state = compiled.init(key, stage_params[0])
     checkpointer = RunCheckpointer(run_dir, config)

@@ -36,6 +36,7 @@ from uavjax.env.observation import (ACCEL_SCALE_M_S2, ACTION_SIZE, MIN_DEPTH_M, 
 from uavjax.deploy.numpy_policy import SOFT_CLIP_KNEE
 from uavjax.evaluation.selection import ensure_selection
 from uavjax.sim.model import CAMERA_SITE, load_quadrotor
+from uavjax.td3.networks import layer_names
 from uavjax.training import checkpoint as ckpt
 from uavjax.training.rundir import RunDir
 
@@ -51,7 +52,7 @@ def actor_prior(actor_params) -> np.ndarray | None:
 def actor_layers(actor_params) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """(kernels, biases) of a flax Actor's MLP, input layer first, as float32 numpy arrays."""
     mlp = actor_params["params"]["MLP_0"]
-    names = sorted(mlp, key=lambda name: int(name.split("_")[1]))
+    names = layer_names(mlp)
     return ([np.asarray(mlp[n]["kernel"], np.float32) for n in names],
             [np.asarray(mlp[n]["bias"], np.float32) for n in names])
 

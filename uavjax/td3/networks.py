@@ -126,10 +126,15 @@ def prior_apply(params: Any, obs: jax.Array, squash_kind: str = "tanh") -> jax.A
     return squash(obs @ jax.lax.stop_gradient(params["params"]["prior"]), squash_kind, jnp)
 
 
+def layer_names(mlp: Any) -> list[str]:
+    """The Dense layers' names of an actor's or critic's MLP parameters (Dense_0, Dense_1, ...), input layer first."""
+    return sorted(mlp, key=lambda name: int(name.split("_")[1]))
+
+
 def bare_prior(params: Any) -> Any:
     """A residual actor's parameters with its MLP's output layer zeroed: the actor then flies its prior alone
     (what a fresh residual actor is). Numpy leaves; a batched actor keeps its leading axis."""
     mlp = dict(params["params"]["MLP_0"])
-    last = max(mlp, key=lambda name: int(name.split("_")[1]))
+    last = layer_names(mlp)[-1]
     mlp[last] = jax.tree.map(np.zeros_like, mlp[last])
     return {"params": {**params["params"], "MLP_0": mlp}}

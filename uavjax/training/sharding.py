@@ -100,6 +100,7 @@ class ShardedTrainer(NamedTuple):
     restart: Any  # (TrainState, stage, clear_buffer: static bool) -> TrainState
     shardings: Any
     mesh: Mesh
+    state_shape: Any  # the TrainState's jax.ShapeDtypeStruct tree (jax.eval_shape of init)
 
 
 def jit_trainer(trainer: Any, mesh: Mesh, key: jax.Array, stage: Any) -> ShardedTrainer:
@@ -113,4 +114,5 @@ def jit_trainer(trainer: Any, mesh: Mesh, key: jax.Array, stage: Any) -> Sharded
                     donate_argnums=0)
     restart = jax.jit(trainer.restart, in_shardings=(shardings, stage_sharding), out_shardings=shardings,
                       static_argnums=2)
-    return ShardedTrainer(init=init, epoch=epoch, restart=restart, shardings=shardings, mesh=mesh)
+    return ShardedTrainer(init=init, epoch=epoch, restart=restart, shardings=shardings, mesh=mesh,
+                          state_shape=abstract)
