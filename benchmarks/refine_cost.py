@@ -2,6 +2,7 @@
 
     python benchmarks/refine_cost.py RUN_DIR --set refine.snapshot_every=10 refine.iterations=10
     XLA_FLAGS=--xla_cpu_use_fusion_emitters=false python benchmarks/refine_cost.py RUN_DIR ...   # an XLA flag's cost
+    python benchmarks/refine_cost.py RUN_DIR --set train.host_devices=2 refine.devices=0   # episodes on 2 CPU devices
 
 Starts from the run's last pool snapshot with the run's refine section and the --set overrides:
 compiles the reference pass and the chunk ahead of time (compile s, both: refine.compile_refinement),
@@ -31,6 +32,7 @@ from uavjax.config import override  # noqa: E402
 from uavjax.env.tracking import make_env  # noqa: E402
 from uavjax.training import refine  # noqa: E402
 from uavjax.training.rundir import RunDir  # noqa: E402
+from uavjax.training.xla_flags import apply_xla_flags  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -44,6 +46,7 @@ def main(argv=None) -> int:
 def _measure(args) -> int:
     run = RunDir(pathlib.Path(args.run_dir))
     config = override(run.config, args.set)
+    apply_xla_flags(config)  # train.host_devices, before JAX starts
     env, settings = make_env(config), config.refine
     pool, _ = run.pool()
     actor = jax.tree.map(lambda x: np.asarray(x[-1]), pool)
@@ -64,6 +67,7 @@ def _measure(args) -> int:
         seconds.append(time.perf_counter() - tick)
         inputs = (outputs[0], outputs[1], *inputs[2:])
     print(json.dumps({"xla_flags": os.environ.get("XLA_FLAGS", ""), "sets": args.set, "episode_steps": num_steps,
+                      "devices": len(programs.mesh.devices.flat),
                       "episodes": settings.episodes, "reference_s": round(reference_s, 2), "compile_s": round(compile_s, 2),
                       "chunk_s": [round(s, 2) for s in seconds], "per_step_s": round(seconds[1] / settings.snapshot_every, 3),
                       "losses": np.asarray(outputs[2]).round(4).tolist()}))

@@ -80,6 +80,7 @@ from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scena
 from uavjax.train import tuned_prior_gains  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
 from uavjax.training.refine import compile_refinement, refine, refined_env_steps  # noqa: E402
+from uavjax.training.xla_flags import apply_xla_flags  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
@@ -520,7 +521,14 @@ def main(argv=None) -> int:
                         "training waiting (default: on a thread of its own while training goes on)")
     parser.add_argument("--json", help="write the result here")
     args = parser.parse_args(argv)
-    size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
+    size = "smoke" if args.smoke else args.size
+    make_config = method_config if args.method else build_config
+    try:  # before JAX starts (the default size asks it for the backend); a CPU's flags change nothing on a GPU
+        apply_xla_flags(make_config(size or "cpu", args.set))
+    except ConfigError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    size = size or ("gpu" if jax.default_backend() == "gpu" else "cpu")
     if args.smoke:
         jax.config.update("jax_disable_most_optimizations", True)
     if args.compile_cache:  # set directly: UAVJAX_COMPILATION_CACHE=off must not silently disable it here
@@ -529,7 +537,7 @@ def main(argv=None) -> int:
         jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
         jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     try:
-        config = (method_config if args.method else build_config)(size, args.set)
+        config = make_config(size, args.set)
     except ConfigError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2

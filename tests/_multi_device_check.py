@@ -1,6 +1,6 @@
 """Run by tests/test_multi_device.py in a subprocess with 4 fake CPU devices (the flag must precede jax).
 
-    python tests/_multi_device_check.py OUT.json PART [PART ...]     PART: train, select, resume, sizes
+    python tests/_multi_device_check.py OUT.json PART [PART ...]     PART: train, select, resume, sizes, refine
 
 Writes one JSON object: per part, the largest differences between the 1- and 4-device results and
 the device sets of the arrays, for the test to judge.
@@ -150,6 +150,35 @@ def part_sizes(root: pathlib.Path) -> dict:
     return {"code": code, "message": stderr.getvalue()}
 
 
+def part_refine(root: pathlib.Path) -> dict:
+    """The refinement (tiny residual actor, 4 episodes a step) with its episodes on 1 and split over 4 devices:
+    the largest differences of the losses and of the refined actor, and the split seen inside the chunk."""
+    from uavjax.env.tracking import make_env
+    from uavjax.td3.networks import actor_init
+    from uavjax.training import refine
+
+    results = {}
+    for devices in (1, 4):
+        config = override(preset("tiny"), {"refine": {"iterations": 2, "snapshot_every": 2, "episodes": 4,
+                                                      "reference_episodes": 4, "episode_seconds": 0.4,
+                                                      "devices": devices}})
+        env = make_env(config)
+        actor = jax.tree.map(np.asarray, actor_init(config.td3.hidden_sizes, env.observation_size, env.action_size,
+                                                    jax.random.PRNGKey(0)))
+        losses = []
+        snapshots = refine.refine(env, config, actor, jax.random.PRNGKey(1),
+                                  lambda done, chunk_losses, *_: losses.extend(map(float, chunk_losses)))
+        results[devices] = (np.array(losses), snapshots[-1][0])
+    (one_losses, one_actor), (four_losses, four_actor) = results[1], results[4]
+    return {"losses": one_losses.tolist(),
+            "loss_difference": float(np.max(np.abs(one_losses - four_losses))),
+            "actor_difference": max(float(np.max(np.abs(a - b))) for a, b in
+                                    zip(jax.tree.leaves(one_actor), jax.tree.leaves(four_actor))),
+            "mesh_devices": len(sharding.refine_mesh(override(preset("tiny"), ["refine.devices=0",
+                                                                               "refine.episodes=4",
+                                                                               "refine.reference_episodes=4"])).devices.flat)}
+
+
 def main() -> int:
     """Runs the asked parts, writes their results as JSON."""
     out, parts = pathlib.Path(sys.argv[1]), sys.argv[2:]
@@ -160,7 +189,7 @@ def main() -> int:
         root = pathlib.Path(folder)
         for part in parts:
             result[part] = {"train": part_train, "resume": part_resume, "select": part_select,
-                            "sizes": part_sizes}[part](root)
+                            "sizes": part_sizes, "refine": part_refine}[part](root)
     out.write_text(json.dumps(result, indent=1))
     return 0
 

@@ -50,6 +50,15 @@ def test_sizes_must_divide_over_the_devices():
         override(preset("tiny"), ["train.devices=-1"])
 
 
+def test_refinement_episodes_must_divide_over_its_devices(monkeypatch):
+    monkeypatch.setattr(sharding, "device_count", lambda requested: 4)  # as if 4 were present
+    with pytest.raises(ConfigError) as error:
+        sharding.refine_mesh(override(preset("tiny"), ["refine.episodes=6", "refine.devices=0"]))
+    assert "refine.episodes=6" in str(error.value) and "refine.devices=0" in str(error.value)
+    with pytest.raises(ConfigError, match="refine.reference_episodes=10"):
+        sharding.refine_mesh(override(preset("tiny"), ["refine.episodes=8", "refine.reference_episodes=10"]))
+
+
 def test_more_devices_than_present_is_a_one_line_error(tmp_path, capsys):
     code = train_module.main(["--preset", "tiny", "--no-progress", "--run-dir", str(tmp_path / "run"),
                               "--set", "train.devices=64"])
@@ -58,8 +67,8 @@ def test_more_devices_than_present_is_a_one_line_error(tmp_path, capsys):
     assert "train.devices=64" in message and "\n" not in message
 
 
-def test_one_and_four_devices_agree_in_training_and_selection(tmp_path):
-    result = run_parts(tmp_path, "sizes", "train", "select")
+def test_one_and_four_devices_agree_in_training_selection_and_refinement(tmp_path):
+    result = run_parts(tmp_path, "sizes", "train", "select", "refine")
     sizes = result["sizes"]
     assert sizes["code"] == 2 and "train.num_envs=6" in sizes["message"] and "4 devices" in sizes["message"]
 
@@ -77,6 +86,10 @@ def test_one_and_four_devices_agree_in_training_and_selection(tmp_path):
     assert select["agents"] == 7  # padded to 8 on 4 devices, the padding dropped
     for name, difference in select["difference"].items():
         assert difference < 1e-5, (name, difference)
+
+    refine = result["refine"]  # the refinement's episodes split over the devices: the same steps
+    assert refine["mesh_devices"] == 4 and len(refine["losses"]) == 2 and refine["losses"][0] > 0
+    assert refine["loss_difference"] < 1e-5 and refine["actor_difference"] < 1e-5, refine
 
 
 @pytest.mark.slow

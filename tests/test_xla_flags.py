@@ -1,4 +1,5 @@
-"""train.deterministic: the XLA flag is set before JAX starts, or a clear error when it is too late."""
+"""train.deterministic and train.host_devices: the XLA flags are set before JAX starts, or a clear error (a note for
+the host devices) when it is too late."""
 
 import os
 import subprocess
@@ -9,7 +10,7 @@ import pytest
 
 from uavjax.config import ConfigError, override
 from uavjax.presets import preset
-from uavjax.training.xla_flags import DETERMINISTIC_OPS, _backend_started, apply_xla_flags
+from uavjax.training.xla_flags import DETERMINISTIC_OPS, HOST_DEVICES, _backend_started, apply_xla_flags
 
 
 def deterministic_config():
@@ -52,3 +53,26 @@ def test_fresh_process_gets_the_flag_and_still_computes():
     env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
     out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, env=env, check=True)
     assert out.stdout.split() == [DETERMINISTIC_OPS, "3.0", "False", "True"]  # JAX's check, both ways
+
+
+def test_host_devices_in_a_fresh_process_split_the_cpu():
+    program = ("import os, jax\n"
+               "from uavjax.config import override\nfrom uavjax.presets import preset\n"
+               "from uavjax.training.xla_flags import apply_xla_flags\n"
+               "apply_xla_flags(override(preset('tiny'), {'train': {'host_devices': 3}}))\n"
+               "print(os.environ['XLA_FLAGS'], len(jax.devices('cpu')))\n")
+    env = {**{k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}, "JAX_PLATFORMS": "cpu"}
+    out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.split() == [f"{HOST_DEVICES}=3", "3"]
+    env["XLA_FLAGS"] = f"{HOST_DEVICES}=2"  # the environment's own count is kept
+    out = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, env=env, check=True)
+    assert out.stdout.split() == [f"{HOST_DEVICES}=2", "2"]
+
+
+def test_host_devices_too_late_is_a_note_not_an_error(monkeypatch, capsys):
+    jax.devices()
+    monkeypatch.setenv("XLA_FLAGS", "--xla_cpu_enable_fast_math=false")
+    apply_xla_flags(override(preset("tiny"), {"train": {"host_devices": 64}}))
+    note = capsys.readouterr().err.strip()
+    assert "train.host_devices=64 not applied" in note and "\n" not in note
+    assert HOST_DEVICES not in os.environ["XLA_FLAGS"]

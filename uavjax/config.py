@@ -199,6 +199,9 @@ class TrainConfig:
     checkpoint_buffer: bool = False
     devices: int = 1  # data-parallel devices (uavjax/training/sharding.py): 1 = one device, 0 = all of jax.devices()
     deterministic: bool = False  # GPU: XLA deterministic ops (uavjax/training/xla_flags.py), runs repeat across processes
+    # the CPU split into this many XLA devices before JAX starts (uavjax/training/xla_flags.py), so that a program
+    # split over them (refine.devices) runs on that many cores at once; 1 = as XLA starts (no flag)
+    host_devices: int = 1
 
 
 @dataclass(frozen=True)
@@ -275,6 +278,7 @@ class RefineConfig:
     snapshot_every: int = 20  # steps per compiled chunk; each chunk's actor joins the pool (stage "refine")
     reference_episodes: int = 64  # episodes of the starting actor that set each scenario's loss scale
     start: str = "trained"  # 'trained': TD3's final actor; 'better': its bare prior where that does as well (residual)
+    devices: int = 1  # devices its episodes are split over (as train.devices): 1 = one, 0 = all of jax.devices()
     scenario_weights: dict[str, float] = field(
         default_factory=lambda: {"fixed": 1.0, "square": 1.0, "blinking": 1.0, "circle": 1.0, "random": 1.0})
 
@@ -644,6 +648,7 @@ RULES: dict[str, Rule] = {
     "train.checkpoint_buffer": Rule(),
     "train.devices": Rule(0, 4096, "0 = all devices"),
     "train.deterministic": Rule(),
+    "train.host_devices": Rule(1, 4096, "CPU devices (XLA's host platform), 1 = as XLA starts"),
     "eval.episodes": Rule(1, MAX_BATCH_ENVS, "episodes per scenario, run at once, ~3.4 kB of env state each"),
     "eval.seed": Rule(0, MAX_SEED, "a 32-bit PRNG seed"),
     "eval.selection": Rule(choices=SELECTIONS),
@@ -674,6 +679,7 @@ RULES: dict[str, Rule] = {
     "refine.snapshot_every": Rule(1, 1e6, "steps per compiled chunk and pool snapshot"),
     "refine.reference_episodes": Rule(1, MAX_BATCH_ENVS, "episodes that set the per-scenario loss scale"),
     "refine.start": Rule(choices=REFINE_STARTS),
+    "refine.devices": Rule(0, 4096, "0 = all devices"),
     "refine.scenario_weights": _WEIGHTS,
     "randomization.mass_scale": _FACTOR,
     "randomization.inertia_scale": _FACTOR,

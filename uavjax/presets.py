@@ -26,10 +26,12 @@ PRESETS: dict[str, dict] = {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
         "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 32, "learning_rate": 1.5e-3,
-                   "episode_seconds": 5.0, "start": "better"},
+                   "episode_seconds": 5.0, "start": "better", "devices": 0},
+        # the CPU as two XLA devices, the refinement's episodes split over them: its step in half the time on the
+        # 2-core CPU (RESULTS.md "host devices"); TD3 stays on one (its sharded epoch was slower there)
         "train": {"num_envs": 32, "total_env_steps": 100_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
-                  "checkpoint_buffer": True},
+                  "checkpoint_buffer": True, "host_devices": 2},
         "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
         "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
@@ -77,7 +79,7 @@ PRESETS: dict[str, dict] = {
         "pd": {"tune_episodes": 64},
         # the cpu preset's refinement with eight times the episodes per step (not yet measured on a GPU)
         "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 256, "learning_rate": 1.5e-3,
-                   "episode_seconds": 5.0, "start": "better"},
+                   "episode_seconds": 5.0, "start": "better", "devices": 0},
     },
 }
 

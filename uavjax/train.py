@@ -163,6 +163,8 @@ def train(config: Config, run_dir: pathlib.Path, resume: bool = False, progress:
 def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress: bool, evaluate: bool) -> dict:
     apply_xla_flags(config)  # before anything starts JAX's backend
     mesh = sharding.mesh_for(config)  # sizes checked against the device count before anything compiles
+    if config.refine.iterations:
+        sharding.refine_mesh(config)  # likewise the refinement's, before TD3 spends minutes
     env = make_env(config)
     plan = stages(config)
     epochs = epochs_per_stage(config, plan)
@@ -378,7 +380,9 @@ def _train_cli(args) -> int:
         apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
         print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
               f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
-              f"{sharding.device_count(config.train.devices)} device(s)")
+              f"{sharding.device_count(config.train.devices)} device(s)"
+              + (f", the refinement's episodes over {sharding.device_count(config.refine.devices)}"
+                 if config.refine.iterations else ""))
         summary = train(config, run_dir, resume=bool(args.resume), progress=not args.no_progress)
     first_epoch_s = summary["first_epoch_s_incl_compile"]  # None: a resume with no TD3 epoch left to run
     print(f"tuned the classical baselines, the PD and the prior in {summary['tuning_s']:.0f} s; "

@@ -47,6 +47,7 @@ from uavjax.evaluation.tracking_metrics import smooth_step_errors
 from uavjax.leaves import zeros_of
 from uavjax.td3 import make_td3
 from uavjax.td3.networks import bare_prior
+from uavjax.training import sharding
 
 REFINE_STREAM = 0x5EF1  # folded into the training seed: the refinement's episodes are their own stream
 
@@ -65,13 +66,15 @@ def flown_steps(config: Config, env: TrackingEnv) -> int:
 
 
 def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: int, steps: int,
-                      num_steps: int | None = None):
+                      num_steps: int | None = None, mesh=None):
     """jit(chunk(actor_params, opt_state, key, scale (S,), env_params) -> (actor_params, opt_state, losses (steps,))).
 
     scale[s] is 1 / the reference error of scenario id s (0 for scenarios not trained on); each episode is
-    flown for num_steps env steps (default: the whole episode)."""
+    flown for num_steps env steps (default: the whole episode). With a mesh the episodes are split over its
+    devices (XLA all-reduces the gradient) and everything else is replicated."""
 
     def loss(actor_params, keys, scale, env_params):
+        keys = sharding.constrain_batch(keys, mesh)
         error, scenario = episode_errors(env, policy, actor_params, keys, env_params, num_steps)
         return jnp.mean(error * scale[scenario])
 
@@ -87,7 +90,15 @@ def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: i
                                                          jax.random.split(key, steps))
         return actor_params, opt_state, losses
 
-    return jax.jit(chunk)
+    return _jit_replicated(chunk, mesh)
+
+
+def _jit_replicated(function: Callable, mesh):
+    """jit(function), its inputs and outputs whole on every device of the mesh (plain jit without one)."""
+    if mesh is None:
+        return jax.jit(function)
+    whole = sharding.replicated(mesh)
+    return jax.jit(function, in_shardings=whole, out_shardings=whole)
 
 
 def learning_rate_schedule(settings):
@@ -102,9 +113,11 @@ def refined_env_steps(config: Config, env: TrackingEnv, refine_steps: int) -> in
     return refine_steps * config.refine.episodes * flown_steps(config, env)
 
 
-def make_reference(env: TrackingEnv, policy: Callable, env_params, num_steps: int | None = None):
-    """jit(reference(actor_params, keys (N, 2)) -> (error (N,), scenario id (N,))): the reference pass's episodes."""
-    return jax.jit(lambda params, keys: episode_errors(env, policy, params, keys, env_params, num_steps))
+def make_reference(env: TrackingEnv, policy: Callable, env_params, num_steps: int | None = None, mesh=None):
+    """jit(reference(actor_params, keys (N, 2)) -> (error (N,), scenario id (N,))): the reference pass's episodes
+    (split over the mesh's devices where one is given)."""
+    return _jit_replicated(lambda params, keys: episode_errors(env, policy, params, sharding.constrain_batch(keys, mesh),
+                                                               env_params, num_steps), mesh)
 
 
 def reference_errors(reference: Callable, actor_params, key, episodes: int) -> np.ndarray:
@@ -147,6 +160,7 @@ class RefinePrograms(NamedTuple):
     env_params: object
     reference: Callable  # make_reference's program
     chunk: Callable  # make_refine_chunk's program
+    mesh: object  # the devices its episodes are split over (refine.devices)
 
 
 def _optimizer(settings) -> optax.GradientTransformation:
@@ -157,19 +171,29 @@ def _optimizer(settings) -> optax.GradientTransformation:
 
 def compile_refinement(env: TrackingEnv, config: Config, actor_shape) -> RefinePrograms:
     """The reference pass and the chunk AOT-compiled for actor parameters of actor_shape (a pytree of arrays or
-    jax.ShapeDtypeStruct): train builds them in a background thread while TD3 trains, on the core it leaves idle."""
+    jax.ShapeDtypeStruct): train builds them in a background thread while TD3 trains, on the core it leaves idle.
+    The episodes are split over refine.devices (on a CPU split into train.host_devices devices: one core each;
+    benchmarks/RESULTS.md "host devices")."""
     settings = config.refine
+    mesh = sharding.refine_mesh(config)
     policy = make_td3(config.td3, env.observation_size, env.action_size).act
     env_params = env.make_params(scenario_weights=dict(settings.scenario_weights))
     optimizer = _optimizer(settings)
     num_steps = flown_steps(config, env)
     actor = zeros_of(actor_shape)  # numpy, as refine passes them
     key = jax.random.PRNGKey(0)
-    reference = make_reference(env, policy, env_params, num_steps).lower(
+    reference = make_reference(env, policy, env_params, num_steps, mesh).lower(
         actor, jax.random.split(key, settings.reference_episodes)).compile()
-    chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, settings.snapshot_every, num_steps).lower(
+    chunk = make_refine_chunk(env, policy, optimizer, settings.episodes, settings.snapshot_every, num_steps,
+                              mesh).lower(
         actor, optimizer.init(actor), key, jnp.zeros(len(SCENARIOS), jnp.float32), env_params).compile()
-    return RefinePrograms(optimizer, env_params, reference, chunk)
+    return RefinePrograms(optimizer, env_params, _on_mesh(reference, mesh), _on_mesh(chunk, mesh), mesh)
+
+
+def _on_mesh(compiled: Callable, mesh) -> Callable:
+    """The compiled program, its arguments first put whole on every device of the mesh (it was compiled so)."""
+    whole = sharding.replicated(mesh)
+    return lambda *args: compiled(*jax.device_put(args, whole))
 
 
 def refine(env: TrackingEnv, config: Config, actor_params, key, on_chunk: Callable | None = None,

@@ -40,11 +40,15 @@ def device_count(requested: int) -> int:
 
 def check_sizes(config: Config, devices: int) -> None:
     """One-line ConfigError unless num_envs, the TD3 batch and the buffer divide over `devices`."""
-    for name, value in (("train.num_envs", config.train.num_envs), ("td3.batch_size", config.td3.batch_size),
-                        ("td3.buffer_size", config.td3.buffer_size)):
+    _check_divisible({"train.num_envs": config.train.num_envs, "td3.batch_size": config.td3.batch_size,
+                      "td3.buffer_size": config.td3.buffer_size}, devices, f"train.devices={config.train.devices}")
+
+
+def _check_divisible(sizes: dict[str, int], devices: int, setting: str) -> None:
+    for name, value in sizes.items():
         if value % devices:
             raise ConfigError(f"config {name}={value} is not divisible by the {devices} devices of the mesh "
-                              f"(train.devices={config.train.devices})")
+                              f"({setting})")
 
 
 def make_mesh(devices: int) -> Mesh:
@@ -56,6 +60,15 @@ def mesh_for(config: Config) -> Mesh:
     """The run's mesh from train.devices, after checking the sizes divide (before anything compiles)."""
     devices = device_count(config.train.devices)
     check_sizes(config, devices)
+    return make_mesh(devices)
+
+
+def refine_mesh(config: Config) -> Mesh:
+    """The refinement's mesh from refine.devices, after checking its episode counts divide."""
+    devices = device_count(config.refine.devices)
+    _check_divisible({"refine.episodes": config.refine.episodes,
+                      "refine.reference_episodes": config.refine.reference_episodes}, devices,
+                     f"refine.devices={config.refine.devices}")
     return make_mesh(devices)
 
 
