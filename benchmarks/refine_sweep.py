@@ -34,6 +34,7 @@ from uavjax.evaluation.selection import RELATIVE_SCENARIOS, load_run, prior_acto
 from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 from uavjax.training.refine import refine  # noqa: E402
 from uavjax.training.rundir import RunDir  # noqa: E402
+from uavjax.training.xla_flags import apply_xla_flags  # noqa: E402
 
 SCENARIOS = RELATIVE_SCENARIOS  # the scenarios of train's closing table
 STARTS = ("selected", "last", "prior")
@@ -66,6 +67,7 @@ def main(argv=None) -> int:
 
 def _sweep(args) -> int:
     run = RunDir(pathlib.Path(args.run_dir))
+    apply_xla_flags(override(run.config, args.set))  # train.host_devices, before JAX starts
     config, env = load_run(run.path)
     config = override(config, args.set)
     if not config.refine.iterations:
