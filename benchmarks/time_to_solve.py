@@ -12,8 +12,9 @@ updates, one host sync per epoch). Every --eval-every epochs of a stage, and at 
 loop's snapshot rule), the actor is snapshotted and scored in ONE compiled call on the validation
 episodes (fixed, square, blinking; uavjax.select's keys) and on the test episodes (fixed, square,
 blinking; the keys of uavjax.evaluation.compare), on a thread of its own while training goes on (the
-evaluator fills the core an epoch or a refinement step leaves idle; --judge-inline judges in the training
-thread, training waiting); the run stops at the first snapshot after a judgement found it solved, and the
+evaluator fills the core an epoch or a refinement step leaves idle, each episode set split over every device,
+as a CPU split into train.host_devices flew a one-device judgement at half speed; --judge-inline judges in the
+training thread, training waiting); the run stops at the first snapshot after a judgement found it solved, and the
 time to solve is the moment that judgement ended. The selected agent over all snapshots so far follows
 uavjax.evaluation.selection.selection_rule: residual runs (train.actor_prior != none) the relative rule
 (least worst-scenario ratio of validation mean error to the run's prior scaled to the strongest classical
@@ -80,7 +81,9 @@ from uavjax.evaluation.selection import (actor_policy_for, choose, combine_scena
 from uavjax.train import tuned_prior_gains  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop  # noqa: E402
 from uavjax.training.refine import compile_refinement, refine, refined_env_steps  # noqa: E402
+from uavjax.training import sharding  # noqa: E402
 from uavjax.training.xla_flags import apply_xla_flags  # noqa: E402
+from jax.sharding import NamedSharding, PartitionSpec  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking")  # "solved" = beats the strongest classical baseline on each
 TUNED_PD_GAINS = (12.0, 1.2)  # tune_pd's result here, fixed grid (RESULTS.md); --pd-gains tune re-tunes
@@ -123,19 +126,22 @@ def make_set_evaluator(env: TrackingEnv, policy):
     return evaluate
 
 
-def make_group_evaluator(env: TrackingEnv, policy):
+def make_group_evaluator(env: TrackingEnv, policy, mesh=None):
     """fn(policy_params (P, ...), (keys (K_g, N_g), ...), (env_params (K_g,), ...)) -> (metrics (K_g, P, N_g), ...):
     several groups of episode sets (each its own episode count) in one compiled call.
 
     Every set is cut into sets of n = gcd(N_g) episodes (each with its set's env params), so the program holds
     ONE trace of the episode rollout whatever the groups (one per group compiled twice as long on CPU: 45.6 s
-    for the cpu preset's 128 validation + 64 test episodes; the episodes and their metrics are the same)."""
+    for the cpu preset's 128 validation + 64 test episodes; the episodes and their metrics are the same). With a
+    mesh, each set's n episodes are split over its devices (where they divide)."""
     evaluate = make_set_evaluator(env, policy)
 
     def evaluate_groups(params, key_groups, param_groups):
         n = math.gcd(*(keys.shape[1] for keys in key_groups))
         cuts = [keys.shape[1] // n for keys in key_groups]  # r_g: sets of n episodes per set of group g
         keys = jnp.concatenate([k.reshape(k.shape[0] * r, n, *k.shape[2:]) for k, r in zip(key_groups, cuts)])
+        if mesh is not None and n % mesh.size == 0:
+            keys = jax.lax.with_sharding_constraint(keys, NamedSharding(mesh, PartitionSpec(None, sharding.AXIS)))
         env_params = jax.tree.map(lambda *leaves: jnp.concatenate(leaves), *(
             jax.tree.map(lambda x, r=r: jnp.repeat(x, r, axis=0), p) for p, r in zip(param_groups, cuts)))
         metrics = evaluate(params, keys, env_params)  # (sum K_g r_g, P, n)
@@ -269,7 +275,9 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
     rule = selection_rule(config, state_shape.td3.actor_params)
     validation_episodes = config.eval.selection_episodes if rule == "relative" else config.eval.episodes
     groups = (validation_sets(env, config, validation_episodes, rule), heldout_sets(env, config))
-    key_groups, param_groups = tuple(g[0] for g in groups), tuple(g[1] for g in groups)
+    judge_mesh = sharding.make_mesh(len(jax.devices()))  # the judgements' episodes are split over every device
+    on_all = sharding.replicated(judge_mesh)
+    key_groups, param_groups = jax.device_put((tuple(g[0] for g in groups), tuple(g[1] for g in groups)), on_all)
     policy = actor_policy_for(config, env)
     clock.add("startup_s", time.perf_counter() - tick)
 
@@ -282,8 +290,9 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
         "epoch": lambda: jax.jit(trainer.epoch, donate_argnums=0).lower(state_shape, stage_params[0]).compile(),
         # the refinement's reference pass and chunk (the longest compile), needed when TD3 ends
         "refine": lambda: compile_refinement(env, config, state_shape.td3.averaged_actor_params),
-        "evaluate": lambda: jax.jit(make_group_evaluator(env, policy)).lower(actor_shape, key_groups,
-                                                                             param_groups).compile(),
+        # on every device: on a CPU split in two (train.host_devices) a one-device judgement flew at half speed
+        "evaluate": lambda: jax.jit(make_group_evaluator(env, policy, judge_mesh), in_shardings=on_all,
+                                    out_shardings=on_all).lower(actor_shape, key_groups, param_groups).compile(),
         "restart": lambda: jax.jit(functools.partial(trainer.restart, clear_buffer=not config.curriculum.keep_buffer)
                                    ).lower(state_shape, stage_params[0]).compile(),
         "baselines": lambda: baseline_test_errors(env, config, rows),  # every classical row's test errors
@@ -318,7 +327,7 @@ def run(config: Config, pd_gains_arg: str = ",".join(map(str, TUNED_PD_GAINS)), 
 
     def score(actor) -> tuple[dict, dict]:
         """(validation metrics {name: (S, N)}, test errors {scenario: mean}) of one actor (1, ...)."""
-        val, test = jax.device_get(ready("evaluate")(actor, key_groups, param_groups))
+        val, test = jax.device_get(ready("evaluate")(jax.device_put(actor, on_all), key_groups, param_groups))
         val = {k: np.asarray(v)[:, 0] for k, v in val.items()}
         return val, {s: float(np.mean(np.asarray(test["mean_error"])[i, 0])) for i, s in enumerate(TEST_SCENARIOS)}
 

@@ -52,6 +52,7 @@ from uavjax.training import checkpoint as ckpt  # noqa: E402
 from uavjax.evaluation.evaluate import load_run_agent  # noqa: E402
 from uavjax.evaluation.selection import choose, score_pool  # noqa: E402
 from uavjax.training.loop import EpochRecord, LoopFns, Snapshot, epochs_per_stage, run_loop, stack_pool  # noqa: E402
+from uavjax.training.xla_flags import apply_xla_flags  # noqa: E402
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 LEARNER_LABEL = "uavjax-default"  # the project's learner (presets.learner_config), first in the report
@@ -248,7 +249,11 @@ def main(argv=None) -> int:
 
 def _experiment_cli(args) -> int:
     enable_compilation_cache()
-    size = "smoke" if args.smoke else (args.size or ("gpu" if jax.default_backend() == "gpu" else "cpu"))
+    size = "smoke" if args.smoke else args.size
+    # the learner's XLA flags (train.host_devices: its refinement on both CPU cores) before JAX starts (the default
+    # size asks it for the backend); a CPU's flags change nothing on a GPU
+    apply_xla_flags(learner_config(size or "cpu"))
+    size = size or ("gpu" if jax.default_backend() == "gpu" else "cpu")
     types = None if args.types is None else [name.strip() for name in args.types.split(",") if name.strip()]
     run(size, list(range(args.seeds)), pathlib.Path(args.out), args.smoke, env_steps=args.env_steps, types=types,
         command=" ".join(["python experiments/run_experiment.py", *sys.argv[1:]]))
