@@ -67,7 +67,7 @@ def _measure(args) -> int:
         seconds.append(time.perf_counter() - tick)
         inputs = (outputs[0], outputs[1], *inputs[2:])
     print(json.dumps({"xla_flags": os.environ.get("XLA_FLAGS", ""), "sets": args.set, "episode_steps": num_steps,
-                      "devices": len(programs.mesh.devices.flat),
+                      "devices": programs.mesh.size,
                       "episodes": settings.episodes, "reference_s": round(reference_s, 2), "compile_s": round(compile_s, 2),
                       "chunk_s": [round(s, 2) for s in seconds], "per_step_s": round(seconds[1] / settings.snapshot_every, 3),
                       "losses": np.asarray(outputs[2]).round(4).tolist()}))

@@ -152,12 +152,12 @@ def part_sizes(root: pathlib.Path) -> dict:
 
 def part_refine(root: pathlib.Path) -> dict:
     """The refinement (tiny residual actor, 4 episodes a step) with its episodes on 1 and split over 4 devices:
-    the largest differences of the losses and of the refined actor, and the split seen inside the chunk."""
+    the largest differences of the losses and of the refined actor, and the device count of each run's mesh."""
     from uavjax.env.tracking import make_env
     from uavjax.td3.networks import actor_init
     from uavjax.training import refine
 
-    results = {}
+    results, mesh_devices = {}, {}
     for devices in (1, 4):
         config = override(preset("tiny"), {"refine": {"iterations": 2, "snapshot_every": 2, "episodes": 4,
                                                       "reference_episodes": 4, "episode_seconds": 0.4,
@@ -165,18 +165,18 @@ def part_refine(root: pathlib.Path) -> dict:
         env = make_env(config)
         actor = jax.tree.map(np.asarray, actor_init(config.td3.hidden_sizes, env.observation_size, env.action_size,
                                                     jax.random.PRNGKey(0)))
+        programs = refine.compile_refinement(env, config, actor)
+        mesh_devices[devices] = programs.mesh.size
         losses = []
         snapshots = refine.refine(env, config, actor, jax.random.PRNGKey(1),
-                                  lambda done, chunk_losses, *_: losses.extend(map(float, chunk_losses)))
+                                  lambda done, chunk_losses, *_: losses.extend(map(float, chunk_losses)), programs)
         results[devices] = (np.array(losses), snapshots[-1][0])
     (one_losses, one_actor), (four_losses, four_actor) = results[1], results[4]
     return {"losses": one_losses.tolist(),
             "loss_difference": float(np.max(np.abs(one_losses - four_losses))),
             "actor_difference": max(float(np.max(np.abs(a - b))) for a, b in
                                     zip(jax.tree.leaves(one_actor), jax.tree.leaves(four_actor))),
-            "mesh_devices": len(sharding.refine_mesh(override(preset("tiny"), ["refine.devices=0",
-                                                                               "refine.episodes=4",
-                                                                               "refine.reference_episodes=4"])).devices.flat)}
+            "mesh_devices": mesh_devices[4], "mesh_devices_one": mesh_devices[1]}
 
 
 def main() -> int:

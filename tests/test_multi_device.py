@@ -88,7 +88,8 @@ def test_one_and_four_devices_agree_in_training_selection_and_refinement(tmp_pat
         assert difference < 1e-5, (name, difference)
 
     refine = result["refine"]  # the refinement's episodes split over the devices: the same steps
-    assert refine["mesh_devices"] == 4 and len(refine["losses"]) == 2 and refine["losses"][0] > 0
+    assert (refine["mesh_devices_one"], refine["mesh_devices"]) == (1, 4)  # the meshes the two runs refined on
+    assert len(refine["losses"]) == 2 and refine["losses"][0] > 0
     assert refine["loss_difference"] < 1e-5 and refine["actor_difference"] < 1e-5, refine
 
 

@@ -66,12 +66,12 @@ def flown_steps(config: Config, env: TrackingEnv) -> int:
 
 
 def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: int, steps: int,
-                      num_steps: int | None = None, mesh=None):
+                      num_steps: int | None, mesh):
     """jit(chunk(actor_params, opt_state, key, scale (S,), env_params) -> (actor_params, opt_state, losses (steps,))).
 
     scale[s] is 1 / the reference error of scenario id s (0 for scenarios not trained on); each episode is
-    flown for num_steps env steps (default: the whole episode). With a mesh the episodes are split over its
-    devices (XLA all-reduces the gradient) and everything else is replicated."""
+    flown for num_steps env steps (None: the whole episode). The episodes are split over the mesh's devices (XLA
+    all-reduces the gradient) and everything else is replicated."""
 
     def loss(actor_params, keys, scale, env_params):
         keys = sharding.constrain_batch(keys, mesh)
@@ -94,9 +94,7 @@ def make_refine_chunk(env: TrackingEnv, policy: Callable, optimizer, episodes: i
 
 
 def _jit_replicated(function: Callable, mesh):
-    """jit(function), its inputs and outputs whole on every device of the mesh (plain jit without one)."""
-    if mesh is None:
-        return jax.jit(function)
+    """jit(function), its inputs and outputs whole on every device of the mesh."""
     whole = sharding.replicated(mesh)
     return jax.jit(function, in_shardings=whole, out_shardings=whole)
 
@@ -113,9 +111,9 @@ def refined_env_steps(config: Config, env: TrackingEnv, refine_steps: int) -> in
     return refine_steps * config.refine.episodes * flown_steps(config, env)
 
 
-def make_reference(env: TrackingEnv, policy: Callable, env_params, num_steps: int | None = None, mesh=None):
+def make_reference(env: TrackingEnv, policy: Callable, env_params, num_steps: int | None, mesh):
     """jit(reference(actor_params, keys (N, 2)) -> (error (N,), scenario id (N,))): the reference pass's episodes
-    (split over the mesh's devices where one is given)."""
+    (num_steps each, None: whole), split over the mesh's devices."""
     return _jit_replicated(lambda params, keys: episode_errors(env, policy, params, sharding.constrain_batch(keys, mesh),
                                                                env_params, num_steps), mesh)
 
