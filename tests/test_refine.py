@@ -1,4 +1,5 @@
-"""The refinement's start (refine.start): TD3's actor, or its bare prior where TD3 did not beat it everywhere."""
+"""The refinement's start (refine.start): TD3's actor, or its bare prior where TD3 did not beat it everywhere; its
+learning-rate schedule."""
 
 import jax
 import numpy as np
@@ -6,7 +7,7 @@ import pytest
 
 from uavjax.config import SCENARIOS, ConfigError, override, Config
 from uavjax.td3.networks import actor_init, bare_prior, layer_names
-from uavjax.training.refine import choose_start, scale_of
+from uavjax.training.refine import choose_start, learning_rate_schedule, scale_of
 
 FIXED, SQUARE = SCENARIOS.index("fixed"), SCENARIOS.index("square")
 
@@ -78,3 +79,25 @@ def test_bare_prior_zeroes_only_the_output_layer():
 def test_refine_start_is_checked():
     with pytest.raises(ConfigError, match="refine.start"):
         override(Config(), ["refine.start=prior"])
+
+
+def test_learning_rate_is_constant_by_default():
+    settings = override(Config(), ["refine.iterations=100", "refine.learning_rate=0.002"]).refine
+    assert learning_rate_schedule(settings) == 0.002
+
+
+def test_learning_rate_ramps_up_then_decays_to_its_final_fraction():
+    config = override(Config(), ["refine.iterations=100", "refine.learning_rate=0.002", "refine.warmup_steps=10",
+                                 "refine.final_rate_fraction=0.1"])
+    rate = learning_rate_schedule(config.refine)
+    assert float(rate(0)) == pytest.approx(0.002 / 11)
+    assert float(rate(10)) == pytest.approx(0.002)
+    assert float(rate(55)) == pytest.approx(0.002 * (0.1 + 0.9 * 0.5), rel=1e-5)  # half-way down the cosine
+    assert float(rate(100)) == pytest.approx(0.0002, rel=1e-5)
+    no_warmup = learning_rate_schedule(override(config, ["refine.warmup_steps=0"]).refine)
+    assert float(no_warmup(0)) == pytest.approx(0.002) and float(no_warmup(100)) == pytest.approx(0.0002, rel=1e-5)
+
+
+def test_final_rate_fraction_is_checked():
+    with pytest.raises(ConfigError, match="refine.final_rate_fraction"):
+        override(Config(), ["refine.final_rate_fraction=1.5"])

@@ -273,6 +273,7 @@ class RefineConfig:
     episodes: int = 24  # closed-loop training episodes per step, fresh each step (the training seed's stream)
     learning_rate: float = 1.5e-3  # Adam
     warmup_steps: int = 0  # the learning rate ramps up linearly over these first steps (0 = none)
+    final_rate_fraction: float = 1.0  # then it decays (cosine) to this fraction of itself at the last step; 1 = none
     episode_seconds: float = 0.0  # each training episode is flown and scored over its first seconds; 0 = whole
     max_grad_norm: float = 1.0  # global-norm clip of each step's gradient
     snapshot_every: int = 20  # steps per compiled chunk; each chunk's actor joins the pool (stage "refine")
@@ -675,6 +676,7 @@ RULES: dict[str, Rule] = {
     "refine.learning_rate": _positive(1.0, "Adam step on the actor's parameters"),
     "refine.max_grad_norm": _positive(1e6, "global norm of one step's gradient"),
     "refine.warmup_steps": Rule(0, 1e6, "steps over which the learning rate ramps up from 0"),
+    "refine.final_rate_fraction": Rule(0, 1, "the learning rate's fraction left at the last step (cosine decay)"),
     "refine.episode_seconds": Rule(0, HOUR_S, "s of each training episode flown and scored (0 = the whole episode)"),
     "refine.snapshot_every": Rule(1, 1e6, "steps per compiled chunk and pool snapshot"),
     "refine.reference_episodes": Rule(1, MAX_BATCH_ENVS, "episodes that set the per-scenario loss scale"),
