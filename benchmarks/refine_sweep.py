@@ -4,9 +4,11 @@
     python benchmarks/refine_sweep.py RUN_DIR --start prior          # the prior alone: what TD3 added
     python benchmarks/refine_sweep.py RUN_DIR --json out.json
 
-Loads the run's config and pool, starts from its selected agent (selection.json), its TD3 final
-snapshot (--start last) or the bare PD+FF prior (--start prior: a pool agent with the
-residual's output layer zeroed, which is what a fresh residual actor is), runs
+Loads the run's config and pool, starts from its selected agent (selection.json), its last pool
+snapshot (--start last: a refined one where the run refined), TD3's last snapshot (--start td3: what
+`uavjax.train` hands the refinement, refine.start then choosing between it and its bare prior) or the bare
+PD+FF prior of the pool's first snapshot (--start prior: the residual's output layer zeroed, which is what a
+fresh residual actor is; its hidden layers untrained), runs
 uavjax.training.refine.refine with the run's refine section and the --set overrides, and flies the
 start and every chunk's actor on the validation and the test episodes (64 per scenario unless
 --episodes) of fixed, square, blinking, circle and random in one vmapped call per scenario. Prints
@@ -37,19 +39,25 @@ from uavjax.training.rundir import RunDir  # noqa: E402
 from uavjax.training.xla_flags import apply_xla_flags  # noqa: E402
 
 SCENARIOS = RELATIVE_SCENARIOS  # the scenarios of train's closing table
-STARTS = ("selected", "last", "prior")
+STARTS = ("selected", "last", "td3", "prior")
 
 
 def start_actor(run: RunDir, start: str):
-    """The actor refinement starts from: the selected agent, the last snapshot, or the bare prior."""
+    """The actor refinement starts from: the selected agent, the last snapshot, TD3's last, or the bare prior."""
     if start not in STARTS:
         raise ConfigError(f"unknown --start {start!r} (known: {', '.join(STARTS)})")
-    pool, _ = run.pool()
+    pool, infos = run.pool()
     if start == "prior":
         if "prior" not in pool["params"]:
             raise ConfigError(f"run {run.path} has no residual prior: --start prior needs train.actor_prior=pd_ff")
         return jax.tree.map(lambda x: np.asarray(x[0]), prior_actor(pool))  # a fresh residual actor: the prior
-    index = run.selection()["chosen"] if start == "selected" else jax.tree.leaves(pool)[0].shape[0] - 1
+    if start == "td3":
+        trained = [i for i, info in enumerate(infos) if info.get("stage_name") != "refine"]
+        if not trained:
+            raise ConfigError(f"run {run.path} has no TD3 snapshot in its pool")
+        index = trained[-1]
+    else:
+        index = run.selection()["chosen"] if start == "selected" else len(infos) - 1
     return jax.tree.map(lambda x: np.asarray(x[index]), pool)
 
 
@@ -58,7 +66,7 @@ def main(argv=None) -> int:
     enable_compilation_cache()
     parser = cli.Parser("python benchmarks/refine_sweep.py", __doc__)
     parser.add_argument("run_dir")
-    parser.add_argument("--start", default="selected", help="selected, last or prior")
+    parser.add_argument("--start", default="selected", help="selected, last, td3 or prior")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE", help="overrides of the run's config")
     parser.add_argument("--episodes", type=int, default=64, help="validation and test episodes per scenario")
     parser.add_argument("--json", help="write the table here")
