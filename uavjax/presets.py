@@ -17,15 +17,16 @@ PRESETS: dict[str, dict] = {
     # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (12.3k updates);
     # the soft_clip output squash, under which the prior is the clipped PD+FF itself below |0.9| (3 seeds:
     # -4..-8% on square, circle, random against tanh, +0.4% / +0.9% on fixed / blinking; RESULTS.md "soft_clip").
-    # Then the refinement through the simulator (training/refine.py): 100 Adam steps of 32 closed-loop episodes,
-    # each flown and scored over its first 5 s, on the gradient of the image error (RESULTS.md "Issue 15:
+    # Then the refinement through the simulator (training/refine.py): 100 Adam steps (rate 3e-3: 2-3.5% better on
+    # circle and random than 1.5e-3 at the same cost; RESULTS.md "the refinement's learning rate") of 32 closed-loop
+    # episodes, each flown and scored over its first 5 s, on the gradient of the image error (RESULTS.md "Issue 15:
     # refinement through the simulator" and "Issue 15: the default run in about 5 minutes": as good as 60 steps of
     # whole 8 s episodes at the same cost, better on the moving paths); TD3's budget halved for it, because on this CPU TD3 adds nothing measurable to the prior (refined
     # from the prior alone: within 1%).
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
-        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 32, "learning_rate": 1.5e-3,
+        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 32, "learning_rate": 3e-3,
                    "episode_seconds": 5.0, "start": "better", "devices": 0},
         # the CPU as two XLA devices, the refinement's episodes split over them: its step in half the time on the
         # 2-core CPU (RESULTS.md "host devices"); TD3 stays on one (its sharded epoch was slower there)
@@ -78,7 +79,7 @@ PRESETS: dict[str, dict] = {
         "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_episodes": 64},
         # the cpu preset's refinement with eight times the episodes per step (not yet measured on a GPU)
-        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 256, "learning_rate": 1.5e-3,
+        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 256, "learning_rate": 3e-3,
                    "episode_seconds": 5.0, "start": "better", "devices": 0},
     },
 }
