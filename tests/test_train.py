@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import pathlib
 import signal
 
 import jax
@@ -18,7 +19,7 @@ from uavjax.training.curriculum import run_label, stages
 from uavjax.env.tracking import TrackingEnv
 from uavjax.training.learner import make_stage, make_train, pd_mix_probability
 from uavjax.presets import preset
-from uavjax.training.rundir import FORMAT_VERSION, read_metrics
+from uavjax.training.rundir import FORMAT_VERSION, RunDir, read_metrics
 
 GAINS = [4.0, 0.2]
 
@@ -222,3 +223,24 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
     assert [row["refine_steps"] for row in log] == [4, 8]
     assert all(np.isfinite(row["loss"]) for row in log)
     assert log[-1]["loss"] < 1.0, log  # relative to the starting actor's error on the same scenario
+    # benchmarks/refine_sweep.py's starts on this run: --start td3 is TD3's last snapshot, --start last the refined one
+    sweep = _benchmark_module("refine_sweep")
+    run = RunDir(run_dir)
+    td3_index = max(i for i, row in enumerate(info) if row["stage_name"] != "refine")
+    for start, index in (("td3", td3_index), ("last", len(info) - 1)):
+        for got, stored in zip(jax.tree.leaves(sweep.start_actor(run, start)), jax.tree.leaves(pool)):
+            np.testing.assert_array_equal(got, stored[index])
+    with pytest.raises(ConfigError, match="--start"):
+        sweep.start_actor(run, "first")
+
+
+def _benchmark_module(name: str):
+    """benchmarks/<name>.py imported as a module (no run)."""
+    import importlib
+    import sys
+    folder = str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks")
+    sys.path.insert(0, folder)
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(folder)
