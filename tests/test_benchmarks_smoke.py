@@ -13,6 +13,7 @@ import subprocess
 import sys
 
 import pytest
+from _benchmark_module import benchmark_module
 from _venv import overlay_venv, pip_install
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -57,12 +58,7 @@ def _table_header(stdout: str, first: str) -> list[str]:
 
 def _time_to_solve_module():
     """benchmarks/time_to_solve.py imported as a module (its heavy imports, no run)."""
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import time_to_solve
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return time_to_solve
+    return benchmark_module("time_to_solve")
 
 
 def test_time_to_solve_solved_needs_the_strongest_baseline_on_every_scenario():

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import json
 import os
-import pathlib
 import signal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from _benchmark_module import benchmark_module
 
 from uavjax.training import checkpoint as ckpt
 from uavjax import train as train_module
@@ -224,7 +224,7 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
     assert all(np.isfinite(row["loss"]) for row in log)
     assert log[-1]["loss"] < 1.0, log  # relative to the starting actor's error on the same scenario
     # benchmarks/refine_sweep.py's starts on this run: --start td3 is TD3's last snapshot, --start last the refined one
-    sweep = _benchmark_module("refine_sweep")
+    sweep = benchmark_module("refine_sweep")
     run = RunDir(run_dir)
     td3_index = max(i for i, row in enumerate(info) if row["stage_name"] != "refine")
     for start, index in (("td3", td3_index), ("last", len(info) - 1)):
@@ -232,15 +232,3 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
             np.testing.assert_array_equal(got, stored[index])
     with pytest.raises(ConfigError, match="--start"):
         sweep.start_actor(run, "first")
-
-
-def _benchmark_module(name: str):
-    """benchmarks/<name>.py imported as a module (no run)."""
-    import importlib
-    import sys
-    folder = str(pathlib.Path(__file__).resolve().parents[1] / "benchmarks")
-    sys.path.insert(0, folder)
-    try:
-        return importlib.import_module(name)
-    finally:
-        sys.path.remove(folder)

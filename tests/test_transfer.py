@@ -1,13 +1,10 @@
 """benchmarks/transfer.py's pieces that need no flight: which PD+FF gains it flies and its two tables."""
 
-import importlib.util
 import json
-import pathlib
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-_spec = importlib.util.spec_from_file_location("transfer", ROOT / "benchmarks" / "transfer.py")
-transfer = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(transfer)
+from _benchmark_module import benchmark_module
+
+transfer = benchmark_module("transfer")
 
 
 def test_pd_ff_gains_prefer_the_average_baseline_then_the_prior(tmp_path):

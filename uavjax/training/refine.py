@@ -104,12 +104,10 @@ def learning_rate_schedule(settings):
     largest), from learning_rate / (warmup_steps + 1) at step 0, then cosine-decayed to learning_rate *
     refine.final_rate_fraction at refine.iterations (1 = constant)."""
     rate, warmup, final = settings.learning_rate, settings.warmup_steps, settings.final_rate_fraction
-    ramp = optax.linear_schedule(rate / (warmup + 1), rate, warmup) if warmup else optax.constant_schedule(rate)
     if final == 1.0:
-        return ramp if warmup else rate
-    decay_steps = max(settings.iterations - warmup, 1)
-    decay = optax.cosine_decay_schedule(rate, decay_steps, alpha=final)
-    return optax.join_schedules([ramp, decay], [warmup]) if warmup else decay
+        return optax.linear_schedule(rate / (warmup + 1), rate, warmup) if warmup else rate
+    return optax.warmup_cosine_decay_schedule(rate / (warmup + 1), rate, warmup, max(settings.iterations, warmup + 1),
+                                              rate * final)
 
 
 def refined_env_steps(config: Config, env: TrackingEnv, refine_steps: int) -> int:
