@@ -26,6 +26,8 @@ ACTOR_PRIORS = ("none", "pd_ff")
 SELECTIONS = ("auto", "pareto", "relative")
 SCHEDULES = ("multistage", "one-stage")
 REFINE_STARTS = ("trained", "better")
+ACTOR_GRADIENTS = ("critic", "window", "both")
+WINDOW_STARTS = ("continue", "fresh")
 
 
 class ConfigError(ValueError):
@@ -285,6 +287,22 @@ class RefineConfig:
 
 
 @dataclass(frozen=True)
+class LearnerConfig:
+    """Where the actor's gradient comes from (training/window.py): TD3's critic, an H-step window flown through the
+    simulator, or both (the window's return plus gamma^H times the target critics' value at its end)."""
+
+    actor_gradient: str = "critic"  # 'critic': TD3 as published; 'window': truncated back-propagation; 'both'
+    window_steps: int = 32  # H, env steps of each window
+    window_start: str = "continue"  # 'continue': where the last window ended (whole episodes); 'fresh': new episodes
+    window_envs: int = 0  # episodes flown per window; 0 = train.num_envs
+    window_updates: int = 1  # actor steps on windows per epoch
+    window_lr: float = 3e-3  # Adam step of the window's actor updates
+    window_max_grad_norm: float = 1.0  # global-norm clip of each window gradient
+    scenario_weights: dict[str, float] = field(  # the windows' episodes (TD3's stage draws its own)
+        default_factory=lambda: {"fixed": 1.0, "square": 1.0, "blinking": 1.0, "circle": 1.0, "random": 1.0})
+
+
+@dataclass(frozen=True)
 class Config:
     env: EnvConfig = EnvConfig()
     flight: FlightStackConfig = FlightStackConfig()
@@ -298,6 +316,7 @@ class Config:
     randomization: RandomizationConfig = RandomizationConfig()
     bound: BoundConfig = BoundConfig()
     refine: RefineConfig = RefineConfig()
+    learner: LearnerConfig = LearnerConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -683,6 +702,14 @@ RULES: dict[str, Rule] = {
     "refine.start": Rule(choices=REFINE_STARTS),
     "refine.devices": Rule(0, 4096, "0 = all devices"),
     "refine.scenario_weights": _WEIGHTS,
+    "learner.actor_gradient": Rule(choices=ACTOR_GRADIENTS),
+    "learner.window_steps": Rule(1, 10_000, "env steps back-propagated through per window"),
+    "learner.window_start": Rule(choices=WINDOW_STARTS),
+    "learner.window_envs": Rule(0, MAX_BATCH_ENVS, "episodes per window; 0 = train.num_envs"),
+    "learner.window_updates": Rule(1, 10_000, "actor steps on windows per epoch"),
+    "learner.window_lr": _positive(1.0, "Adam step on the actor's parameters"),
+    "learner.window_max_grad_norm": _positive(1e6, "global norm of one window gradient"),
+    "learner.scenario_weights": _WEIGHTS,
     "randomization.mass_scale": _FACTOR,
     "randomization.inertia_scale": _FACTOR,
     "randomization.motor_time_constant_scale": _FACTOR,
@@ -803,7 +830,8 @@ def validate(config: Config) -> None:
                           f"({policy_dt(env):.4g} s)")
     for weights_name, weights in (("env.scenario_weights", env.scenario_weights),
                                   ("curriculum.moving_weights", cur.moving_weights),
-                                  ("refine.scenario_weights", config.refine.scenario_weights)):
+                                  ("refine.scenario_weights", config.refine.scenario_weights),
+                                  ("learner.scenario_weights", config.learner.scenario_weights)):
         if weights.get("csv", 0) > 0 and not env.trajectory_csv:
             raise ConfigError(f"config {weights_name} uses scenario 'csv' but env.trajectory_csv is empty")
     if len(reward.achievement_bands) != len(reward.achievement_levels):

@@ -45,11 +45,12 @@ def make_optimizer(learning_rate: float, max_grad_norm: float) -> optax.Gradient
     return optax.adam(learning_rate)
 
 
-def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) -> TD3:
+def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None, learn_actor: bool = True) -> TD3:
     """Builds the TD3 functions for observation size obs_dim and action size act_dim.
 
     actor_prior: an optional (obs_dim, act_dim) linear policy the actor starts as and learns a
-    residual on (networks.Actor); None for a plain actor.
+    residual on (networks.Actor); None for a plain actor. learn_actor=False: the delayed step moves only the
+    targets and the average (the actor learns elsewhere, e.g. from simulator windows).
     """
     hidden = tuple(config.hidden_sizes)
     actor_fn = functools.partial(networks.actor_apply, hidden, act_dim, squash_kind=config.actor_squash)
@@ -121,12 +122,15 @@ def make_td3(config: TD3Config, obs_dim: int, act_dim: int, actor_prior=None) ->
     def actor_step(critic_params: Any, batch: Transition, key: jax.Array, count: jax.Array, operand: tuple) -> tuple:
         """Actor gradient step (once count > actor_start_updates), Polyak update of both targets and the average."""
         actor_params, actor_opt_state, target_actor, target_critic, averaged = operand
-        loss, grads = jax.value_and_grad(actor_objective)(actor_params, critic_params, batch, key)
-        updates, new_opt_state = actor_opt.update(grads, actor_opt_state, actor_params)
-        started = count > config.actor_start_updates
-        keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(started, a, b), new, old)  # noqa: E731
-        actor_params = keep(optax.apply_updates(actor_params, updates), actor_params)
-        actor_opt_state = keep(new_opt_state, actor_opt_state)
+        if learn_actor:  # static choice
+            loss, grads = jax.value_and_grad(actor_objective)(actor_params, critic_params, batch, key)
+            updates, new_opt_state = actor_opt.update(grads, actor_opt_state, actor_params)
+            started = count > config.actor_start_updates
+            keep = lambda new, old: jax.tree.map(lambda a, b: jnp.where(started, a, b), new, old)  # noqa: E731
+            actor_params = keep(optax.apply_updates(actor_params, updates), actor_params)
+            actor_opt_state = keep(new_opt_state, actor_opt_state)
+        else:
+            loss = actor_objective(actor_params, critic_params, batch, key)
         target_actor = optax.incremental_update(actor_params, target_actor, config.tau)
         target_critic = optax.incremental_update(critic_params, target_critic, config.tau)
         averaged = (optax.incremental_update(actor_params, averaged, config.actor_ema_rate)

@@ -28,8 +28,10 @@ from uavjax.leaves import f32
 from uavjax.evaluation.pd_tuning import pd_policy
 from uavjax.training.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
 from uavjax.training.sharding import constrain_batch
+from uavjax.training.window import make_window
 from uavjax.td3 import TD3, TD3State, Transition, example_transition, make_td3
 
+WINDOW_STREAM = 0x3D0  # folded into the run's key: the window learner's episodes are their own stream
 LOGGED_ENV_METRICS = ("image_error", "position_error_m", "in_view", "held", "lost", "out_of_bounds", "flipped",
                       "diverged")
 
@@ -39,6 +41,7 @@ class StageParams:
     """A curriculum stage: env params and PD-mix schedule (all leaves)."""
 
     env: EnvParams
+    window_env: EnvParams  # the window learner's episodes (learner.scenario_weights), same reward
     pd_gains: jnp.ndarray  # (2,) kp, kd of the guiding PD
     pd_mix_schedule: jnp.ndarray  # int32 index into PD_MIX_SCHEDULES
     pd_mix_start: jnp.ndarray
@@ -56,6 +59,7 @@ class TrainState:
     key: jax.Array  # raw key data (uint32), so checkpoints stay plain arrays
     env_steps: jnp.ndarray  # int32 total transitions collected (all envs)
     updates: jnp.ndarray  # int32 gradient updates done
+    window: Any = None  # WindowState where the actor learns from simulator windows (learner.actor_gradient)
 
 
 class Trainer(NamedTuple):
@@ -74,6 +78,8 @@ def make_stage(config: Config, env: TrackingEnv, scenario_weights: dict, pd_gain
     train = config.train
     return StageParams(
         env=env.make_params(scenario_weights=scenario_weights, reward_kind=reward_kind, dynamic_terms=dynamic_terms),
+        window_env=env.make_params(scenario_weights=dict(config.learner.scenario_weights), reward_kind=reward_kind,
+                                   dynamic_terms=dynamic_terms),
         pd_gains=f32(pd_gains),
         pd_mix_schedule=jnp.asarray(PD_MIX_SCHEDULES.index(train.pd_mix_schedule), jnp.int32),
         pd_mix_start=f32(train.pd_mix_start),
@@ -107,7 +113,9 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
     td3_config, train = config.td3, config.train
     if (train.actor_prior != "none") != (actor_prior is not None):
         raise ValueError(f"train.actor_prior={train.actor_prior!r} and the actor_prior matrix given do not agree")
-    td3 = make_td3(td3_config, env.observation_size, env.action_size, actor_prior)
+    window_learning = config.learner.actor_gradient != "critic"
+    td3 = make_td3(td3_config, env.observation_size, env.action_size, actor_prior, learn_actor=not window_learning)
+    window = make_window(config, env, td3, mesh) if window_learning else None
     num_envs = train.num_envs
     updates_per_epoch = max(int(round(train.vector_steps_per_epoch * train.updates_per_step)), 1)
     learn = train.updates_per_step > 0
@@ -121,14 +129,17 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
     def init(key: jax.Array, stage: StageParams) -> TrainState:
         """Fresh networks, empty buffer and num_envs fresh episodes of the given stage."""
         key_td3, key_env, key_loop = jax.random.split(key, 3)
+        td3_state = td3.init(key_td3)
         return TrainState(
-            td3=td3.init(key_td3),
+            td3=td3_state,
             buffer=_split_slots(replay_init(example_transition(env.observation_size, env.action_size),
                                             td3_config.buffer_size), mesh),
             env_state=fresh_episodes(key_env, stage.env),
             key=jax.random.key_data(key_loop),
             env_steps=jnp.zeros((), jnp.int32),
             updates=jnp.zeros((), jnp.int32),
+            window=(window.init(jax.random.fold_in(key, WINDOW_STREAM), stage.window_env, td3_state.actor_params)
+                    if window_learning else None),
         )
 
     def behaviour_action(state: TrainState, stage: StageParams, key) -> tuple[jnp.ndarray, jnp.ndarray]:
@@ -175,13 +186,41 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
             zeros = {name: jnp.zeros(()) for name in ("critic_loss", "actor_loss", "q_mean", "target_q_mean")}
             return td3_state, zeros
 
-        ready = (state.env_steps >= train.warmup_env_steps) & (state.buffer.size >= td3_config.batch_size) & learn
-        td3_state, metrics = jax.lax.cond(ready, run, skip, state.td3)
-        updates = state.updates + jnp.where(ready, updates_per_epoch, 0)
+        td3_state, metrics = jax.lax.cond(learning_started(state), run, skip, state.td3)
+        updates = state.updates + jnp.where(learning_started(state), updates_per_epoch, 0)
         # non-finite if any parameter is: the host's once-per-epoch check stops training on it
         metrics["actor_param_norm"] = optax.global_norm(td3_state.actor_params)
         metrics["critic_param_norm"] = optax.global_norm(td3_state.critic_params)
         return state.replace(td3=td3_state, key=jax.random.key_data(key), updates=updates), metrics
+
+    def learning_started(state: TrainState) -> jnp.ndarray:
+        """Whether the warm-up is over and the buffer holds a batch: gradient steps run from then on."""
+        return (state.env_steps >= train.warmup_env_steps) & (state.buffer.size >= td3_config.batch_size) & learn
+
+    def window_phase(state: TrainState, stage: StageParams) -> tuple[TrainState, dict]:
+        """learner.window_updates actor steps on simulator windows (after the warm-up)."""
+        key, key_window = jax.random.split(jax.random.wrap_key_data(state.key))
+
+        def run(operand):
+            actor_params, window_state = operand
+
+            def one(carry, step_key):
+                actor_params, window_state = carry
+                actor_params, window_state, metrics = window.update(
+                    actor_params, state.td3.target_critic_params, window_state, step_key, stage.window_env)
+                return (actor_params, window_state), metrics
+
+            carry, metrics = jax.lax.scan(one, operand, jax.random.split(key_window, config.learner.window_updates))
+            return carry, jax.tree.map(jnp.mean, metrics)
+
+        def skip(operand):
+            return operand, {name: jnp.zeros(()) for name in ("window_return", "window_reward", "window_grad_norm")}
+
+        (actor_params, window_state), metrics = jax.lax.cond(learning_started(state), run, skip,
+                                                             (state.td3.actor_params, state.window))
+        state = state.replace(td3=state.td3.replace(actor_params=actor_params), window=window_state,
+                              key=jax.random.key_data(key))
+        return state, metrics
 
     def epoch(state: TrainState, stage: StageParams) -> tuple[TrainState, dict]:
         """vector_steps_per_epoch vector env steps, then the epoch's gradient updates; metrics reduced on device."""
@@ -192,6 +231,9 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
         metrics["episodes_diverged"] = logs["episodes_diverged"].sum()
         state, learn_metrics = learn_phase(state)
         metrics.update({f"td3/{name}": value for name, value in learn_metrics.items()})
+        if window_learning:  # static choice from config
+            state, window_metrics = window_phase(state, stage)
+            metrics.update({f"learner/{name}": value for name, value in window_metrics.items()})
         # what Q would be if the epoch's mean reward went on forever: a reference for td3/q_mean (the
         # critic has converged when q_mean tracks it, up to terminations and the approach phase)
         metrics["q_reference"] = metrics["reward"] / (1.0 - td3_config.gamma)
@@ -206,7 +248,11 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
         buffer = state.buffer
         if clear_buffer:  # static choice from config
             buffer = buffer.replace(insert_index=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
-        return state.replace(env_state=fresh_episodes(key_env, stage.env), buffer=buffer, key=jax.random.key_data(key))
+        state = state.replace(env_state=fresh_episodes(key_env, stage.env), buffer=buffer, key=jax.random.key_data(key))
+        if window_learning:  # the window's episodes move to the new stage too, its optimiser state kept
+            fresh = window.init(jax.random.fold_in(key_env, WINDOW_STREAM), stage.window_env, state.td3.actor_params)
+            state = state.replace(window=state.window.replace(env_state=fresh.env_state))
+        return state
 
     return Trainer(td3=td3, init=init, epoch=epoch, restart=restart, updates_per_epoch=updates_per_epoch)
 
