@@ -531,3 +531,18 @@ def test_cpu_preset_critic_converges_within_its_update_budget():
     q = np.asarray(td3.critic_values(state.critic_params, jnp.full((5, 1), 0.5), jnp.linspace(-1, 1, 5)[:, None]))
     expected = 1.0 / (1.0 - config.td3.gamma)
     np.testing.assert_allclose(q, expected, rtol=0.05)
+
+
+def test_without_actor_learning_the_delayed_step_moves_only_targets_and_average():
+    """learn_actor=False (the actor learns from simulator windows): the actor stays, the targets and average follow."""
+    config = dataclasses.replace(BASE, policy_delay=1, actor_ema_rate=0.5)
+    td3 = make_td3(config, OBS, ACT, learn_actor=False)
+    state = td3.init(jax.random.PRNGKey(2))
+    moved = state.replace(actor_params=jax.tree.map(lambda x: x + 1.0, state.actor_params))
+    after, metrics = jax.jit(td3.update)(moved, _random_batch(3, 32), jax.random.PRNGKey(3))
+    assert np.isfinite(float(metrics["actor_loss"]))
+    assert _leaves_equal(after.actor_params, moved.actor_params)
+    assert _leaves_equal(after.actor_opt_state, moved.actor_opt_state)
+    np.testing.assert_allclose(after.target_actor_params["params"]["MLP_0"]["Dense_0"]["bias"],
+                               state.target_actor_params["params"]["MLP_0"]["Dense_0"]["bias"] + config.tau, rtol=1e-5)
+    assert not _leaves_equal(after.averaged_actor_params, state.averaged_actor_params)
