@@ -22,7 +22,7 @@ import pytest
 from _tiny_run import POOL_SIZE, tiny_run_dir
 from uavjax.config import SCENARIOS, override
 from uavjax.deploy import export
-from uavjax.training.rundir import RunDir, read_metrics
+from uavjax.training.rundir import RunDir, pool_fingerprint, read_metrics
 from uavjax.deploy.fly_c_engine import fly
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.env.observation import OBS_SIZE
@@ -87,8 +87,10 @@ def test_numpy_export_is_the_actor(micro_run):
 
 def test_agent_choice_selection_or_given(tmp_path, micro_run):
     shutil.copy(micro_run[0] / "config.json", tmp_path / "config.json")  # a run directory: RunDir reads it
+    ckpt.write_json(tmp_path / "pool" / "stage1" / "pool.json", {"stage": 1, "agents": [{"stage": 1}] * 5})
     ckpt.write_json(tmp_path / "selection.json", {"chosen": 2, "chosen_info": {"stage": 1, "epoch": 4}, "agents": 5,
-                                                  "episodes": 8, "scenarios": ["fixed"]})
+                                                  "episodes": 8, "scenarios": ["fixed"],
+                                                  "pool": pool_fingerprint(tmp_path)})
     agent, how, selection = export.choose_agent(tmp_path, 5, None)
     assert (agent, selection["chosen"]) == (2, 2) and how.startswith("chosen by selection.json: agent 2 (stage 1")
     assert export.choose_agent(tmp_path, 5, 0)[:2] == (0, "given with --agent")

@@ -7,18 +7,58 @@
 argparse's own failures (an unknown flag, `--episodes abc`, a missing value or argument) print
 `error: PROG: MESSAGE` (no usage block; `-h` prints it); the project's bad-input errors raised by
 the body (ConfigError, CheckpointError, ModelError: all ValueErrors; OSError; plus what a command
-adds) print `error: MESSAGE`, the first line of the message only. Ctrl-C is exit code 130.
+adds) print `error: MESSAGE`, the first line of the message only. Ctrl-C is exit code 130 and one line,
+`interrupted` (with what to do next where the interrupt carries it); a Ctrl-C that Python swallowed
+(raised inside a callback from C, e.g. JAX's) is still recorded, so the command never exits 0 after one.
 Imports nothing of uavjax, so the lowest layer (sim/wrap.py) can use it.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import signal
 import sys
+import threading
 from typing import Callable
 
 BAD_INPUT: tuple[type[BaseException], ...] = (ValueError, OSError)  # ConfigError, CheckpointError, ModelError included
 EXIT_BAD_INPUT, EXIT_INTERRUPTED = 2, 130
+
+
+_CTRL_C = threading.Event()  # set by every Ctrl-C cli.run's handler sees, even where the raise is swallowed
+
+
+def _on_ctrl_c(signum, frame):
+    _CTRL_C.set()
+    raise KeyboardInterrupt
+
+
+def check_interrupted() -> None:
+    """Raises KeyboardInterrupt if a Ctrl-C came while a command ran (call before writing results)."""
+    if _CTRL_C.is_set():
+        raise KeyboardInterrupt
+
+
+def interrupted_line(interrupt: BaseException | None = None) -> str:
+    """The one line a Ctrl-C prints: `interrupted`, and what the interrupt says to do next where it says."""
+    detail = one_line(interrupt) if interrupt is not None and str(interrupt).strip() else ""
+    return f"interrupted: {detail.removeprefix('interrupted: ')}" if detail else "interrupted (Ctrl-C)"
+
+
+def entry(module: str) -> Callable[[], int]:
+    """A main() that imports `module` (whose main it calls) only when run: a Ctrl-C during the imports is
+    then exit code 130 and one line, not a traceback."""
+
+    def main(argv=None) -> int:
+        try:
+            body = importlib.import_module(module).main
+        except KeyboardInterrupt:
+            print(interrupted_line(), file=sys.stderr)
+            return EXIT_INTERRUPTED
+        return body(argv)
+
+    return main
 
 
 def one_line(message) -> str:
@@ -45,14 +85,23 @@ class Parser(argparse.ArgumentParser):
 def run(parser: argparse.ArgumentParser, body: Callable[[argparse.Namespace], int], argv=None,
         errors: tuple[type[BaseException], ...] = BAD_INPUT) -> int:
     """body(parsed argv)'s exit code; a parse failure or one of `errors` -> one `error:` line and 2, Ctrl-C -> 130."""
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGINT, _on_ctrl_c) if main_thread else None
+    _CTRL_C.clear()
     try:
-        args = parser.parse_args(argv)
-    except SystemExit as done:  # -h (0) or a parse failure (2, its line already printed): returned, not raised
-        return 0 if done.code is None else done.code if isinstance(done.code, int) else EXIT_BAD_INPUT
-    try:
-        return body(args)
+        try:
+            args = parser.parse_args(argv)
+        except SystemExit as done:  # -h (0) or a parse failure (2, its line already printed): returned, not raised
+            return 0 if done.code is None else done.code if isinstance(done.code, int) else EXIT_BAD_INPUT
+        code = body(args)
+        check_interrupted()
+        return code
     except errors as error:
         print(f"error: {one_line(error)}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as interrupt:
+        print(interrupted_line(interrupt), file=sys.stderr)
         return EXIT_INTERRUPTED
+    finally:
+        if main_thread and previous is not None:
+            signal.signal(signal.SIGINT, previous)

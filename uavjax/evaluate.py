@@ -2,7 +2,10 @@
 
 import sys
 
-from uavjax.evaluation.evaluate import main
+from uavjax import cli
+
+# the code is imported when run: a Ctrl-C during its imports is then one line and exit code 130
+main = cli.entry("uavjax.evaluation.evaluate")
 
 if __name__ == "__main__":
     sys.exit(main())

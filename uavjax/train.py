@@ -172,13 +172,17 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
         write_run_config(run_dir, config, run_label(config))
     tick = time.time()
     tuned = None
-    if evaluate and not resume and config.train.actor_prior != "none":
-        # the baselines first: the run's PD and prior are then searched on points their grid flew already (a plain
-        # run's PD alone gains little from it; a resume has its pd.json and prior.json, and writes nothing before
-        # its checkpoint loads)
-        tuned = load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
-    pd_gains = tuned_pd_gains(env, config, run_dir)
-    prior_gains = tuned_prior_gains(env, config, run_dir)
+    try:
+        if evaluate and not resume and config.train.actor_prior != "none":
+            # the baselines first: the run's PD and prior are then searched on points their grid flew already (a
+            # plain run's PD alone gains little from it; a resume has its pd.json and prior.json, and writes nothing
+            # before its checkpoint loads)
+            tuned = load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
+        pd_gains = tuned_pd_gains(env, config, run_dir)
+        prior_gains = tuned_prior_gains(env, config, run_dir)
+    except KeyboardInterrupt:  # nothing of the tuning is saved but what finished (pd.json, prior.json)
+        raise KeyboardInterrupt(f"during the tuning of the baselines, PD and prior gains; continue with "
+                                f"python -m uavjax.train --resume {run_dir}") from None
     tuning_s = time.time() - tick
     actor_prior = None if prior_gains is None else prior_matrix(prior_gains)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
@@ -221,9 +225,8 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     except KeyboardInterrupt:
         bar.close()
         newest = ckpt.latest_step(checkpointer.directory)
-        print(f"\ninterrupted: newest checkpoint at epoch {newest if newest is not None else 0}; continue with "
-              f"python -m uavjax.train --resume {run_dir}", file=sys.stderr)
-        raise
+        raise KeyboardInterrupt(f"newest checkpoint at epoch {newest if newest is not None else 0}; continue with "
+                                f"python -m uavjax.train --resume {run_dir}") from None
     finally:
         bar.close()
         log.close()
@@ -243,9 +246,8 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
             refined, summary["refine_s"] = refine_stage(config, env, state, run_dir, len(plan) + 1,
                                                         result.position.epoch, progress, refinement.result)
         except KeyboardInterrupt:
-            print(f"\ninterrupted during the refinement: TD3 is saved (epoch {result.position.epoch}); "
-                  f"python -m uavjax.train --resume {run_dir} refines again from there", file=sys.stderr)
-            raise
+            raise KeyboardInterrupt(f"during the refinement: TD3 is saved (epoch {result.position.epoch}); "
+                                    f"python -m uavjax.train --resume {run_dir} refines again from there") from None
     pool = result.pool + refined
     if refined:
         checkpointer.publish(pool)

@@ -39,6 +39,7 @@ from uavjax.sim.model import CAMERA_SITE, load_quadrotor
 from uavjax.td3.networks import layer_names
 from uavjax.training import checkpoint as ckpt
 from uavjax.training.rundir import RunDir
+from uavjax.training.run_state import warn_if_unfinished
 
 ONNX_OPSET = 17
 
@@ -303,6 +304,7 @@ def main(argv=None) -> int:
 
 def _export_cli(args) -> int:
     """The CLI's work on parsed arguments."""
+    warn_if_unfinished(RunDir(args.run_dir))
     try:
         written = export_run(pathlib.Path(args.run_dir), args.out, args.agent, onnx=not args.no_onnx)
     except ImportError as error:

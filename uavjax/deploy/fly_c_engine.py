@@ -186,6 +186,16 @@ def fly(policy, config: Config, start_yz, targets, ranges=None, num_steps: int |
     return episode_metrics(trace, env.tolerance, policy_dt(env)), trace
 
 
+def policy_config(path, metadata: dict) -> Config:
+    """The run config saved in a policy's metadata (ConfigError naming the file where it is missing or refused)."""
+    if not isinstance(metadata.get("config"), dict):
+        raise ConfigError(f"{path}: metadata has no run config (not written by uavjax.export?)")
+    try:
+        return from_dict(metadata["config"])
+    except ConfigError as error:
+        raise ConfigError(f"{path}: metadata's config is refused: {error}") from None
+
+
 def _parse_targets(text: str) -> np.ndarray:
     try:
         return np.array([[float(v) for v in pair.split(",")] for pair in text.split(";") if pair.strip()]).reshape(-1, 2)
@@ -212,11 +222,11 @@ def main(argv=None) -> int:
     parser.add_argument("--latency-steps", type=int, default=0, help="control latency in policy steps")
     parser.add_argument("--motor-lag-scale", type=float, default=1.0, help="factor on the MJCF motor time constants")
     parser.add_argument("--json", help="write the per-episode metrics to this file")
-    return cli.run(parser, _fly_cli, argv, errors=cli.BAD_INPUT + (KeyError,))
+    return cli.run(parser, _fly_cli, argv)
 
 
 def _fly_cli(args) -> int:
-    """The CLI's work on parsed arguments (a KeyError: a policy file without the metadata it needs)."""
+    """The CLI's work on parsed arguments."""
     if not 1 <= args.episodes <= MAX_EPISODES:
         raise ConfigError(f"--episodes must be in [1, {MAX_EPISODES}] (episodes fly one after another on the host), "
                           f"got {args.episodes}")
@@ -228,7 +238,7 @@ def _fly_cli(args) -> int:
         raise ConfigError(f"--motor-lag-scale must be a factor in (0, 100] on the motor time constants, "
                           f"got {args.motor_lag_scale}")
     policy = load_policy(args.policy)
-    config = from_dict(policy.metadata["config"])
+    config = policy_config(args.policy, policy.metadata)
     changes = ([f"env.mjcf_path={args.mjcf}"] if args.mjcf else []) + list(args.set)
     config = override(config, changes) if changes else config
     trajectory = None
@@ -256,7 +266,7 @@ def _fly_cli(args) -> int:
                              **{k: np.asarray(v).tolist() for k, v in metrics.items()}}
     count = len(next(iter(results.values()))["mean_error"])
     print(f"{count} episodes per scenario on the MuJoCo C engine ({config.env.mjcf_path}, "
-          f"agent {policy.metadata['source']['agent']}), mean over episodes:")
+          f"agent {policy.metadata.get('source', {}).get('agent', '?')}), mean over episodes:")
     print(f"{'scenario':>10s} " + " ".join(f"{n:>14s}" for n in METRIC_NAMES))
     for scenario, metrics in results.items():
         print(f"{scenario:>10s} " + " ".join(f"{float(np.mean(metrics[n])):14.4f}" for n in METRIC_NAMES))

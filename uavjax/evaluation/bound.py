@@ -426,7 +426,7 @@ def run_agent(run_dir: pathlib.Path, config: Config, env: TrackingEnv) -> tuple:
 
     run = RunDir(run_dir)
     actors, info = run.pool()
-    index = ckpt.read_json(run.file("selection.json"))["chosen"] if run.has("selection.json") else len(info) - 1
+    index = run.selection()["chosen"] if run.has("selection.json") else len(info) - 1
     return actor_policy_for(config, env), jax.tree.map(lambda x: np.asarray(x[index]), actors)
 
 

@@ -57,6 +57,7 @@ from uavjax.evaluation.selection import actor_network, actor_policy_for, ensure_
 from uavjax.reporting import markdown
 from uavjax.sim.model import resolve_mjcf
 from uavjax.training.rundir import RunDir
+from uavjax.training.run_state import warn_if_unfinished
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 STATISTICS = ("mean", "median", "rms", "max", "p90", "p95")
@@ -144,9 +145,7 @@ def load_run_agent(run_dir: pathlib.Path, select_episodes: int | None = None) ->
     run_dir, config = run.path, run.config
     selection = ensure_selection(run_dir, select_episodes)
     pool, pool_info = run.pool()
-    chosen = selection.get("chosen")
-    if not (isinstance(chosen, int) and 0 <= chosen < len(pool_info)):
-        raise ckpt.CheckpointError(f"{run_dir}/selection.json chooses agent {chosen!r}, the pool has {len(pool_info)}")
+    chosen = selection["chosen"]  # checked against the pool by RunDir.selection
     tuned = run.pd_gains()
     return RunAgent(run_dir, run.label, config, chosen, pool_info[chosen],
                     jax.tree.map(lambda x: np.asarray(x[chosen]), pool), pool, pool_info, tuned)
@@ -467,6 +466,8 @@ def _evaluate_cli(args) -> int:
     if args.conditions == cond.OWN and args.set:
         raise ConfigError("--set gives explicit conditions: add --conditions nominal (or a FILE) as their base")
     given = None if args.conditions == cond.OWN else cond.explicit(args.conditions, args.set)
+    for run_dir in args.run_dirs:
+        warn_if_unfinished(RunDir(run_dir))
     evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video,
                           given_conditions=given, conditions_source=args.conditions)
     print(f"conditions: {conditions_line(evaluation)}")

@@ -31,7 +31,8 @@ from uavjax.evaluation.prefix_scores import PrefixScores, pair_evaluator
 from uavjax.evaluation.rollout import make_evaluator
 from uavjax.td3 import make_td3
 from uavjax.td3.networks import bare_prior
-from uavjax.training.rundir import RunDir
+from uavjax.training.rundir import RunDir, pool_fingerprint
+from uavjax.training.run_state import warn_if_unfinished
 from uavjax.evaluation.baselines import classical_factors
 from uavjax.evaluation.relative_choice import last_snapshots, successive_halving
 
@@ -118,6 +119,7 @@ def score_on_keys(env: TrackingEnv, config: Config, actors, keys_by_scenario: di
             taken = jax.tree.leaves(block)[0].shape[0]
             padded = jax.tree.map(lambda x: np.concatenate([x, np.repeat(x[-1:], -taken % size, axis=0)]), block)
             metrics = jax.device_get(evaluate(jax.device_put(padded, split), keys, params))
+            cli.check_interrupted()  # a Ctrl-C swallowed inside the computation stops it here
             parts.append({k: v[:taken] for k, v in metrics.items()})
         per_scenario.append({k: np.concatenate([p[k] for p in parts]).mean(axis=1) for k in parts[0]})
     return combine_scenarios(per_scenario, tuple(keys_by_scenario))
@@ -272,6 +274,7 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
 
     def score(indices, episodes):
         errors = scores.mean_errors(np.append(indices, reference_row), episodes)  # (S, len + 1)
+        cli.check_interrupted()
         return errors[:, :-1], errors[:, -1] * factor  # the prior, scaled to the strongest classical tracker
 
     result = successive_halving(score, len(candidates), config.eval.selection_first_episodes, total)
@@ -317,8 +320,10 @@ def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | No
         "seconds": seconds,
         "scores": {k: np.asarray(v).tolist() for k, v in scores.items()},
         "info": info,
+        "pool": pool_fingerprint(run.path),  # the pool this selection was made for (RunDir.selection_is_current)
         **relative,
     }
+    cli.check_interrupted()  # a Ctrl-C swallowed during the computation: nothing is written
     ckpt.write_json(run.file("selection.json"), result)
     plot_saved_selection(run.path)
     return result
@@ -338,10 +343,15 @@ def _first_round_scores(relative: dict, info: list) -> dict:
 
 
 def ensure_selection(run_dir: pathlib.Path, episodes: int | None = None) -> dict:
-    """The run's selection.json, running the selection first where it is missing."""
+    """The run's selection.json, running the selection first where it is missing or was made for another pool."""
     run = RunDir(run_dir)
     if not run.has("selection.json"):
         print(f"{run.path}: no selection.json, running uavjax.select first")
+        select(run.path, episodes)
+    elif not run.selection_is_current():
+        made_for = ckpt.read_json(run.file("selection.json")).get("pool", {})
+        print(f"{run.path}: selection.json was made for a pool of {made_for.get('agents', '?')} agents, the pool now "
+              f"has {pool_fingerprint(run.path)['agents']} (it changed since): selecting again")
         select(run.path, episodes)
     return run.selection()
 
@@ -377,6 +387,7 @@ def main(argv=None) -> int:
 
 def _select_cli(args) -> int:
     """The CLI's work on parsed arguments."""
+    warn_if_unfinished(RunDir(args.run_dir))
     result = select(pathlib.Path(args.run_dir), args.episodes, args.devices)
     s = result["scores"]
     c = result["chosen"]

@@ -26,6 +26,7 @@ from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.evaluation.evaluate import evaluate, write_figures_and_report
 from uavjax.evaluation.selection import ensure_selection, plot_saved_selection
 from uavjax.training.rundir import RunDir
+from uavjax.training.run_state import warn_if_unfinished
 
 EVALUATION_DIR = "evaluation"
 
@@ -117,6 +118,7 @@ def main(argv=None) -> int:
 
 def _report_cli(args) -> int:
     """The CLI's work on parsed arguments."""
+    warn_if_unfinished(RunDir(args.run_dir))
     written = report(args.run_dir, args.episodes, not args.no_video)
     print(f"wrote {len(written)} files; tables and figures: {pathlib.Path(args.run_dir) / 'report.md'}")
     return 0

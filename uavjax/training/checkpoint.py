@@ -5,20 +5,41 @@ The layout of a run directory and its one reader are in uavjax/training/rundir.p
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import os
 import pathlib
 import re
+import sys
 import tempfile
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import numpy as np
 import orbax.checkpoint as ocp
 
+from uavjax import cli
+
 
 class CheckpointError(ValueError):
     """A checkpoint or run directory that cannot be used; the message says why."""
+
+
+class CheckpointDamaged(CheckpointError):
+    """A checkpoint whose files cannot be read (truncated, bit-flipped, missing parts)."""
+
+
+@contextlib.contextmanager
+def _quiet_absl():
+    """orbax logs a failed read as absl ERROR lines before raising; the one-line error says it instead."""
+    logger = logging.getLogger("absl")
+    level = logger.level
+    logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
 
 
 def write_json(path: pathlib.Path, value: Any) -> None:
@@ -111,17 +132,48 @@ def latest_step(directory: pathlib.Path) -> int | None:
     """The newest complete checkpoint step in a directory, or None."""
     if not pathlib.Path(directory).is_dir():
         return None
-    with _manager(directory, None) as manager:
+    with _quiet_absl(), _manager(directory, None) as manager:
         return manager.latest_step()
+
+
+def all_steps(directory: pathlib.Path) -> list[int]:
+    """Every complete checkpoint step in a directory, oldest first."""
+    if not pathlib.Path(directory).is_dir():
+        return []
+    with _quiet_absl(), _manager(directory, None) as manager:
+        return sorted(manager.all_steps())
 
 
 def _restore(directory: pathlib.Path, step: int, **items) -> dict:
     try:
-        with _manager(directory, None) as manager:
+        with _quiet_absl(), _manager(directory, None) as manager:
             return manager.restore(step, args=ocp.args.Composite(**items))
     except Exception as error:  # orbax raises many types for truncated or mismatched files
         message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        raise CheckpointError(f"cannot restore checkpoint {directory}/{step}: {message[:300]}") from None
+        raise CheckpointDamaged(f"cannot restore checkpoint {directory}/{step}: {message[:300]}") from None
+
+
+def restore_newest_intact(directory: pathlib.Path, restore_step: Callable[[int], Any], warn=None) -> tuple[int, Any]:
+    """(step, restore_step(step)) of the newest checkpoint that reads; each damaged newer one is skipped, saying so.
+
+    Only damage is skipped: a checkpoint of another config (a CheckpointError that is not
+    CheckpointDamaged) is refused at once, as every older one would be."""
+    warn = warn or (lambda line: print(line, file=sys.stderr))
+    steps = all_steps(directory)
+    if not steps:
+        raise CheckpointError(f"no checkpoint in {directory}")
+    newest_error = None
+    for step in reversed(steps):
+        try:
+            restored = restore_step(step)
+        except CheckpointDamaged as error:
+            newest_error = newest_error or error
+            warn(f"warning: {cli.one_line(error)}; trying the next older checkpoint")
+            continue
+        if step != steps[-1]:
+            warn(f"warning: using checkpoint {directory}/{step}, the newest intact one")
+        return step, restored
+    raise CheckpointDamaged(f"every checkpoint in {directory} is damaged; the newest: {newest_error}")
 
 
 def restore_meta(directory: pathlib.Path, step: int | None = None) -> tuple[int, dict]:
@@ -160,11 +212,11 @@ def load_pool_stage(directory: pathlib.Path) -> tuple[Any, list[dict]]:
     if step is None:
         raise CheckpointError(f"no agent snapshots in {directory}")
     try:
-        with _manager(directory, None) as manager:
+        with _quiet_absl(), _manager(directory, None) as manager:
             restored = manager.restore(step, args=ocp.args.StandardRestore())
     except Exception as error:  # orbax raises many types for truncated files
         message = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
-        raise CheckpointError(f"cannot read agent pool {directory}: {message[:200]}") from None
+        raise CheckpointDamaged(f"cannot read agent pool {directory}: {message[:200]}") from None
     path = pathlib.Path(directory) / "pool.json"
     info = read_json(path)
     agents = info.get("agents") if isinstance(info, dict) else None

@@ -137,17 +137,24 @@ class RunCheckpointer:
     def restore(self, fresh_state) -> tuple[Any, Position, list[Snapshot]]:
         """The newest checkpoint's state, position and pool (the fresh state at epoch 0 if none); metrics.jsonl
         cut to the checkpoint's epoch and pool/ republished."""
-        step = ckpt.latest_step(self.directory)
-        if step is None:
+        if ckpt.latest_step(self.directory) is None:
             truncate_metrics(self.run_dir, 0)
             return fresh_state, Position(), []
+        _, (state, position, pool) = ckpt.restore_newest_intact(
+            self.directory, lambda step: self._restore_step(step, fresh_state))
+        truncate_metrics(self.run_dir, position.epoch)
+        self.publish(pool)
+        return state, position, pool
+
+    def _restore_step(self, step: int, fresh_state) -> tuple[Any, Position, list[Snapshot]]:
+        """Checkpoint `step`'s state, position and pool (CheckpointDamaged where its files do not read)."""
         _, meta = ckpt.restore_meta(self.directory, step)
         try:
             position = Position(**meta["position"])
             infos = list(meta["pool"])
         except (KeyError, TypeError) as error:
-            raise ckpt.CheckpointError(f"checkpoint {self.directory}/{step} has no valid position/pool "
-                                       f"({error})") from None
+            raise ckpt.CheckpointDamaged(f"checkpoint {self.directory}/{step} has no valid position/pool "
+                                         f"({error})") from None
         like = {"train": self._saved_state(fresh_state)}
         if infos:
             actor = jax.device_get(fresh_state.td3.actor_params)
@@ -156,8 +163,6 @@ class RunCheckpointer:
         train = jax.tree.map(jnp.asarray, saved["train"])
         state = train if self.keep_buffer else train.replace(buffer=fresh_state.buffer)
         pool = [Snapshot(jax.tree.map(lambda x, i=i: x[i], saved["pool"]), info) for i, info in enumerate(infos)]
-        truncate_metrics(self.run_dir, position.epoch)
-        self.publish(pool)
         return state, position, pool
 
 

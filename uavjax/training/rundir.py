@@ -18,6 +18,7 @@ CheckpointError naming the file. Layout (also in the README):
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import json
 import os
 import pathlib
@@ -96,10 +97,11 @@ class RunDir:
         return value
 
     def metrics(self) -> list[dict]:
-        """The records of metrics.jsonl, one per epoch (at least one)."""
-        records = read_metrics(self.path)
+        """The records of metrics.jsonl, one per epoch (at least one), checked complete against the checkpoints."""
+        records, torn = _metrics_records(self.path)
         if not records:
             raise CheckpointError(f"{self.path / 'metrics.jsonl'} has no records (training stopped before epoch 1?)")
+        check_metrics_complete(self.path, records, torn, self.latest_checkpoint(), self.finished)
         return records
 
     def pd_gains(self) -> np.ndarray:
@@ -111,8 +113,21 @@ class RunDir:
         return load_pool(self.path)
 
     def selection(self) -> dict:
-        """selection.json (written by uavjax.select)."""
-        return self.json("selection.json")
+        """selection.json (written by uavjax.select), its choice checked to be an agent of the pool on disk."""
+        selection = self.json("selection.json")
+        path, chosen = self.path / "selection.json", selection.get("chosen")
+        if isinstance(chosen, bool) or not isinstance(chosen, int):
+            raise CheckpointError(f"{path}: \"chosen\" must be a pool index (a whole number), got {chosen!r}")
+        count = pool_fingerprint(self.path)["agents"]
+        if not 0 <= chosen < count:
+            raise CheckpointError(f"{path}: chooses agent {chosen}, the pool of {self.path} has {count} "
+                                  f"(0..{count - 1})")
+        return selection
+
+    def selection_is_current(self) -> bool:
+        """Whether selection.json was made for the pool now on disk (its stored pool fingerprint matches)."""
+        return self.has("selection.json") and read_json(self.path / "selection.json").get("pool") == \
+            pool_fingerprint(self.path)
 
     def summary(self) -> dict:
         """summary.json (written when training finished)."""
@@ -128,6 +143,25 @@ class RunDir:
         return latest_step(self.path / "checkpoints")
 
 
+def pool_infos(run_dir: pathlib.Path) -> list[dict]:
+    """Every snapshot's info (stage, epoch, env_steps, ...) of RUN_DIR/pool/stage*/pool.json, in pool order."""
+    infos = []
+    for path in sorted(pathlib.Path(run_dir).glob("pool/stage*/pool.json")):
+        saved = read_json(path)
+        agents = saved.get("agents") if isinstance(saved, dict) else None
+        if not isinstance(agents, list):
+            raise CheckpointError(f"{path}: no agent list (\"agents\")")
+        infos.extend(agents)
+    return infos
+
+
+def pool_fingerprint(run_dir: pathlib.Path) -> dict:
+    """What identifies the pool a selection was made for: its agent count and a hash of every snapshot's info."""
+    infos = pool_infos(run_dir)
+    digest = hashlib.sha256(json.dumps(infos, sort_keys=True).encode()).hexdigest()[:16]
+    return {"agents": len(infos), "sha256": digest}
+
+
 def read_pd_gains(run_dir: pathlib.Path) -> np.ndarray:
     """The tuned PD gains (kp, kd) of RUN_DIR/pd.json (one-line error if missing or malformed)."""
     path = pathlib.Path(run_dir) / "pd.json"
@@ -141,22 +175,52 @@ def read_pd_gains(run_dir: pathlib.Path) -> np.ndarray:
 
 def read_metrics(run_dir: pathlib.Path) -> list[dict]:
     """The records of RUN_DIR/metrics.jsonl (a torn last line, from a kill mid-write, is left out)."""
+    return _metrics_records(run_dir)[0]
+
+
+def _metrics_records(run_dir: pathlib.Path) -> tuple[list[dict], bool]:
+    """(records, whether the last line was torn: cut without its newline and not JSON); any other unreadable
+    line (not UTF-8, not JSON, not an epoch record) is a CheckpointError naming it."""
     path = pathlib.Path(run_dir) / "metrics.jsonl"
     if not path.is_file():
         raise CheckpointError(f"{run_dir} has no metrics.jsonl (not a training run directory?)")
-    lines = [line for line in path.read_text().splitlines() if line.strip()]
-    records = []
-    for number, line in enumerate(lines, 1):
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    records, torn = [], False
+    for number, raw in enumerate(lines, 1):
+        if not raw.strip():
+            continue
         try:
-            record = json.loads(line)
+            record = json.loads(raw.decode("utf-8"))
+        except UnicodeDecodeError:
+            raise CheckpointError(f"{path}: line {number} is not UTF-8 text (binary bytes in the file)") from None
         except json.JSONDecodeError:
-            if number == len(lines):
-                break  # torn by a kill while it was written
-            raise CheckpointError(f"corrupt line {number} of {path}") from None
-        if not isinstance(record, dict) or "epoch" not in record:
-            raise CheckpointError(f"line {number} of {path} is not an epoch record")
+            if number == len(lines):  # no newline after it: torn by a kill while it was written
+                torn = True
+                break
+            raise CheckpointError(f"{path}: corrupt line {number} (not a JSON record)") from None
+        if not isinstance(record, dict) or not isinstance(record.get("epoch"), int):
+            raise CheckpointError(f"{path}: line {number} is not an epoch record")
         records.append(record)
-    return records
+    return records, torn
+
+
+def check_metrics_complete(run_dir: pathlib.Path, records: list[dict], torn: bool, newest_epoch: int | None,
+                           finished: bool) -> None:
+    """Refuses a metrics log with a gap in its epochs, or (where a checkpoint says how far training went) fewer
+    epochs than the newest checkpoint's: a log cut short, not a run stopped early."""
+    path = pathlib.Path(run_dir) / "metrics.jsonl"
+    epochs = [record["epoch"] for record in records]
+    if epochs != list(range(1, len(epochs) + 1)):
+        gap = next(i + 1 for i, epoch in enumerate(epochs) if epoch != i + 1)
+        raise CheckpointError(f"{path}: damaged: the record on epoch position {gap} is epoch {epochs[gap - 1]} "
+                              f"(expected epochs 1..{len(epochs)} in order)")
+    if newest_epoch is not None and len(epochs) < newest_epoch:
+        cut = f", its last line cut mid-record" if torn else ""
+        raise CheckpointError(f"{path}: damaged: it holds epochs 1..{len(epochs)}, the newest checkpoint is epoch "
+                              f"{newest_epoch}{cut}")
+    if torn and finished:
+        raise CheckpointError(f"{path}: damaged: its last line is cut mid-record in a finished run")
 
 
 def truncate_metrics(run_dir: pathlib.Path, epoch: int) -> None:

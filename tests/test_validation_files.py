@@ -1,0 +1,270 @@
+"""Every file the project reads, damaged by hand: one `error: <file>: <what>` line and exit code 2, or the right result.
+
+The files are built from small arrays (no training): a policy.npz, metrics.jsonl, selection.json
+and checkpoints; plus Ctrl-C at the moments a command used to print a traceback or exit 0.
+"""
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from uavjax import cli
+from uavjax.config import override, to_dict
+from uavjax.deploy import export
+from uavjax.deploy import fly_c_engine
+from uavjax.deploy.numpy_policy import PolicyFileError, load_policy
+from uavjax.presets import preset
+from uavjax.reporting import report
+from uavjax.training import checkpoint as ckpt
+from uavjax.training.run_state import missing_parts, warn_if_unfinished
+from uavjax.training.rundir import RunDir, pool_fingerprint, write_run_config
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _error_line(capsys, path=None) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: "), err
+    if path is not None:
+        assert err[0].startswith(f"error: {path}: "), err
+    return err[0]
+
+
+# ----------------------------------------------------------------------------- policy.npz
+
+
+def _policy_arrays(config=None) -> dict:
+    rng = np.random.default_rng(0)
+    metadata = {"action": {"max_speed_m_s": 1.0, "size": 2, "squash": "tanh"}, "observation": {"size": 13},
+                "config": to_dict(config or preset("tiny")), "source": {"agent": 0}}
+    return {"kernel_0": rng.normal(size=(13, 4)).astype(np.float32), "bias_0": np.zeros(4, np.float32),
+            "kernel_1": rng.normal(size=(4, 2)).astype(np.float32), "bias_1": np.zeros(2, np.float32),
+            "metadata": np.asarray(json.dumps(metadata))}
+
+
+def _write_policy(path: pathlib.Path, **changes) -> pathlib.Path:
+    arrays = {k: v for k, v in {**_policy_arrays(), **changes}.items() if v is not None}
+    np.savez(path, **arrays)
+    return path
+
+
+def _flip_a_weight_byte(path: pathlib.Path) -> None:
+    data = bytearray(path.read_bytes())
+    where = data.find(_policy_arrays()["kernel_0"].tobytes())
+    assert where > 0
+    data[where + 7] ^= 0x10  # one bit of kernel_0's stored bytes: its CRC no longer matches
+    path.write_bytes(bytes(data))
+
+
+def test_a_valid_hand_made_policy_loads_and_acts(tmp_path):
+    policy = load_policy(_write_policy(tmp_path / "policy.npz"))
+    action = policy(np.zeros((3, 13), np.float32))
+    assert action.shape == (3, 2) and np.all(np.abs(action) <= 1)
+
+
+@pytest.mark.parametrize("damage,needle", [
+    (lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]), "not a readable policy archive"),
+    (_flip_a_weight_byte, "not a readable policy archive"),
+    (lambda p: p.write_text("kernel_0 = [1, 2, 3]\n"), "not a readable policy archive"),
+    (lambda p: np.save(open(p, "wb"), np.zeros(3)), "a single array"),
+    (lambda p: _write_policy(p, kernel_1=np.full((4, 2), np.nan, np.float32)), "kernel_1 holds non-finite"),
+    (lambda p: _write_policy(p, metadata=None), "no 'metadata' entry"),
+    (lambda p: _write_policy(p, metadata=np.asarray("{not json")), "'metadata' is not JSON"),
+    (lambda p: _write_policy(p, metadata=np.asarray("{}")), "action.max_speed_m_s"),
+    (lambda p: _write_policy(p, kernel_0=np.zeros((12, 4), np.float32)), "kernel_0 (12, 4)"),
+    (lambda p: _write_policy(p, bias_1=None), "missing bias_1"),
+    (lambda p: _write_policy(p, metadata=np.asarray(json.dumps({"action": {"max_speed_m_s": 1.0}}))),
+     "metadata has no run config"),
+])
+def test_a_damaged_policy_is_one_line_naming_the_file(tmp_path, capsys, damage, needle):
+    path = tmp_path / "policy.npz"
+    _write_policy(path)
+    damage(path)
+    assert fly_c_engine.main([str(path), "--episodes", "1", "--scenario", "fixed"]) == 2
+    assert needle in _error_line(capsys, path)
+
+
+def test_a_missing_policy_and_a_folder(tmp_path):
+    with pytest.raises(PolicyFileError, match="no such file"):
+        load_policy(tmp_path / "none.npz")
+    with pytest.raises(PolicyFileError, match="a folder"):
+        load_policy(tmp_path)
+
+
+# ----------------------------------------------------------------------------- run directory files
+
+
+def _run(tmp_path: pathlib.Path, epochs: int = 20, checkpoint: int | None = 20, finished: bool = True,
+         agents: int = 3, config=None) -> pathlib.Path:
+    """A run directory by hand: config, metrics of `epochs` epochs, a checkpoint, a pool of `agents` snapshots."""
+    run = tmp_path / "run"
+    write_run_config(run, config or preset("tiny"), "tiny")
+    (run / "metrics.jsonl").write_text("".join(json.dumps({"epoch": e, "env_steps": 40 * e}) + "\n"
+                                               for e in range(1, epochs + 1)))
+    if checkpoint is not None:
+        ckpt.save_state(run / "checkpoints", checkpoint, {"a": np.zeros(2)})
+    actor = {"params": {"MLP_0": {"Dense_0": {"kernel": np.ones((13, 2), np.float32), "bias": np.zeros(2, np.float32)}}}}
+    ckpt.save_pool(run, 1, [actor] * agents, [{"stage": 1, "epoch": 2 * i + 2, "env_steps": 80 * i} for i in range(agents)])
+    if finished:
+        ckpt.write_json(run / "summary.json", {"env_steps": 800})
+    return run
+
+
+def test_metrics_cut_mid_line_or_short_of_the_checkpoints_is_damaged(tmp_path, capsys):
+    run = _run(tmp_path)
+    path = run / "metrics.jsonl"
+    lines = path.read_text().splitlines(True)
+    path.write_text("".join(lines[:5]) + lines[5][:7])  # the issue's case: cut in line 6 of 20
+    assert report.main([str(run), "--no-video"]) == 2
+    line = _error_line(capsys, path)
+    assert "epochs 1..5" in line and "epoch 20" in line and "cut mid-record" in line
+    path.write_text("".join(lines) + '{"epo')  # torn after every epoch, in a finished run
+    with pytest.raises(ckpt.CheckpointError, match="cut mid-record in a finished run"):
+        RunDir(run).metrics()
+    path.write_text("".join(lines[:3] + lines[4:]))  # an epoch missing in the middle
+    with pytest.raises(ckpt.CheckpointError, match="position 4 is epoch 5"):
+        RunDir(run).metrics()
+
+
+def test_a_binary_line_in_metrics_names_file_and_line(tmp_path, capsys):
+    run = _run(tmp_path)
+    path = run / "metrics.jsonl"
+    lines = path.read_bytes().splitlines(True)
+    path.write_bytes(b"".join(lines[:2]) + b"\xff\xfe\x00binary\n" + b"".join(lines[3:]))
+    assert report.main([str(run), "--no-video"]) == 2
+    assert "line 3 is not UTF-8" in _error_line(capsys, path)
+
+
+def test_a_torn_last_line_of_an_unfinished_run_is_left_out(tmp_path):
+    run = _run(tmp_path, epochs=12, checkpoint=10, finished=False)
+    with (run / "metrics.jsonl").open("a") as handle:
+        handle.write('{"epoch": 13, "env_')
+    assert [r["epoch"] for r in RunDir(run).metrics()] == list(range(1, 13))
+
+
+@pytest.mark.parametrize("chosen,needle", [(999, "chooses agent 999, the pool of"), ("abc", "must be a pool index"),
+                                           (True, "must be a pool index"), (1.5, "must be a pool index")])
+def test_a_selection_of_no_pool_agent_is_one_line(tmp_path, capsys, chosen, needle):
+    run = _run(tmp_path)
+    ckpt.write_json(run / "selection.json", {"chosen": chosen, "pool": pool_fingerprint(run)})
+    assert export.main([str(run), "--no-onnx"]) == 2
+    assert needle in _error_line(capsys, run / "selection.json")
+    assert not (run / "export").exists()
+
+
+def test_a_selection_made_for_another_pool_is_redone(tmp_path, monkeypatch, capsys):
+    run = _run(tmp_path)
+    ckpt.write_json(run / "selection.json", {"chosen": 1, "pool": pool_fingerprint(run)})
+    assert RunDir(run).selection_is_current()
+    ckpt.save_pool(run, 2, [{"w": np.zeros(2)}], [{"stage": 2, "stage_name": "refine", "epoch": 20}])  # refined later
+    assert not RunDir(run).selection_is_current()
+    from uavjax.evaluation import selection
+
+    redone = []
+    monkeypatch.setattr(selection, "select", lambda path, episodes=None: redone.append(path) or ckpt.write_json(
+        run / "selection.json", {"chosen": 3, "pool": pool_fingerprint(run)}))
+    assert selection.ensure_selection(run)["chosen"] == 3 and redone == [run]
+    assert "made for a pool of 3 agents, the pool now has 4" in capsys.readouterr().out
+
+
+def test_an_unfinished_run_says_what_is_missing(tmp_path, capsys):
+    run = _run(tmp_path, epochs=12, checkpoint=10, finished=False)
+    assert missing_parts(RunDir(run))[0] == "TD3 epochs 11..20 (newest checkpoint: epoch 10)"
+    assert warn_if_unfinished(RunDir(run))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is unfinished" in err[0] and f"--resume {run}" in err[0]
+    refining = override(preset("tiny"), {"refine": {"iterations": 40}})
+    run = _run(tmp_path / "refining", checkpoint=20, finished=False, config=refining)
+    assert missing_parts(RunDir(run)) == ["the refinement (0 of 2 snapshots in the pool)",
+                                          "the final comparison (summary.json)"]
+    assert missing_parts(RunDir(_run(tmp_path / "done"))) == []
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+def _truncate_largest(step_dir: pathlib.Path) -> None:
+    largest = max((p for p in step_dir.rglob("*") if p.is_file()), key=lambda p: p.stat().st_size)
+    largest.write_bytes(largest.read_bytes()[: largest.stat().st_size // 2])
+
+
+def test_a_damaged_newest_checkpoint_falls_back_to_the_newest_intact_one(tmp_path):
+    like = {"a": np.zeros(20_000)}
+    noise = np.random.default_rng(0).normal(size=20_000)  # incompressible: the data file is the largest
+    for step in (1, 2, 3):
+        ckpt.save_state(tmp_path, step, {"a": noise + step})
+    _truncate_largest(tmp_path / "3")
+    said = []
+    step, restored = ckpt.restore_newest_intact(tmp_path, lambda s: ckpt.restore_state(tmp_path, like, s)[1], said.append)
+    assert step == 2 and np.all(restored["a"] == noise + 2)
+    assert len(said) == 2 and f"{tmp_path}/3" in said[0] and "newest intact" in said[1]
+    _truncate_largest(tmp_path / "2")
+    _truncate_largest(tmp_path / "1")
+    with pytest.raises(ckpt.CheckpointDamaged, match="every checkpoint"):
+        ckpt.restore_newest_intact(tmp_path, lambda s: ckpt.restore_state(tmp_path, like, s), said.append)
+
+
+def test_a_checkpoint_of_another_config_is_refused_not_skipped(tmp_path):
+    for step in (1, 2):
+        ckpt.save_state(tmp_path, step, {"a": np.zeros(4)})
+    with pytest.raises(ckpt.CheckpointError, match="has shape") as error:
+        ckpt.restore_newest_intact(tmp_path, lambda s: ckpt.restore_state(tmp_path, {"a": np.zeros(5)}, s))
+    assert not isinstance(error.value, ckpt.CheckpointDamaged)
+
+
+# ----------------------------------------------------------------------------- Ctrl-C
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the swallowed interrupt, shown
+def test_a_ctrl_c_swallowed_inside_a_callback_is_still_exit_130(capsys):
+    class Callback:  # Python runs a __del__ from C: an exception raised in it is printed, not propagated
+        def __del__(self):
+            os.kill(os.getpid(), signal.SIGINT)
+            sum(range(1000))  # the handler runs here, inside the callback
+
+    finished = []
+
+    def body(args):
+        Callback()
+        finished.append(True)
+        return 0
+
+    assert cli.run(cli.Parser("prog"), body, []) == 130
+    assert finished == [True]  # the body went on: only the recorded interrupt stops it
+    assert capsys.readouterr().err.strip().splitlines()[-1] == "interrupted (Ctrl-C)"
+
+
+def test_ctrl_c_while_the_command_imports_is_one_line_and_130():
+    """A real SIGINT sent while `uavjax.select` imports jax (its module's imports), not a 35-line traceback."""
+    code = ("import importlib.abc, os, signal, sys\n"
+            "class Trip(importlib.abc.MetaPathFinder):\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name == 'jax':\n"
+            "            os.kill(os.getpid(), signal.SIGINT)\n"
+            "sys.meta_path.insert(0, Trip())\n"
+            "from uavjax.select import main\n"
+            "sys.exit(main(['nowhere']))\n")
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 130, done.stderr
+    assert done.stderr.strip().splitlines() == ["interrupted (Ctrl-C)"]
+
+
+def test_ctrl_c_during_the_gain_tuning_says_how_to_resume(tmp_path, monkeypatch, capsys):
+    from uavjax import train as train_module
+
+    def ctrl_c(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGINT)
+        sum(range(1000))
+
+    monkeypatch.setattr(train_module, "tune_pd", ctrl_c)
+    run_dir = tmp_path / "run"
+    assert train_module.main(["--preset", "tiny", "--run-dir", str(run_dir), "--no-progress"]) == 130
+    last = capsys.readouterr().err.strip().splitlines()[-1]
+    assert last == (f"interrupted: during the tuning of the baselines, PD and prior gains; continue with "
+                    f"python -m uavjax.train --resume {run_dir}")
