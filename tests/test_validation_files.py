@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 
 from uavjax import cli
-from uavjax.config import override, to_dict
+from uavjax.config import ConfigError, override, to_dict
 from uavjax.deploy import export
 from uavjax.deploy import fly_c_engine
 from uavjax.deploy.numpy_policy import PolicyFileError, load_policy
-from uavjax.presets import preset
+from uavjax.memory import MEMORY_OVERRIDE, RUNTIME_BYTES, available_memory, check_memory, train_parts
+from uavjax.presets import PRESETS, build_config, preset
 from uavjax.reporting import report
 from uavjax.training import checkpoint as ckpt
 from uavjax.training.run_state import missing_parts, warn_if_unfinished
@@ -268,3 +269,52 @@ def test_ctrl_c_during_the_gain_tuning_says_how_to_resume(tmp_path, monkeypatch,
     last = capsys.readouterr().err.strip().splitlines()[-1]
     assert last == (f"interrupted: during the tuning of the baselines, PD and prior gains; continue with "
                     f"python -m uavjax.train --resume {run_dir}")
+
+
+# ----------------------------------------------------------------------------- memory preflight
+
+
+@pytest.mark.parametrize("changes,needles", [
+    (["td3.buffer_size=1e8"], ["the largest part is the replay buffer", "td3.buffer_size at most"]),
+    ([f"td3.hidden_sizes={','.join(['4096'] * 8)}"], ["networks, optimiser states and agent pool",
+                                                       "td3.hidden_sizes (width) at most"]),
+    (["train.num_envs=1048576", "td3.buffer_size=1048576"], ["env batch", "train.num_envs at most"]),
+])
+def test_a_run_too_big_for_the_machine_is_refused_before_anything_is_written(tmp_path, monkeypatch, capsys, changes,
+                                                                             needles):
+    from uavjax import train as train_module
+
+    monkeypatch.setenv(MEMORY_OVERRIDE, "4e9")  # a 4 GB machine
+    run_dir = tmp_path / "run"
+    assert train_module.main(["--preset", "tiny", "--run-dir", str(run_dir), "--no-progress", "--set", *changes]) == 2
+    line = _error_line(capsys)
+    assert all(needle in line for needle in needles) and "UAVJAX_MEMORY_BYTES has 4 GB" in line, line
+    assert not run_dir.exists()
+
+
+def test_the_largest_value_said_to_fit_fits_and_one_more_does_not():
+    config = build_config("cpu", None, [f"td3.hidden_sizes={','.join(['4096'] * 8)}"])
+    parts = train_parts(config)
+    with pytest.raises(ConfigError) as error:
+        check_memory(parts, "the run", (8e9, "RAM"))
+    networks = max(parts, key=lambda part: part.bytes)
+    width = int(str(error.value).rsplit("at most ", 1)[1].split()[0])
+    rest = RUNTIME_BYTES + sum(part.bytes for part in parts) - networks.bytes
+    assert rest + networks.bytes_of(width) <= 8e9 < rest + networks.bytes_of(width + 1)
+
+
+def test_every_preset_fits_a_4_gb_machine_and_the_machine_has_memory():
+    for name in PRESETS:
+        assert check_memory(train_parts(build_config(name, None, [])), name, (4e9, "RAM")) < 4e9
+    assert available_memory()[0] > 0
+
+
+def test_an_evaluation_of_too_many_episodes_is_refused_before_selecting(tmp_path, monkeypatch, capsys):
+    from uavjax.evaluation import evaluate
+
+    run = _run(tmp_path)
+    monkeypatch.setenv(MEMORY_OVERRIDE, "23e9")  # the 23 GB host
+    assert evaluate.main([str(run), "--episodes", "600000", "--no-video"]) == 2
+    line = _error_line(capsys)
+    assert "evaluation traces (7 controllers x 5 scenarios)" in line and "--episodes at most" in line, line
+    assert not (run / "selection.json").exists() and not (run / "evaluation").exists()

@@ -29,6 +29,7 @@ from uavjax import cli
 from uavjax.config import Config, ConfigError, to_dict
 from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.pd_tuning import tune_pd
+from uavjax.memory import check_memory, train_parts
 from uavjax.presets import DEFAULT_PRESET, PRESETS
 from uavjax.presets import build_config as build_config_from
 from uavjax.training import checkpoint as ckpt
@@ -376,10 +377,11 @@ def _train_cli(args) -> int:
             raise ConfigError(f"--run-dir {run_dir} is a file, not a directory")
         if not is_empty_run_dir(run_dir) and not args.overwrite:
             raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
+    apply_xla_flags(config)  # before the first use of JAX's backend (the memory check's device, the print below)
+    check_memory(train_parts(config), f"the run {run_dir}")  # before anything is written or allocated
     with RunLock(run_dir):  # refused here (one line, the holder's pid) while another trainer uses it
         if args.overwrite and not args.resume:
             clear_run_dir(run_dir)
-        apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
         print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
               f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
               f"{sharding.device_count(config.train.devices)} device(s)"

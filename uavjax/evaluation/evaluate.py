@@ -58,6 +58,7 @@ from uavjax.reporting import markdown
 from uavjax.sim.model import resolve_mjcf
 from uavjax.training.rundir import RunDir
 from uavjax.training.run_state import warn_if_unfinished
+from uavjax.memory import check_memory, evaluation_parts
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 STATISTICS = ("mean", "median", "rms", "max", "p90", "p95")
@@ -132,6 +133,9 @@ def controller_summary(trace: Trace, tolerance: float, dt_s: float) -> dict:
         "mean_position_error_m": float(np.mean(metrics["mean_position_error_m"])),
     })
     return summary
+
+
+CLASSICAL_CONTROLLERS = 6  # beside the agents: default and tuned PD, the PD and PD+FF of the widening grid
 
 
 def error_reductions(rl: dict, pd: dict) -> dict[str, float]:
@@ -466,8 +470,12 @@ def _evaluate_cli(args) -> int:
     if args.conditions == cond.OWN and args.set:
         raise ConfigError("--set gives explicit conditions: add --conditions nominal (or a FILE) as their base")
     given = None if args.conditions == cond.OWN else cond.explicit(args.conditions, args.set)
-    for run_dir in args.run_dirs:
-        warn_if_unfinished(RunDir(run_dir))
+    runs = [RunDir(run_dir) for run_dir in args.run_dirs]
+    episodes = runs[0].config.eval.episodes if args.episodes is None else args.episodes
+    check_memory(evaluation_parts(runs[0].config, episodes, len(runs) + CLASSICAL_CONTROLLERS, len(scenarios)),
+                 "the evaluation")  # before any agent is selected or episode flown
+    for run in runs:
+        warn_if_unfinished(run)
     evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video,
                           given_conditions=given, conditions_source=args.conditions)
     print(f"conditions: {conditions_line(evaluation)}")
