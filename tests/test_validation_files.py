@@ -318,3 +318,69 @@ def test_an_evaluation_of_too_many_episodes_is_refused_before_selecting(tmp_path
     line = _error_line(capsys)
     assert "evaluation traces (7 controllers x 5 scenarios)" in line and "--episodes at most" in line, line
     assert not (run / "selection.json").exists() and not (run / "evaluation").exists()
+
+
+# ----------------------------------------------------------------------------- output paths
+
+
+def test_output_paths_are_checked_before_the_work(tmp_path, capsys):
+    from uavjax import train as train_module
+    from uavjax.evaluation import evaluate
+
+    run = _run(tmp_path)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    assert export.main([str(run), "--no-onnx", "--out", str(blocker / "export")]) == 2
+    assert "--out cannot be made: " in _error_line(capsys, blocker / "export")
+    assert evaluate.main([str(run), "--out", str(blocker), "--no-video"]) == 2
+    assert "--out is a file, not a folder" in _error_line(capsys, blocker)
+    assert not (run / "selection.json").exists()  # refused before selecting
+    policy = _write_policy(tmp_path / "policy.npz")
+    assert fly_c_engine.main([str(policy), "--json", str(tmp_path), "--episodes", "1"]) == 2
+    assert "--json is a folder" in _error_line(capsys, tmp_path)
+    assert train_module.main(["--preset", "tiny", "--run-dir", str(blocker / "run"), "--no-progress"]) == 2
+    assert "--run-dir cannot be made" in _error_line(capsys, blocker / "run")
+
+
+def test_a_failed_write_names_the_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    def full_disk(fd):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "fsync", full_disk)
+    with pytest.raises(OSError, match="summary.json: cannot write it: No space left on device"):
+        ckpt.write_json(tmp_path / "summary.json", {"a": 1})
+    assert list(tmp_path.iterdir()) == []
+
+
+# ----------------------------------------------------------------------------- MJCF and CSV parsing
+
+
+def test_an_mjcf_parse_error_names_the_file_and_line(tmp_path, capsys):
+    from uavjax.sim.model import ModelError, load_quadrotor
+    from uavjax.sim.wrap import main as wrap_main
+
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco>\n<worldbody>\n<body name='a'>\n</worldbody>\n</mujoco>\n")
+    with pytest.raises(ModelError, match=r"bad.xml: XML parse error .* Line number=3"):
+        load_quadrotor(bad)
+    assert wrap_main([str(bad), str(tmp_path / "out.xml")]) == 2
+    line = _error_line(capsys)
+    assert str(bad) in line and "Line number=3" in line and "XMLElement name=body" in line, line
+    nan_mass = tmp_path / "nan_mass.xml"
+    nan_mass.write_text((ROOT / "mjcf" / "quadrotor.xml").read_text().replace('<freejoint', '<inertial pos="0 0 0" '
+                                                                              'mass="nan" diaginertia="1 1 1"/><freejoint', 1))
+    assert wrap_main([str(nan_mass), str(tmp_path / "out.xml")]) == 2
+    line = _error_line(capsys)
+    assert str(nan_mass) in line and "mass" in line.lower(), line
+    assert wrap_main([str(ROOT / "mjcf" / "quadrotor.xml"), str(tmp_path / "new" / "out.xml")]) == 0  # folder made
+    assert (tmp_path / "new" / "out.xml").is_file()
+
+
+def test_a_csv_with_a_byte_order_mark_and_windows_line_ends_is_read(tmp_path):
+    from uavjax.env.target_paths import load_trajectory_csv
+
+    path = tmp_path / "path.csv"
+    path.write_bytes(b"\xef\xbb\xbft,y,z\r\n0,0.1,0.2\r\n1,0.3,0.4\r\n")
+    times, yz = load_trajectory_csv(path)
+    assert times.tolist() == [0.0, 1.0]
+    np.testing.assert_allclose(yz, [[0.1, 0.2], [0.3, 0.4]], rtol=1e-6)

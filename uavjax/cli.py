@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import pathlib
 import signal
 import sys
 import threading
@@ -59,6 +61,36 @@ def entry(module: str) -> Callable[[], int]:
         return body(argv)
 
     return main
+
+
+class OutputError(ValueError):
+    """An output path that cannot be written; the message names it and why (checked before the work starts)."""
+
+
+def writable_folder(path, flag: str) -> pathlib.Path:
+    """An output folder that exists or can be made, and is writable (else OutputError naming it and `flag`)."""
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_dir():
+        raise OutputError(f"{path}: {flag} is a file, not a folder")
+    base = path.absolute()
+    while not base.exists():
+        base = base.parent
+    if not base.is_dir():
+        raise OutputError(f"{path}: {flag} cannot be made: {base} is a file")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: {flag} is not writable ({base} does not allow it)")
+    return path
+
+
+def writable_file(path, flag: str) -> pathlib.Path:
+    """An output file that can be written: not a folder, writable if it exists, its folder as writable_folder."""
+    path = pathlib.Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: {flag} is a folder, not a file")
+    if path.exists() and not os.access(path, os.W_OK):
+        raise OutputError(f"{path}: {flag} is not writable")
+    writable_folder(path.parent, f"the folder of {flag}")
+    return path
 
 
 def one_line(message) -> str:

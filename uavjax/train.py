@@ -375,6 +375,7 @@ def _train_cli(args) -> int:
         run_dir = pathlib.Path(args.run_dir or f"runs/{run_label(config)}-{stamp}")
         if run_dir.exists() and not run_dir.is_dir():
             raise ConfigError(f"--run-dir {run_dir} is a file, not a directory")
+        cli.writable_folder(run_dir, "--run-dir")
         if not is_empty_run_dir(run_dir) and not args.overwrite:
             raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
     apply_xla_flags(config)  # before the first use of JAX's backend (the memory check's device, the print below)

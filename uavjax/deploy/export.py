@@ -304,7 +304,9 @@ def main(argv=None) -> int:
 
 def _export_cli(args) -> int:
     """The CLI's work on parsed arguments."""
-    warn_if_unfinished(RunDir(args.run_dir))
+    run = RunDir(args.run_dir)
+    cli.writable_folder(args.out or run.file("export"), "--out")
+    warn_if_unfinished(run)
     try:
         written = export_run(pathlib.Path(args.run_dir), args.out, args.agent, onnx=not args.no_onnx)
     except ImportError as error:

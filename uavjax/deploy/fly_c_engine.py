@@ -237,6 +237,8 @@ def _fly_cli(args) -> int:
     if not (math.isfinite(args.motor_lag_scale) and 0 < args.motor_lag_scale <= 100):
         raise ConfigError(f"--motor-lag-scale must be a factor in (0, 100] on the motor time constants, "
                           f"got {args.motor_lag_scale}")
+    if args.json:
+        cli.writable_file(args.json, "--json")
     policy = load_policy(args.policy)
     config = policy_config(args.policy, policy.metadata)
     changes = ([f"env.mjcf_path={args.mjcf}"] if args.mjcf else []) + list(args.set)

@@ -52,7 +52,7 @@ def load_trajectory_csv(path: str | pathlib.Path, env: EnvConfig | None = None) 
     if not path.is_file():
         raise ConfigError(f"trajectory CSV not found: {path}" + (" (a directory)" if path.is_dir() else ""))
     try:
-        with path.open(newline="") as handle:
+        with path.open(newline="", encoding="utf-8-sig") as handle:  # the byte-order mark spreadsheets write
             reader = csv.DictReader(handle)
             columns = [c.strip() for c in (reader.fieldnames or []) if c is not None]
             missing = [c for c in ("t", "y", "z") if c not in columns]

@@ -476,6 +476,8 @@ def main(argv=None) -> int:
 
 def _bound_cli(args) -> int:
     """The CLI's work on parsed arguments."""
+    if args.json:
+        cli.writable_file(args.json, "--json")
     config = Config()
     if args.run:
         config = from_dict(ckpt.read_json(pathlib.Path(args.run) / "config.json")["config"])

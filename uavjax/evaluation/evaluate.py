@@ -233,6 +233,15 @@ def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s:
     np.savez_compressed(path, controllers=np.asarray(names), dt_s=np.float32(dt_s), **arrays)
 
 
+def check_evaluation_fits(run_dirs, out_dir: pathlib.Path, episodes: int | None, scenarios: int) -> None:
+    """Refuses, before any agent is selected or episode flown, an output folder that cannot be written and an
+    evaluation whose traces would not fit in memory (uavjax/memory.py)."""
+    cli.writable_folder(out_dir, "--out")
+    config = RunDir(run_dirs[0]).config
+    episodes = config.eval.episodes if episodes is None else int(episodes)
+    check_memory(evaluation_parts(config, episodes, len(run_dirs) + CLASSICAL_CONTROLLERS, scenarios), "the evaluation")
+
+
 def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scenarios=TEST_SCENARIOS,
              trajectory_csv: str | None = None, video: bool = True, video_renderer: str = "auto",
              given_conditions: dict | None = None, conditions_source: str = cond.OWN) -> dict:
@@ -247,6 +256,9 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
         scenarios += ("csv",)
     if "csv" in scenarios and not trajectory_csv:
         raise ConfigError("scenario 'csv' needs --trajectory CSV")
+    check_evaluation_fits(run_dirs, out_dir, episodes, len(scenarios))
+    for run_dir in run_dirs:
+        warn_if_unfinished(RunDir(run_dir))
     runs = [load_run_agent(pathlib.Path(d)) for d in run_dirs]
     labels = unique_labels(runs)
     config = evaluation_config(runs, trajectory_csv)
@@ -470,12 +482,6 @@ def _evaluate_cli(args) -> int:
     if args.conditions == cond.OWN and args.set:
         raise ConfigError("--set gives explicit conditions: add --conditions nominal (or a FILE) as their base")
     given = None if args.conditions == cond.OWN else cond.explicit(args.conditions, args.set)
-    runs = [RunDir(run_dir) for run_dir in args.run_dirs]
-    episodes = runs[0].config.eval.episodes if args.episodes is None else args.episodes
-    check_memory(evaluation_parts(runs[0].config, episodes, len(runs) + CLASSICAL_CONTROLLERS, len(scenarios)),
-                 "the evaluation")  # before any agent is selected or episode flown
-    for run in runs:
-        warn_if_unfinished(run)
     evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video,
                           given_conditions=given, conditions_source=args.conditions)
     print(f"conditions: {conditions_line(evaluation)}")

@@ -98,6 +98,8 @@ def ship_baselines(config: Config) -> None:
 def _pd_baseline_cli(args) -> int:
     """The CLI's work on parsed arguments."""
     config = build_config(args.preset, args.config, args.set)
+    if args.json:
+        cli.writable_file(args.json, "--json")
     if args.ship:
         ship_baselines(config)
         return 0

@@ -387,7 +387,9 @@ def main(argv=None) -> int:
 
 def _select_cli(args) -> int:
     """The CLI's work on parsed arguments."""
-    warn_if_unfinished(RunDir(args.run_dir))
+    run = RunDir(args.run_dir)
+    cli.writable_file(run.file("selection.json"), "the run's selection.json")
+    warn_if_unfinished(run)
     result = select(pathlib.Path(args.run_dir), args.episodes, args.devices)
     s = result["scores"]
     c = result["chosen"]

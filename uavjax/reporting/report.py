@@ -118,7 +118,9 @@ def main(argv=None) -> int:
 
 def _report_cli(args) -> int:
     """The CLI's work on parsed arguments."""
-    warn_if_unfinished(RunDir(args.run_dir))
+    run = RunDir(args.run_dir)
+    cli.writable_file(run.file("report.md"), "the run's report.md")
+    warn_if_unfinished(run)
     written = report(args.run_dir, args.episodes, not args.no_video)
     print(f"wrote {len(written)} files; tables and figures: {pathlib.Path(args.run_dir) / 'report.md'}")
     return 0

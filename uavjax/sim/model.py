@@ -221,6 +221,12 @@ def _layout(model: mujoco.MjModel, body_id: int, name: str) -> tuple[str, np.nda
     return layout, allocation
 
 
+def mujoco_message(error: BaseException) -> str:
+    """MuJoCo's whole error message on one line (its parse errors put the line number and the problem on the
+    second line, after "XML parse error N:")."""
+    return " ".join(str(error).split())[:400] or "parse error"
+
+
 def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) -> QuadrotorModel:
     """Loads and checks a quadrotor MJCF; timestep_s overrides the file's physics step."""
     path = resolve_mjcf(path)
@@ -229,8 +235,7 @@ def load_quadrotor(path: str | pathlib.Path, timestep_s: float | None = None) ->
     try:
         mj_model = mujoco.MjModel.from_xml_path(str(path))
     except ValueError as error:
-        first_line = str(error).strip().splitlines()[0] if str(error).strip() else "parse error"
-        raise ModelError(f"MJCF {path}: {first_line}") from None
+        raise ModelError(f"MJCF {path}: {mujoco_message(error)}") from None
     if timestep_s is not None:
         mj_model.opt.timestep = timestep_s
     name = str(path)

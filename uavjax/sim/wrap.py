@@ -29,7 +29,7 @@ import sys
 import mujoco
 
 from uavjax import cli
-from uavjax.sim.model import BODY, CAMERA_SITE, CHASE_CAMERA, TARGET_BODY, ModelError, load_quadrotor
+from uavjax.sim.model import BODY, CAMERA_SITE, CHASE_CAMERA, TARGET_BODY, ModelError, load_quadrotor, mujoco_message
 
 
 def _free_body(spec: mujoco.MjSpec):
@@ -115,11 +115,13 @@ def check_paths(source: pathlib.Path, out: pathlib.Path) -> None:
                          "(the source is never modified)")
     if out.is_dir():
         raise ModelError(f"OUT {out} is a directory; give a file name such as {out / 'wrapped.xml'}")
+    cli.writable_file(out, "OUT")  # its folder exists or can be made: named here, not the temporary file later
 
 
 def write_checked(spec: mujoco.MjSpec, out: pathlib.Path):
     """Writes the spec's MJCF next to OUT, loads and checks it, then renames it to OUT (all or nothing)."""
     temporary = out.with_name(f".{out.stem}.{os.getpid()}.tmp{out.suffix or '.xml'}")
+    out.parent.mkdir(parents=True, exist_ok=True)
     try:
         temporary.write_text(spec.to_xml())
         try:
@@ -152,9 +154,15 @@ def _wrap_cli(args) -> int:
     source, out = pathlib.Path(args.source), pathlib.Path(args.out)
     check_paths(source, out)
     check_flags(args.camera_pos, args.motor_lag, args.ctrlrange, args.gear)
-    spec = mujoco.MjSpec.from_file(str(source))
+    try:
+        spec = mujoco.MjSpec.from_file(str(source))
+    except ValueError as error:
+        raise ModelError(f"MJCF {source}: {mujoco_message(error)}") from None
     wrap(spec, args.camera_pos, args.motor_lag, dict(args.ctrlrange), fluid=not args.no_fluid, gears=dict(args.gear))
-    spec.compile()
+    try:
+        spec.compile()
+    except ValueError as error:  # e.g. a NaN mass: MuJoCo's message, with the file it came from
+        raise ModelError(f"MJCF {source}: {mujoco_message(error)}") from None
     quad = write_checked(spec, out)
     print(f"wrote {args.out}: layout {quad.layout}, mass {quad.mass_kg:.4g} kg, hover ctrl "
           f"{[round(float(c), 6) for c in quad.hover_ctrl]}, max thrust {quad.max_thrust_n:.3g} N")

@@ -45,13 +45,19 @@ def _quiet_absl():
 def write_json(path: pathlib.Path, value: Any) -> None:
     """Writes JSON atomically (temporary file in the same folder, then rename)."""
     path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(handle, "w") as stream:
-        json.dump(value, stream, indent=2)
-        stream.flush()
-        os.fsync(stream.fileno())
-    os.replace(temporary, path)
+    temporary = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+        with os.fdopen(handle, "w") as stream:
+            json.dump(value, stream, indent=2)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except OSError as error:  # a full disk or a read-only folder: named, and no temporary file left behind
+        if temporary is not None and os.path.exists(temporary):
+            os.unlink(temporary)
+        raise OSError(f"{path}: cannot write it: {error.strerror or error}") from None
 
 
 def read_json(path: pathlib.Path) -> Any:

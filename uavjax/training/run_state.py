@@ -26,10 +26,15 @@ def missing_parts(run: RunDir) -> list[str]:
     return missing + ["the final comparison (summary.json)"]
 
 
+_WARNED: set[str] = set()  # runs already warned about in this process (report's evaluate warns once)
+
+
 def warn_if_unfinished(run: RunDir) -> bool:
-    """Prints one line on stderr where the run is unfinished (what is missing, how to finish it); True if so."""
+    """Prints one line on stderr where the run is unfinished (what is missing, how to finish it), once per run and
+    process; True if unfinished."""
     missing = missing_parts(run)
-    if missing:
+    if missing and str(run.path.resolve()) not in _WARNED:
+        _WARNED.add(str(run.path.resolve()))
         print(f"warning: run {run.path} is unfinished: {'; '.join(missing)} missing; using what it has "
               f"(python -m uavjax.train --resume {run.path} finishes it)", file=sys.stderr)
     return bool(missing)
