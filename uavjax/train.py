@@ -29,6 +29,7 @@ from uavjax import cli
 from uavjax.config import Config, ConfigError, to_dict
 from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.pd_tuning import tune_pd
+from uavjax.memory import check_memory, train_parts
 from uavjax.presets import DEFAULT_PRESET, PRESETS
 from uavjax.presets import build_config as build_config_from
 from uavjax.training import checkpoint as ckpt
@@ -172,13 +173,17 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
         write_run_config(run_dir, config, run_label(config))
     tick = time.time()
     tuned = None
-    if evaluate and not resume and config.train.actor_prior != "none":
-        # the baselines first: the run's PD and prior are then searched on points their grid flew already (a plain
-        # run's PD alone gains little from it; a resume has its pd.json and prior.json, and writes nothing before
-        # its checkpoint loads)
-        tuned = load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
-    pd_gains = tuned_pd_gains(env, config, run_dir)
-    prior_gains = tuned_prior_gains(env, config, run_dir)
+    try:
+        if evaluate and not resume and config.train.actor_prior != "none":
+            # the baselines first: the run's PD and prior are then searched on points their grid flew already (a
+            # plain run's PD alone gains little from it; a resume has its pd.json and prior.json, and writes nothing
+            # before its checkpoint loads)
+            tuned = load_or_tune_baselines(env, config, run_dir / "baselines.json", CLOSING_SCENARIOS)
+        pd_gains = tuned_pd_gains(env, config, run_dir)
+        prior_gains = tuned_prior_gains(env, config, run_dir)
+    except KeyboardInterrupt:  # nothing of the tuning is saved but what finished (pd.json, prior.json)
+        raise KeyboardInterrupt(f"during the tuning of the baselines, PD and prior gains; continue with "
+                                f"python -m uavjax.train --resume {run_dir}") from None
     tuning_s = time.time() - tick
     actor_prior = None if prior_gains is None else prior_matrix(prior_gains)
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
@@ -221,9 +226,8 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     except KeyboardInterrupt:
         bar.close()
         newest = ckpt.latest_step(checkpointer.directory)
-        print(f"\ninterrupted: newest checkpoint at epoch {newest if newest is not None else 0}; continue with "
-              f"python -m uavjax.train --resume {run_dir}", file=sys.stderr)
-        raise
+        raise KeyboardInterrupt(f"newest checkpoint at epoch {newest if newest is not None else 0}; continue with "
+                                f"python -m uavjax.train --resume {run_dir}") from None
     finally:
         bar.close()
         log.close()
@@ -243,9 +247,8 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
             refined, summary["refine_s"] = refine_stage(config, env, state, run_dir, len(plan) + 1,
                                                         result.position.epoch, progress, refinement.result)
         except KeyboardInterrupt:
-            print(f"\ninterrupted during the refinement: TD3 is saved (epoch {result.position.epoch}); "
-                  f"python -m uavjax.train --resume {run_dir} refines again from there", file=sys.stderr)
-            raise
+            raise KeyboardInterrupt(f"during the refinement: TD3 is saved (epoch {result.position.epoch}); "
+                                    f"python -m uavjax.train --resume {run_dir} refines again from there") from None
     pool = result.pool + refined
     if refined:
         checkpointer.publish(pool)
@@ -372,12 +375,14 @@ def _train_cli(args) -> int:
         run_dir = pathlib.Path(args.run_dir or f"runs/{run_label(config)}-{stamp}")
         if run_dir.exists() and not run_dir.is_dir():
             raise ConfigError(f"--run-dir {run_dir} is a file, not a directory")
+        cli.writable_folder(run_dir, "--run-dir")
         if not is_empty_run_dir(run_dir) and not args.overwrite:
             raise ConfigError(f"run directory {run_dir} exists; use --resume {run_dir} or --overwrite")
+    apply_xla_flags(config)  # before the first use of JAX's backend (the memory check's device, the print below)
+    check_memory(train_parts(config), f"the run {run_dir}")  # before anything is written or allocated
     with RunLock(run_dir):  # refused here (one line, the holder's pid) while another trainer uses it
         if args.overwrite and not args.resume:
             clear_run_dir(run_dir)
-        apply_xla_flags(config)  # before the first use of JAX's backend (the line below)
         print(f"run {run_dir}  label {run_label(config)}  backend {jax.default_backend()}  "
               f"{config.train.num_envs} envs  {config.train.total_env_steps:.3g} env steps  "
               f"{sharding.device_count(config.train.devices)} device(s)"

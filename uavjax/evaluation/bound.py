@@ -426,7 +426,7 @@ def run_agent(run_dir: pathlib.Path, config: Config, env: TrackingEnv) -> tuple:
 
     run = RunDir(run_dir)
     actors, info = run.pool()
-    index = ckpt.read_json(run.file("selection.json"))["chosen"] if run.has("selection.json") else len(info) - 1
+    index = run.selection()["chosen"] if run.has("selection.json") else len(info) - 1
     return actor_policy_for(config, env), jax.tree.map(lambda x: np.asarray(x[index]), actors)
 
 
@@ -476,6 +476,8 @@ def main(argv=None) -> int:
 
 def _bound_cli(args) -> int:
     """The CLI's work on parsed arguments."""
+    if args.json:
+        cli.writable_file(args.json, "--json")
     config = Config()
     if args.run:
         config = from_dict(ckpt.read_json(pathlib.Path(args.run) / "config.json")["config"])

@@ -57,6 +57,8 @@ from uavjax.evaluation.selection import actor_network, actor_policy_for, ensure_
 from uavjax.reporting import markdown
 from uavjax.sim.model import resolve_mjcf
 from uavjax.training.rundir import RunDir
+from uavjax.training.run_state import warn_if_unfinished
+from uavjax.memory import check_memory, evaluation_parts
 
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 STATISTICS = ("mean", "median", "rms", "max", "p90", "p95")
@@ -133,6 +135,9 @@ def controller_summary(trace: Trace, tolerance: float, dt_s: float) -> dict:
     return summary
 
 
+CLASSICAL_CONTROLLERS = 6  # beside the agents: default and tuned PD, the PD and PD+FF of the widening grid
+
+
 def error_reductions(rl: dict, pd: dict) -> dict[str, float]:
     """Error reduction (%) of the mean |error| (Euclidean, y, z) of an RL summary against a PD summary."""
     return {name: percent_reduction(pd[name]["mean"], rl[name]["mean"]) for name in ("image_error", "error_y", "error_z")}
@@ -144,9 +149,7 @@ def load_run_agent(run_dir: pathlib.Path, select_episodes: int | None = None) ->
     run_dir, config = run.path, run.config
     selection = ensure_selection(run_dir, select_episodes)
     pool, pool_info = run.pool()
-    chosen = selection.get("chosen")
-    if not (isinstance(chosen, int) and 0 <= chosen < len(pool_info)):
-        raise ckpt.CheckpointError(f"{run_dir}/selection.json chooses agent {chosen!r}, the pool has {len(pool_info)}")
+    chosen = selection["chosen"]  # checked against the pool by RunDir.selection
     tuned = run.pd_gains()
     return RunAgent(run_dir, run.label, config, chosen, pool_info[chosen],
                     jax.tree.map(lambda x: np.asarray(x[chosen]), pool), pool, pool_info, tuned)
@@ -230,6 +233,15 @@ def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s:
     np.savez_compressed(path, controllers=np.asarray(names), dt_s=np.float32(dt_s), **arrays)
 
 
+def check_evaluation_fits(run_dirs, out_dir: pathlib.Path, episodes: int | None, scenarios: int) -> None:
+    """Refuses, before any agent is selected or episode flown, an output folder that cannot be written and an
+    evaluation whose traces would not fit in memory (uavjax/memory.py)."""
+    cli.writable_folder(out_dir, "--out")
+    config = RunDir(run_dirs[0]).config
+    episodes = config.eval.episodes if episodes is None else int(episodes)
+    check_memory(evaluation_parts(config, episodes, len(run_dirs) + CLASSICAL_CONTROLLERS, scenarios), "the evaluation")
+
+
 def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scenarios=TEST_SCENARIOS,
              trajectory_csv: str | None = None, video: bool = True, video_renderer: str = "auto",
              given_conditions: dict | None = None, conditions_source: str = cond.OWN) -> dict:
@@ -244,6 +256,9 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
         scenarios += ("csv",)
     if "csv" in scenarios and not trajectory_csv:
         raise ConfigError("scenario 'csv' needs --trajectory CSV")
+    check_evaluation_fits(run_dirs, out_dir, episodes, len(scenarios))
+    for run_dir in run_dirs:
+        warn_if_unfinished(RunDir(run_dir))
     runs = [load_run_agent(pathlib.Path(d)) for d in run_dirs]
     labels = unique_labels(runs)
     config = evaluation_config(runs, trajectory_csv)
