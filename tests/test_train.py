@@ -109,10 +109,13 @@ def _metrics(run_dir):
     return read_metrics(run_dir)
 
 
-def test_interrupt_and_resume_matches_uninterrupted(tmp_path, monkeypatch):
-    """A real SIGINT in the middle of epoch 7's bookkeeping: epoch 7 is finished and checkpointed, nothing more."""
+@pytest.mark.parametrize("gradient", ["critic", pytest.param("both", marks=pytest.mark.slow)])
+def test_interrupt_and_resume_matches_uninterrupted(tmp_path, monkeypatch, gradient):
+    """A real SIGINT in the middle of epoch 7's bookkeeping: epoch 7 is finished and checkpointed, nothing more (the
+    window learner's episodes and optimiser state too, with learner.actor_gradient=both)."""
     config = override(preset("tiny"), {"curriculum": {"training_type": "FM"},
-                                       "train": {"total_env_steps": 640, "checkpoint_every_epochs": 100}})
+                                       "train": {"total_env_steps": 640, "checkpoint_every_epochs": 100},
+                                       "learner": {"actor_gradient": gradient, "window_steps": 4}})
     whole = _prepare_run(tmp_path / "whole", config)
     train_module.train(config, whole, progress=False, evaluate=False)
 
@@ -135,7 +138,8 @@ def test_interrupt_and_resume_matches_uninterrupted(tmp_path, monkeypatch):
     a, b = _metrics(whole), _metrics(broken)
     assert [r["epoch"] for r in b] == list(range(1, len(a) + 1))
     for ra, rb in zip(a, b):
-        for name in ("image_error", "reward", "td3/critic_loss", "td3/actor_loss", "env_steps", "updates"):
+        for name in ("image_error", "reward", "td3/critic_loss", "td3/actor_loss", "env_steps", "updates",
+                     *(["learner/window_return"] if gradient == "both" else [])):
             assert ra[name] == pytest.approx(rb[name], rel=1e-5, abs=1e-6), (ra["epoch"], name)
     pool_a, info_a = ckpt.load_pool(whole)
     pool_b, info_b = ckpt.load_pool(broken)
@@ -232,3 +236,11 @@ def test_refine_stage_adds_snapshots_that_lower_the_error(tmp_path, monkeypatch)
             np.testing.assert_array_equal(got, stored[index])
     with pytest.raises(ConfigError, match="--start"):
         sweep.start_actor(run, "first")
+
+
+def test_planned_pool_stages_match_the_snapshots_the_loop_takes():
+    from uavjax.training.loop import planned_pool_stages
+
+    # every 5 epochs and at each stage's end: 12 epochs -> 5, 10, 12; 5 epochs -> 5
+    assert planned_pool_stages([12, 5], 5) == [1, 1, 1, 2]
+    assert planned_pool_stages([125], 5) == [1] * 25

@@ -38,7 +38,7 @@ from uavjax.training.compile_cache import enable_compilation_cache
 from uavjax.training.curriculum import run_label, stages
 from uavjax.training.learner import make_stage, make_train
 from uavjax.training.loop import (EpochRecord, LoopFns, Position, RunCheckpointer, Snapshot,  # noqa: F401
-                                  TrainingError, check_finite, epochs_per_stage, run_loop)
+                                  TrainingError, check_finite, epochs_per_stage, planned_pool_stages, run_loop)
 from uavjax.training.prior import prior_matrix, tune_prior
 from uavjax.training.background import Background
 from uavjax.training.refine import compile_refinement, refine, refined_env_steps
@@ -189,10 +189,15 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
     stage_params = [make_stage(config, env, s.scenario_weights, pd_gains, s.dynamic_terms) for s in plan]
     key = jax.random.PRNGKey(config.train.seed)
     compiled = shared_trainer(config, env, mesh, actor_prior, key, stage_params[0])
+    actor_shape = compiled.state_shape.td3.averaged_actor_params
     refinement = None
     if config.refine.iterations:  # its programs compile on the idle core while TD3 compiles and trains
-        actor_shape = compiled.state_shape.td3.averaged_actor_params
         refinement = Background(lambda: compile_refinement(env, config, actor_shape), "uavjax-refine-compile")
+    closing = None
+    if evaluate and not config.refine.iterations:  # without a refinement they compile while TD3 trains
+        planned = planned_pool_stages(epochs, config.train.snapshot_every_epochs)
+        closing = Background(lambda: compile_closing(env, config, actor_shape, planned, tuned, pd_gains),
+                             "uavjax-closing-compile")
     state = compiled.init(key, stage_params[0])
     checkpointer = RunCheckpointer(run_dir, config)
     position, pool = Position(), []
@@ -236,7 +241,6 @@ def _train_locked(config: Config, run_dir: pathlib.Path, resume: bool, progress:
                "first_epoch_s_incl_compile": first_epoch_s[0] if first_epoch_s else None,
                "env_steps": int(state.env_steps), "updates": int(state.updates), "pd_gains": list(map(float, pd_gains))}
     refined = []
-    closing = None
     if evaluate and config.refine.iterations:  # the selection's and the closing table's programs compile meanwhile
         stages_of_pool = [s.info["stage"] for s in result.pool] + [len(plan) + 1] * (
             config.refine.iterations // config.refine.snapshot_every)

@@ -92,6 +92,13 @@ def epochs_per_stage(config: Config, plan: list[Stage]) -> list[int]:
     return [max(1, math.ceil(stage.fraction * config.train.total_env_steps / per_epoch)) for stage in plan]
 
 
+def planned_pool_stages(epochs: list[int], snapshot_every: int) -> list[int]:
+    """The stage number (1-based) of every snapshot run_loop will take: every snapshot_every epochs and at each
+    stage's end."""
+    return [index + 1 for index, count in enumerate(epochs)
+            for _ in range(count // snapshot_every + (1 if count % snapshot_every else 0))]
+
+
 def check_finite(metrics: dict, epoch: int, checkpoint_dir: pathlib.Path) -> None:
     """Raises TrainingError if a loss or parameter norm of the epoch is NaN/inf (nothing of it is saved)."""
     bad = [name for name, value in metrics.items() if name.startswith("td3/") and not np.all(np.isfinite(value))]

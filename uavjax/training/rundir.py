@@ -216,7 +216,7 @@ def check_metrics_complete(run_dir: pathlib.Path, records: list[dict], torn: boo
         raise CheckpointError(f"{path}: damaged: the record on epoch position {gap} is epoch {epochs[gap - 1]} "
                               f"(expected epochs 1..{len(epochs)} in order)")
     if newest_epoch is not None and len(epochs) < newest_epoch:
-        cut = f", its last line cut mid-record" if torn else ""
+        cut = ", its last line cut mid-record" if torn else ""
         raise CheckpointError(f"{path}: damaged: it holds epochs 1..{len(epochs)}, the newest checkpoint is epoch "
                               f"{newest_epoch}{cut}")
     if torn and finished:
