@@ -285,6 +285,18 @@ class RefineConfig:
 
 
 @dataclass(frozen=True)
+class MPCConfig:
+    """The model-predictive tracker (uavjax/evaluation/mpc.py): Adam on its next actions through the env, every step."""
+
+    enabled: bool = False  # fly MPC and oracle MPC beside the classical baselines in the comparison tables
+    horizon_steps: int = 10  # policy steps planned ahead
+    iterations: int = 8  # Adam steps per replanning
+    learning_rate: float = 0.3  # Adam step on the plan's pre-tanh actions
+    replan_every: int = 1  # policy steps between replannings (the plan's next actions are flown in between)
+    action_rate_weight: float = 0.0  # cost weight of the mean squared change of action over the horizon
+
+
+@dataclass(frozen=True)
 class Config:
     env: EnvConfig = EnvConfig()
     flight: FlightStackConfig = FlightStackConfig()
@@ -298,6 +310,7 @@ class Config:
     randomization: RandomizationConfig = RandomizationConfig()
     bound: BoundConfig = BoundConfig()
     refine: RefineConfig = RefineConfig()
+    mpc: MPCConfig = MPCConfig()
 
 
 # ----------------------------------------------------------------------------- derived values
@@ -671,6 +684,12 @@ RULES: dict[str, Rule] = {
     "bound.store_dir": Rule(why="folder of stored bounds, '' = ~/.cache/uavjax/bounds"),
     "bound.time_budget_s": Rule(0, 1e6, "optimisation seconds per scenario, 0 = none"),
     "bound.causal": Rule(),
+    "mpc.enabled": Rule(),
+    "mpc.horizon_steps": Rule(1, 1000, "policy steps planned ahead"),
+    "mpc.iterations": Rule(1, 1e4, "Adam steps per replanning"),
+    "mpc.learning_rate": _positive(10.0, "Adam step on the pre-tanh actions"),
+    "mpc.replan_every": Rule(1, 1000, "policy steps between replannings"),
+    "mpc.action_rate_weight": _at_least_zero(1e6, "cost weight of the squared action change"),
     "refine.iterations": Rule(0, 1e6, "Adam steps on the actor after TD3, 0 = off"),
     "refine.episodes": Rule(1, MAX_BATCH_ENVS, "closed-loop episodes per step (over refine.episode_seconds of each)"),
     "refine.learning_rate": _positive(1.0, "Adam step on the actor's parameters"),

@@ -85,7 +85,8 @@ def quat_to_matrix(quat):
 
 
 def _clip_norm(xp, vector, max_norm):
-    norm = xp.linalg.norm(vector)
+    squared = xp.sum(vector * vector)
+    norm = xp.where(squared > 0, xp.sqrt(xp.where(squared > 0, squared, 1.0)), 0.0)  # a finite gradient at 0
     return vector * xp.minimum(1.0, max_norm / xp.maximum(norm, 1e-9))
 
 

@@ -147,6 +147,14 @@ def image_offset(uav_position_m, quat, camera_offset_m, target_position_m, tan_h
     return offset, in_view
 
 
+def target_on_plane(uav_position_m, quat, camera_offset_m, offset, tan_half_fov, stabilized: bool, plane_x_m):
+    """The world point (3,) seen at image offset `offset` on the plane x = plane_x_m, m (image_offset's inverse)."""
+    xp = array_module(uav_position_m, quat, camera_offset_m, offset, tan_half_fov)
+    camera_position = uav_position_m + quat_to_matrix(quat) @ camera_offset_m
+    ray = camera_rotation(quat, stabilized) @ xp.concatenate([xp.ones(1), offset * tan_half_fov])
+    return camera_position + ray * (plane_x_m - camera_position[0]) / ray[0]
+
+
 def target_velocity_estimate(offset_rate, velocity_yz_m_s, offset_scale_m):
     """The target's (y, z) velocity in m/s from what the camera sees: clipped offset rate x metres per offset + own velocity."""
     xp = array_module(offset_rate, velocity_yz_m_s, offset_scale_m)

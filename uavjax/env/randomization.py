@@ -88,6 +88,14 @@ def draw_dynamics(key: jax.Array, params: RandomizationParams) -> EpisodeDynamic
     )
 
 
+def nominal_dynamics() -> EpisodeDynamics:
+    """The MJCF's plant and a perfect camera: what a model-based controller assumes (factors 1, no drag, latency or fault)."""
+    one, zero = jnp.ones(()), jnp.zeros(())
+    return EpisodeDynamics(mass_scale=one, inertia_scale=jnp.ones(3), motor_time_constant_scale=one, thrust_scale=one,
+                           linear_drag_n_s_m=zero, latency_steps=jnp.zeros((), jnp.int32), camera_bias=jnp.zeros(2),
+                           camera_pitch_error_rad=zero)
+
+
 def episode_model(model: mjx.Model, body_id: int, dynamics: EpisodeDynamics) -> mjx.Model:
     """The nominal mjx.Model with this episode's mass, inertia, motor lag and thrust coefficient."""
     return model.replace(

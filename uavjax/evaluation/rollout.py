@@ -58,19 +58,34 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
                 jumped = ((jnp.linalg.norm(state.info["target_position_m"] - target_before) > cut_at_jump_m)
                           & (cut_at_jump_m > 0))  # a traced 0 cuts nowhere either
                 state = jax.tree.map(lambda x: jnp.where(jumped, jax.lax.stop_gradient(x), x), state)
-            failed = state.info["failed"] > 0
-            record = (state.info["image_offset"], state.pipeline_state.qpos[1:3],
-                      state.info["target_position_m"][1:], action, alive, failed & (alive > 0))
-            alive = alive * (1.0 - state.info["terminated"])
+            record, alive = step_record(state, action, alive)
             return (state, alive), record
 
         step = jax.checkpoint(body, prevent_cse=False) if remat else body
         alive = 1.0 - state.done  # 1 (a fresh episode), batched like the state
         (_, _), records = jax.lax.scan(step, (state, alive), planned, length=num_steps)
-        offset, uav, target, action, alive, failed = records
-        return offset, uav, target, action, alive, jnp.any(failed), state.info["target"].scenario_id
+        return episode_record(records, state)
 
-    offset, uav, target, action, alive, failed, scenario = jax.vmap(one_episode)(starts, actions)
+    return trace_of(jax.vmap(one_episode)(starts, actions))
+
+
+def step_record(state, action, alive):
+    """(what a Trace keeps of one step into `state` after `action`, alive after it): the one recording rule."""
+    failed = state.info["failed"] > 0
+    record = (state.info["image_offset"], state.pipeline_state.qpos[1:3], state.info["target_position_m"][1:],
+              action, alive, failed & (alive > 0))
+    return record, alive * (1.0 - state.info["terminated"])
+
+
+def episode_record(records, start):
+    """One episode's scanned step_records (T, ...) and its start state -> the fields of a Trace of that episode."""
+    offset, uav, target, action, alive, failed = records
+    return offset, uav, target, action, alive, jnp.any(failed), start.info["target"].scenario_id
+
+
+def trace_of(episodes) -> Trace:
+    """The Trace (T, N, ...) of vmapped episode_records (N, T, ...)."""
+    offset, uav, target, action, alive, failed, scenario = episodes
     swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
     return Trace(swap(offset), swap(uav), swap(target), swap(action), swap(alive), failed.astype(jnp.float32),
                  scenario)
