@@ -75,7 +75,10 @@ def headroom_table(results: dict, causal: bool = False) -> list[str]:
         cells = [label]
         for sc in scenarios:
             rl, bound = float(_seed_means(agent, sc, "mean_error").mean()), bounds.get(sc)
-            cells.append("-" if bound is None or best[sc] <= bound else f"{(best[sc] - rl) / (best[sc] - bound):+.2f}")
+            if bound is not None and min(rl, best[sc]) < bound:  # a controller below the bound: it is no bound
+                cells.append(markdown.BOUND_STALE)
+            else:
+                cells.append("-" if bound is None or best[sc] <= bound else f"{(best[sc] - rl) / (best[sc] - bound):+.2f}")
         rows.append(cells)
     title, line = (("### Headroom closed against the causal bound", "the causal bound: the same optimisation with no "
                     "action prepared for a target jump it cannot foresee (on paths without jumps it is the bound)")

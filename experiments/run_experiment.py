@@ -45,6 +45,7 @@ from uavjax.evaluation.baselines import (FF_AVG, FF_PER_SCENARIO, PD_AVG, PD_DEF
 from uavjax.evaluation.bound import causal_config, load_stored_bound  # noqa: E402
 from uavjax.evaluation.compare import compare, per_episode_metrics  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
+from uavjax.evaluation.mpc import MPC, ORACLE_MPC  # noqa: E402
 from uavjax.evaluation.pd_tuning import tune_pd  # noqa: E402
 from uavjax.presets import LEARNER_SIZES, SIZES, learner_config, sized  # noqa: E402
 from uavjax.train import train  # noqa: E402
@@ -57,7 +58,8 @@ from uavjax.training.xla_flags import apply_xla_flags  # noqa: E402
 TEST_SCENARIOS = ("fixed", "square", "blinking", "circle", "random")
 LEARNER_LABEL = "uavjax-default"  # the project's learner (presets.learner_config), first in the report
 CONTROLLER_KEYS = {PD_TUNED: "pd_tuned", PD_DEFAULT: "pd_default", PD_AVG: "pd_avg", PD_PER_SCENARIO: "pd_per_scenario",
-                   FF_AVG: "pd_ff_avg", FF_PER_SCENARIO: "pd_ff_per_scenario"}  # results.json names
+                   FF_AVG: "pd_ff_avg", FF_PER_SCENARIO: "pd_ff_per_scenario", MPC: "mpc",
+                   ORACLE_MPC: "mpc_oracle"}  # results.json names (MPC's with mpc.enabled)
 def agent_types(smoke: bool) -> list[dict]:
     """Curriculum/reward overrides of every agent type of the experiment."""
     # exp+ach and linear first: a run cut short by a time limit still has the main comparison

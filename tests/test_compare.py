@@ -87,3 +87,13 @@ def test_a_stored_causal_bound_adds_its_columns_and_headroom():
     header = [c.strip() for c in lines[0].strip("|").split("|")]
     assert header[4:] == ["bound", "headroom closed", "causal bound", "headroom closed (causal)"]
     assert [c.strip() for c in lines[2].strip("|").split("|")][4:] == ["0.0500", "0.67", "0.1500*", "2.00"]
+
+
+def test_a_controller_below_the_bound_makes_the_table_say_the_bound_is_stale():
+    """A headroom above 1 means nothing (the bound is no bound): the table says how to recompute it instead."""
+    summary = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.15), causal_loader=None)
+    assert summary["square"]["bound_beaten_by"] == ["RL"] and summary["square"]["headroom_closed"]["RL"] > 1
+    cells = [c.strip() for c in markdown.comparison_table(summary)[2].strip("|").split("|")]
+    assert cells[4:] == ["0.1500", markdown.BOUND_STALE] and "--recompute" in cells[5]
+    fine = cmp.summarise(_comparison(), Config(), 0.04, bound_loader=_bound(0.05), causal_loader=None)
+    assert fine["square"]["bound_beaten_by"] == []

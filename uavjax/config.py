@@ -291,7 +291,7 @@ class MPCConfig:
     enabled: bool = False  # fly MPC and oracle MPC beside the classical baselines in the comparison tables
     horizon_steps: int = 10  # policy steps planned ahead
     iterations: int = 8  # Adam steps per replanning
-    learning_rate: float = 0.3  # Adam step on the plan's pre-tanh actions
+    learning_rate: float = 0.1  # Adam step on the plan's pre-tanh actions
     replan_every: int = 1  # policy steps between replannings (the plan's next actions are flown in between)
     action_rate_weight: float = 0.0  # cost weight of the mean squared change of action over the horizon
 

@@ -7,7 +7,8 @@ Every controller of a scenario flies the same episode keys (episode_keys "test" 
 compiled, vmapped call: RL rows run the actor, classical rows the PD/PD+FF policy of
 uavjax.evaluation.baselines (a controller batch of ControllerParams). Used by train's closing table,
 evaluate, the experiment and time_to_solve. "Headroom closed" = (PD_best - RL) / (PD_best - bound),
-PD_best the best classical row on the scenario and bound the stored optimal-control bound
+PD_best the best classical row on the scenario (MPC included where mpc.enabled; the oracle MPC, which knows the
+future, is shown but never PD_best) and bound the stored optimal-control bound
 (uavjax.evaluation.bound, an upper bound on the optimum: a feasible trajectory), None where none is stored.
 """
 
@@ -24,6 +25,7 @@ import numpy as np
 from uavjax.config import Config
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.episode_keys import episode_keys
+from uavjax.evaluation.mpc import FORESIGHT, fly_mpc
 from uavjax.evaluation.rollout import Trace, per_policy_episodes
 from uavjax.evaluation.selection import actor_network, actor_policy_for
 from uavjax.evaluation.tracking_metrics import episode_metrics
@@ -33,6 +35,7 @@ SUMMARY_METRICS = ("mean_error", "steady_error", "mean_position_error_m", "arriv
 # summarise's keys of each stored bound: (its mean, its [converged, episodes], the headroom closed against it per agent)
 BOUND_KEYS = (("bound", "bound_converged", "headroom_closed"),
               ("causal_bound", "causal_converged", "headroom_closed_causal"))
+BEATEN_KEY = "bound_beaten_by"  # controllers below the (non-causal) bound: where any is, the bound is stale
 
 try:  # the optimal-control bound (helper module); without it no bound is stored
     from uavjax.evaluation.bound import load_stored_bound_table, load_stored_causal_bound_table
@@ -118,14 +121,23 @@ def fly(env, config: Config, scenario: str, actors: dict, classical: dict, keys,
 
 def compare(env, config: Config, scenarios, actors: dict, rows_of: Callable, episodes: int | None = None,
             purpose: str = "test") -> dict:
-    """{scenario: {"traces": {name: Trace}, "keys": keys, "rl": [names], "classical": [names]}} on shared keys."""
+    """{scenario: {"traces": {name: Trace}, "keys": keys, "rl": [names], "classical": [names]}} on shared keys;
+    with mpc.enabled, MPC and oracle MPC are classical rows too (evaluation/mpc.py)."""
     out = {}
     for scenario in scenarios:
         keys = episode_keys(config, purpose, scenario, episodes)
         classical = rows_of(scenario)
-        out[scenario] = {"traces": fly(env, config, scenario, actors, classical, keys), "keys": keys,
-                         "rl": list(actors), "classical": list(classical)}
+        traces = fly(env, config, scenario, actors, classical, keys)
+        if config.mpc.enabled:
+            traces.update(fly_mpc(env, config, keys, env.make_params(scenario_weights={scenario: 1.0})))
+        out[scenario] = {"traces": traces, "keys": keys, "rl": list(actors),
+                         "classical": [name for name in traces if name not in actors]}
     return out
+
+
+def causal_rows(names) -> list[str]:
+    """The classical rows a learner is judged against: all but those that know the target's future (oracle MPC)."""
+    return [name for name in names if not any(name == f or name.startswith(f + " ") for f in FORESIGHT)]
 
 
 def headroom_closed(pd_best: float, rl: float, bound: float | None) -> float | None:
@@ -145,15 +157,15 @@ def per_episode_metrics(comparison: dict, tolerance: float, dt_s: float) -> dict
 def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Callable = load_stored_bound_table,
               causal_loader: Callable | None = load_stored_causal_bound_table) -> dict:
     """{scenario: {"controllers": {name: {metric: mean}}, "pd_best", "bound", "bound_converged": [k, N] or None,
-    "headroom_closed": {rl: value}, and the same three of the causal bound: "causal_bound", "causal_converged",
-    "headroom_closed_causal"}}; bound_loader / causal_loader (config, scenario, keys) -> {"bound": (N,),
+    "headroom_closed": {rl: value}, "bound_beaten_by": [controllers below the bound: it is stale], and the same three
+    of the causal bound: "causal_bound", "causal_converged", "headroom_closed_causal"}}; bound_loader / causal_loader (config, scenario, keys) -> {"bound": (N,),
     "converged": (N,)} or None (causal_loader None: no causal bound)."""
     metrics = per_episode_metrics(comparison, config.env.tolerance, dt_s)
     summary = {}
     for scenario, entry in comparison.items():
         rows = {name: {k: float(np.mean(v)) for k, v in m.items() if k in SUMMARY_METRICS}
                 for name, m in metrics[scenario].items()}
-        errors = {name: rows[name]["mean_error"] for name in entry["classical"]}
+        errors = {name: rows[name]["mean_error"] for name in causal_rows(entry["classical"])}
         pd_best_name = min(errors, key=errors.get) if errors else None
         summary[scenario] = {"controllers": rows, "rl": entry["rl"], "classical": entry["classical"],
                              "pd_best": pd_best_name}
@@ -165,4 +177,6 @@ def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Calla
                 converged_key: None if stored is None else [int(np.sum(stored["converged"])), len(stored["converged"])],
                 closed_key: {name: headroom_closed(errors[pd_best_name], rows[name]["mean_error"], mean)
                              for name in entry["rl"]} if pd_best_name else {}})
+        bound = summary[scenario]["bound"]
+        summary[scenario][BEATEN_KEY] = [] if bound is None else [n for n, r in rows.items() if r["mean_error"] < bound]
     return summary

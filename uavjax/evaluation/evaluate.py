@@ -51,6 +51,7 @@ from uavjax.evaluation.baselines import (BASELINE_SCENARIOS, PD_DEFAULT, PD_TUNE
                                          fingerprint, load_or_tune_baselines)
 from uavjax.evaluation.compare import fly, summarise
 from uavjax.evaluation.episode_keys import episode_keys
+from uavjax.evaluation.mpc import fly_mpc
 from uavjax.evaluation.rollout import Trace
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, axis_errors, episode_metrics, step_errors
 from uavjax.evaluation.selection import actor_network, actor_policy_for, ensure_selection
@@ -268,7 +269,7 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
     for scenario in scenarios:
         keys = episode_keys(config, "test", scenario, episodes)
         base = env.make_params(scenario_weights={scenario: 1.0})
-        traces, classical = {}, {}
+        traces, classical, model_based = {}, {}, []
         for group, tag, pd_gains, members, by_network in plan:
             # the classical rows of this condition group (baselines tuned on the nominal plant, flown under it)
             group_rows = {name if name.endswith(tag) else name + tag: gains
@@ -279,6 +280,10 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
                 flown = [members[i] for i in local]
                 traces.update(fly(env, runs[flown[0]].config, scenario, {labels[i]: runs[i].actor for i in flown},
                                   group_rows if index == 0 else {}, keys, params))
+            if config.mpc.enabled:  # MPC and oracle MPC beside the classical rows (evaluation/mpc.py)
+                flown_mpc = {name + tag: trace for name, trace in fly_mpc(env, config, keys, params).items()}
+                traces.update(flown_mpc)
+                model_based += list(flown_mpc)
         names = list(traces)
         save_traces(out_dir / "traces" / f"{scenario}.npz", names, list(traces.values()), env.dt)
         rows = {name: controller_summary(trace, config.env.tolerance, env.dt) for name, trace in traces.items()}
@@ -286,7 +291,8 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
             rows[label]["error_reduction_percent"] = {
                 pd: error_reductions(rows[label], rows[pd]) for pd in (pd_names[label], default_of[label])}
         results[scenario] = rows
-        comparison[scenario] = {"traces": traces, "keys": keys, "rl": labels, "classical": list(classical)}
+        comparison[scenario] = {"traces": traces, "keys": keys, "rl": labels,
+                                "classical": list(classical) + model_based}
         gains_used[scenario] = {name: g.tolist() for name, g in classical.items()}
     summary = summarise(comparison, config, env.dt)
     for scenario in scenarios:

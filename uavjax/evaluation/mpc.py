@@ -43,6 +43,7 @@ from uavjax.evaluation.rollout import Trace, episode_record, run_episodes, start
 from uavjax.evaluation.tracking_metrics import smooth_step_errors
 
 MPC, ORACLE_MPC = "MPC", "MPC oracle"  # the comparison's row names
+FORESIGHT = (ORACLE_MPC,)  # rows that know the target's future: shown, never the strongest classical tracker
 ADAM = optax.chain(optax.zero_nans(), optax.scale_by_adam())
 
 
