@@ -2,6 +2,7 @@
 
     python benchmarks/mpc_yardstick.py --episodes 2 --rates 0.1          # a CPU look (minutes)
     python benchmarks/mpc_yardstick.py --episodes 64 --rates 0.03,0.1,0.3 --set mpc.horizon_steps=15 --json r.json
+    python benchmarks/mpc_yardstick.py --episodes 64 --no-tuning --store --set mpc.store_dir=uavjax/stores/mpc
 
 Every step size of --rates flies as one MPC row and one oracle row of one compiled program (uavjax/evaluation/
 mpc.py, the config's mpc section otherwise): first on the tuning episodes of the training scenarios (episode_keys
@@ -9,7 +10,8 @@ mpc.py, the config's mpc section otherwise): first on the tuning episodes of the
 episodes (episode_keys "test", those of the comparison tables) of every scenario. Beside them: the strongest of the
 classical baselines (uavjax/evaluation/baselines.baseline_rows, the shipped or stored tuned ones) on the same
 test episodes, and the stored bound where one is stored for these keys (64 test episodes on the default plant).
-Cost: wall seconds of a compiled call (compile excluded, reported apart) per control step of the batch, and per
+--store writes the test episodes' actions to the MPC store (evaluation/mpc.store_mpc), which the comparison
+tables replay. Cost: wall seconds of a compiled call (compile excluded, reported apart) per control step of the batch, and per
 control step per episode (divided by rows x episodes).
 """
 
@@ -39,13 +41,13 @@ from uavjax.training.compile_cache import enable_compilation_cache  # noqa: E402
 TUNING_SCENARIOS = ("fixed", "square", "blinking")  # the PD's training scenarios (pd_tuning.TUNING_SCENARIOS)
 
 
-def fly_rows(env, compiled, rows, keys, params) -> tuple[np.ndarray, float]:
-    """(mean error per row and episode (P, N), wall seconds) of a compiled MPC tracer on keys."""
+def fly_rows(env, compiled, rows, keys, params) -> tuple[np.ndarray, float, object]:
+    """(mean error per row and episode (P, N), wall seconds, Traces (P, T, N, ...)) of a compiled MPC tracer on keys."""
     start = time.perf_counter()
     traces = jax.block_until_ready(compiled(rows, keys, params))
     seconds = time.perf_counter() - start
     metrics = jax.vmap(lambda trace: episode_metrics(trace, env.config.env.tolerance, env.dt))(traces)
-    return np.asarray(metrics["mean_error"], np.float64), seconds
+    return np.asarray(metrics["mean_error"], np.float64), seconds, jax.device_get(traces)
 
 
 def main(argv=None) -> int:
@@ -57,10 +59,15 @@ def main(argv=None) -> int:
     parser.add_argument("--no-tuning", action="store_true", help="skip the tuning episodes (the first rate is used)")
     parser.add_argument("--set", nargs="*", default=[], help="config overrides (section.field=value)")
     parser.add_argument("--json", help="write the results to this JSON file")
+    parser.add_argument("--store", action="store_true",
+                        help="store the test episodes' MPC and oracle actions (mpc.store_dir; one rate, --no-tuning)")
     args = parser.parse_args(argv)
+    if args.store and (len([r for r in args.rates.split(",") if r]) > 1 or not args.no_tuning):
+        parser.error("--store keeps the config's own MPC: give at most one --rates and --no-tuning")
     enable_compilation_cache()
     config = override(Config(), list(args.set))
     rates = [float(r) for r in args.rates.split(",") if r] or [config.mpc.learning_rate]
+    config = override(config, [f"mpc.learning_rate={rates[0]}"]) if args.store else config
     settings = mpc.mpc_settings(config.mpc)
     env = make_env(config)
     tuned = load_or_tune_baselines(env, config, None)
@@ -77,7 +84,7 @@ def main(argv=None) -> int:
         errors = []
         for scenario in TUNING_SCENARIOS:
             keys = episode_keys(config, "tuning", scenario, args.episodes)
-            error, _ = fly_rows(env, compiled, rows, keys, scenario_params(scenario))
+            error, _, _ = fly_rows(env, compiled, rows, keys, scenario_params(scenario))
             errors.append(error.mean(axis=1))
             tuning[scenario] = error.mean(axis=1).tolist()
         average = np.mean(errors, axis=0)  # (P,)
@@ -95,7 +102,11 @@ def main(argv=None) -> int:
     print("|---|---|---|---|---|---|---|---|")
     for scenario in [s.strip() for s in args.scenarios.split(",") if s.strip()]:
         keys = episode_keys(config, "test", scenario, args.episodes)
-        error, seconds = fly_rows(env, compiled, rows, keys, scenario_params(scenario))
+        error, seconds, traces = fly_rows(env, compiled, rows, keys, scenario_params(scenario))
+        if args.store:  # one rate: the rows are the config's MPC and oracle, as the comparison flies them
+            flown = {name: jax.tree.map(lambda x, i=i: np.asarray(x[i]), traces)
+                     for i, name in enumerate((mpc.MPC, mpc.ORACLE_MPC))}
+            print(f"stored {mpc.store_mpc(config, scenario, keys, flown)}", flush=True)
         classical = baseline_rows(tuned, scenario, (config.pd.kp, config.pd.kd))
         classical_errors = classical_metrics(env, np.stack(list(classical.values())), keys,
                                              scenario_params(scenario))["mean_error"].mean(axis=1)

@@ -29,7 +29,7 @@ GROUP_SECONDS = {
     "tiny_run": 95, "test_train": 125, "test_multi_device": 89, "test_export": 88, "env_harness": 80,
     "test_reliability": 68, "test_td3": 47, "test_validation": 33, "test_benchmarks_smoke": 27, "test_gym_env": 25,
     "test_packaging": 18, "test_randomization": 17, "test_brax_interop": 13, "test_disturbances": 12,
-    "test_micro_quadrotor": 11, "test_physics": 7,
+    "test_micro_quadrotor": 11, "test_mpc": 25, "test_physics": 7,
 }
 
 

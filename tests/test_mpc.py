@@ -7,12 +7,13 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from uavjax.config import Config
+from uavjax.config import Config, override
 from uavjax.env import observation as ob
 from uavjax.env.targets import SCENARIO_IDS
 from uavjax.env.tracking import make_env
 from uavjax.evaluation import mpc
 from uavjax.evaluation.episode_keys import scenario_keys
+from uavjax.evaluation.rollout import Trace
 
 TARGET_YZ_M = np.array([0.5, 0.3], np.float32)  # the known offset of the fixed target from the centre
 MOVE_AFTER_STEPS = 3  # the diverging path leaves TARGET_YZ_M after this many policy steps
@@ -70,6 +71,27 @@ def test_prediction_model_uses_only_the_camera(env):
     model_state, model_params = models[False, False]
     np.testing.assert_allclose(model_state.info["target_position_m"][1:], env.centre + TARGET_YZ_M, atol=1e-5)
     np.testing.assert_allclose(model_params.scenarios.trajectory_yz_m, np.broadcast_to(TARGET_YZ_M, (3, 2)), atol=1e-5)
+
+
+def test_stored_results_are_replayed_and_keyed_by_the_settings(env, tmp_path):
+    """Stored MPC actions come back as the comparison's Traces (replayed, not flown); other settings find none."""
+    config = override(Config(), [f"mpc.store_dir={tmp_path}"])
+    keys = scenario_keys(0, "fixed", 2)
+    params = env.make_params(scenario_weights={"fixed": 1.0})
+    assert mpc.mpc_traces(env, config, "fixed", keys, params) == {}  # not enabled, nothing stored: nothing flown
+    rng = np.random.default_rng(1)
+    actions = {name: rng.uniform(-0.3, 0.3, (env.episode_steps, 2, 2)).astype(np.float32)
+               for name in (mpc.MPC, mpc.ORACLE_MPC)}
+    zeros = np.zeros((env.episode_steps, 2, 2), np.float32)
+    fake = {name: Trace(zeros, zeros, zeros, a, zeros[..., 0], np.zeros(2), np.zeros(2)) for name, a in actions.items()}
+    mpc.store_mpc(config, "fixed", keys, fake)
+    replayed = mpc.mpc_traces(env, config, "fixed", keys, params)
+    assert list(replayed) == [mpc.MPC, mpc.ORACLE_MPC]
+    for name, trace in replayed.items():
+        np.testing.assert_array_equal(trace.action, actions[name])
+        assert np.all(np.isfinite(trace.image_offset)) and np.all(trace.alive[0] == 1)
+    assert mpc.load_stored_mpc(override(config, ["mpc.horizon_steps=11"]), "fixed", keys) is None
+    assert mpc.load_stored_mpc(config, "fixed", scenario_keys(1, "fixed", 2)) is None
 
 
 @pytest.fixture(scope="module")

@@ -288,12 +288,13 @@ class RefineConfig:
 class MPCConfig:
     """The model-predictive tracker (uavjax/evaluation/mpc.py): Adam on its next actions through the env, every step."""
 
-    enabled: bool = False  # fly MPC and oracle MPC beside the classical baselines in the comparison tables
+    enabled: bool = False  # fly (and store) MPC and oracle MPC beside the classical baselines; stored ones always show
     horizon_steps: int = 10  # policy steps planned ahead
     iterations: int = 8  # Adam steps per replanning
     learning_rate: float = 0.1  # Adam step on the plan's pre-tanh actions
     replan_every: int = 1  # policy steps between replannings (the plan's next actions are flown in between)
     action_rate_weight: float = 0.0  # cost weight of the mean squared change of action over the horizon
+    store_dir: str = ""  # where flown MPC results are stored; "" = ~/.cache/uavjax/mpc
 
 
 @dataclass(frozen=True)
@@ -690,6 +691,7 @@ RULES: dict[str, Rule] = {
     "mpc.learning_rate": _positive(10.0, "Adam step on the pre-tanh actions"),
     "mpc.replan_every": Rule(1, 1000, "policy steps between replannings"),
     "mpc.action_rate_weight": _at_least_zero(1e6, "cost weight of the squared action change"),
+    "mpc.store_dir": Rule(why="folder of stored MPC results, '' = ~/.cache/uavjax/mpc"),
     "refine.iterations": Rule(0, 1e6, "Adam steps on the actor after TD3, 0 = off"),
     "refine.episodes": Rule(1, MAX_BATCH_ENVS, "closed-loop episodes per step (over refine.episode_seconds of each)"),
     "refine.learning_rate": _positive(1.0, "Adam step on the actor's parameters"),

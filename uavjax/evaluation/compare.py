@@ -25,7 +25,7 @@ import numpy as np
 from uavjax.config import Config
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.episode_keys import episode_keys
-from uavjax.evaluation.mpc import FORESIGHT, fly_mpc
+from uavjax.evaluation.mpc import FORESIGHT, mpc_traces
 from uavjax.evaluation.rollout import Trace, per_policy_episodes
 from uavjax.evaluation.selection import actor_network, actor_policy_for
 from uavjax.evaluation.tracking_metrics import episode_metrics
@@ -122,14 +122,13 @@ def fly(env, config: Config, scenario: str, actors: dict, classical: dict, keys,
 def compare(env, config: Config, scenarios, actors: dict, rows_of: Callable, episodes: int | None = None,
             purpose: str = "test") -> dict:
     """{scenario: {"traces": {name: Trace}, "keys": keys, "rl": [names], "classical": [names]}} on shared keys;
-    with mpc.enabled, MPC and oracle MPC are classical rows too (evaluation/mpc.py)."""
+    MPC and oracle MPC are classical rows too where stored, or flown with mpc.enabled (evaluation/mpc.mpc_traces)."""
     out = {}
     for scenario in scenarios:
         keys = episode_keys(config, purpose, scenario, episodes)
         classical = rows_of(scenario)
         traces = fly(env, config, scenario, actors, classical, keys)
-        if config.mpc.enabled:
-            traces.update(fly_mpc(env, config, keys, env.make_params(scenario_weights={scenario: 1.0})))
+        traces.update(mpc_traces(env, config, scenario, keys, env.make_params(scenario_weights={scenario: 1.0})))
         out[scenario] = {"traces": traces, "keys": keys, "rl": list(actors),
                          "classical": [name for name in traces if name not in actors]}
     return out

@@ -19,12 +19,19 @@ last action repeated; the first plan is the seen offset at unit gain); the best 
 the predicted cost) and its first action applied. Iteration counts are fixed: a vmapped while-loop would
 run as long as its slowest episode.
 
+Stored (mpc_traces): the flown actions per plant, scenario, episode keys and mpc settings under mpc.store_dir
+(default ~/.cache/uavjax/mpc), then the package's uavjax/stores/mpc; a comparison replays stored actions open loop
+(cheap) and flies MPC only where none are stored and mpc.enabled.
+
 Episodes are vmapped, and so are rows of MPCParams (learning rate, action-rate weight, oracle): MPC and
 the oracle, or a tuning grid of step sizes, fly the same episodes in one compiled program.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import pathlib
 import weakref
 from typing import NamedTuple
 
@@ -34,13 +41,15 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from uavjax.config import DisturbanceConfig, MPCConfig
+from uavjax.config import DisturbanceConfig, MPCConfig, override, to_dict
 from uavjax.env import observation as ob
 from uavjax.env.disturbances import make_disturbance_params
 from uavjax.env.randomization import nominal_dynamics
 from uavjax.env.targets import SCENARIO_IDS
+from uavjax.evaluation.bound import bound_identity
 from uavjax.evaluation.rollout import Trace, episode_record, run_episodes, start_states, step_record, trace_of
 from uavjax.evaluation.tracking_metrics import smooth_step_errors
+from uavjax.training import checkpoint as ckpt
 
 MPC, ORACLE_MPC = "MPC", "MPC oracle"  # the comparison's row names
 FORESIGHT = (ORACLE_MPC,)  # rows that know the target's future: shown, never the strongest classical tracker
@@ -201,3 +210,71 @@ def fly_mpc(env, config, keys, env_params, oracle: bool = True) -> dict[str, Tra
     stacked = jax.device_get(mpc_tracer(env, mpc_settings(config.mpc))(stack_params(rows), keys, env_params))
     names = [MPC, ORACLE_MPC][:len(rows)]
     return {name: jax.tree.map(lambda x, i=i: np.asarray(x[i]), stacked) for i, name in enumerate(names)}
+
+
+# ----------------------------------------------------------------------------- storage
+
+MPC_FORMAT = 1  # bump when the controller or the env changes what stored MPC actions mean
+DEFAULT_STORE = pathlib.Path.home() / ".cache" / "uavjax" / "mpc"
+SHIPPED_STORE = pathlib.Path(__file__).resolve().parent.parent / "stores" / "mpc"  # package data, read-only
+
+
+def mpc_identity(config, scenario: str, keys) -> dict:
+    """What stored MPC results depend on: the bound's identity (plant, rules, scenario, keys) and the mpc settings."""
+    identity = bound_identity(override(config, ["bound.causal=false"]), scenario, keys)
+    settings = {k: v for k, v in to_dict(config)["mpc"].items() if k not in ("enabled", "store_dir")}
+    return {**identity, "format": MPC_FORMAT, "mpc": settings}
+
+
+def mpc_stem(config, scenario: str, keys, folder: pathlib.Path) -> pathlib.Path:
+    """The store path (without suffix) of (config, scenario, keys) in a folder: sha256 of mpc_identity."""
+    text = json.dumps(mpc_identity(config, scenario, keys), sort_keys=True)
+    return folder / hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+def store_folder(config) -> pathlib.Path:
+    """mpc.store_dir, or ~/.cache/uavjax/mpc."""
+    return pathlib.Path(config.mpc.store_dir).expanduser() if config.mpc.store_dir else DEFAULT_STORE
+
+
+def store_mpc(config, scenario: str, keys, traces: dict[str, Trace]) -> pathlib.Path:
+    """Writes the flown actions {name: Trace (T, N, ...)} of (config, scenario, keys) to the store (<hash>.npz, .json)."""
+    stem = mpc_stem(config, scenario, keys, store_folder(config))
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(stem.with_suffix(".npz"), names=np.asarray(list(traces)),
+                        actions=np.stack([np.swapaxes(np.asarray(t.action), 0, 1) for t in traces.values()]))
+    ckpt.write_json(stem.with_suffix(".json"), {"identity": mpc_identity(config, scenario, keys), "names": list(traces)})
+    return stem.with_suffix(".npz")
+
+
+def load_stored_mpc(config, scenario: str, keys) -> dict[str, np.ndarray] | None:
+    """{name: actions (N, T, 2)} stored for (config, scenario, keys) (mpc.store_dir first, then the package's), or None."""
+    for folder in (store_folder(config), SHIPPED_STORE):
+        path = mpc_stem(config, scenario, keys, folder).with_suffix(".npz")
+        if path.is_file():
+            with np.load(path) as data:
+                return dict(zip(data["names"].tolist(), data["actions"]))
+    return None
+
+
+_REPLAYS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def replay_traces(env, actions: dict[str, np.ndarray], keys, env_params) -> dict[str, Trace]:
+    """{name: Trace (T, N, ...)} of stored actions (N, T, 2) flown open loop (the same episodes, the same steps)."""
+    if env not in _REPLAYS:
+        _REPLAYS[env] = jax.jit(lambda a, k, p: run_episodes(env, None, None, k, p, actions=a))
+    return {name: jax.device_get(_REPLAYS[env](jnp.asarray(a), keys, env_params)) for name, a in actions.items()}
+
+
+def mpc_traces(env, config, scenario: str, keys, env_params) -> dict[str, Trace]:
+    """MPC's and oracle MPC's Traces for the comparison: stored ones replayed; else, with mpc.enabled, flown and
+    stored; else none."""
+    stored = load_stored_mpc(config, scenario, keys)
+    if stored is not None:
+        return replay_traces(env, stored, keys, env_params)
+    if not config.mpc.enabled:
+        return {}
+    traces = fly_mpc(env, config, keys, env_params)
+    store_mpc(config, scenario, keys, traces)
+    return traces
