@@ -11,8 +11,8 @@ episodes (episode_keys "test", those of the comparison tables) of every scenario
 classical baselines (uavjax/evaluation/baselines.baseline_rows, the shipped or stored tuned ones) on the same
 test episodes, and the stored bound where one is stored for these keys (64 test episodes on the default plant).
 --store writes the test episodes' actions to the MPC store (evaluation/mpc.store_mpc), which the comparison
-tables replay. Cost: wall seconds of a compiled call (compile excluded, reported apart) per control step of the batch, and per
-control step per episode (divided by rows x episodes).
+tables replay. Cost: wall seconds of a compiled call (compile excluded, reported apart) per control step of the
+batch, and per control step per episode (divided by rows x episodes).
 """
 
 from __future__ import annotations
@@ -32,7 +32,8 @@ from uavjax import cli  # noqa: E402
 from uavjax.config import Config, override  # noqa: E402
 from uavjax.env.tracking import make_env  # noqa: E402
 from uavjax.evaluation import mpc  # noqa: E402
-from uavjax.evaluation.baselines import BASELINE_SCENARIOS, baseline_rows, classical_metrics, load_or_tune_baselines  # noqa: E402
+from uavjax.evaluation.baselines import (BASELINE_SCENARIOS, baseline_rows, classical_metrics,  # noqa: E402
+                                         load_or_tune_baselines)
 from uavjax.evaluation.bound import load_stored_bound  # noqa: E402
 from uavjax.evaluation.episode_keys import episode_keys  # noqa: E402
 from uavjax.evaluation.tracking_metrics import episode_metrics  # noqa: E402

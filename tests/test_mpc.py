@@ -104,11 +104,15 @@ def closed_loop(env):
 
 
 @pytest.mark.slow
-def test_mpc_centres_a_fixed_target(closed_loop):
-    """From the known offset to a fixed target, MPC and the oracle end inside the tolerance band."""
+def test_mpc_centres_a_fixed_target_and_its_actions_replay_to_its_trace(env, closed_loop):
+    """From the known offset to a fixed target, MPC and the oracle end inside the tolerance band; their actions flown
+    open loop (what the store's replay does) give the same trace."""
     error = np.linalg.norm(closed_loop[False].image_offset, axis=-1)  # (2, T, 1)
     assert np.all(error[:, 0] > 0.2)  # it starts well off centre
     assert np.all(error[:, -5:] < Config().env.tolerance)
+    actions = {"MPC": np.swapaxes(closed_loop[False].action[0], 0, 1)}  # (N, T, 2)
+    replayed = mpc.replay_traces(env, actions, scenario_keys(0, "fixed", 1), path_params(env, False))["MPC"]
+    np.testing.assert_allclose(replayed.image_offset, closed_loop[False].image_offset[0], atol=1e-4)
 
 
 @pytest.mark.slow

@@ -157,8 +157,8 @@ def summarise(comparison: dict, config: Config, dt_s: float, bound_loader: Calla
               causal_loader: Callable | None = load_stored_causal_bound_table) -> dict:
     """{scenario: {"controllers": {name: {metric: mean}}, "pd_best", "bound", "bound_converged": [k, N] or None,
     "headroom_closed": {rl: value}, "bound_beaten_by": [controllers below the bound: it is stale], and the same three
-    of the causal bound: "causal_bound", "causal_converged", "headroom_closed_causal"}}; bound_loader / causal_loader (config, scenario, keys) -> {"bound": (N,),
-    "converged": (N,)} or None (causal_loader None: no causal bound)."""
+    of the causal bound: "causal_bound", "causal_converged", "headroom_closed_causal"}}; bound_loader / causal_loader
+    (config, scenario, keys) -> {"bound": (N,), "converged": (N,)} or None (causal_loader None: no causal bound)."""
     metrics = per_episode_metrics(comparison, config.env.tolerance, dt_s)
     summary = {}
     for scenario, entry in comparison.items():

@@ -15,9 +15,9 @@ predicts is what the camera gives: the point on the target plane seen at the obs
 moving at the observation's target-velocity estimate (the PD+FF's), constant over the horizon, flown as
 the env's waypoint ("csv") path. The oracle (MPCParams.oracle = 1) flies the target's true path instead.
 The plan is the controller's carried state, warm-started from the previous one shifted by a step (its
-last action repeated; the first plan is the seen offset at unit gain); the best iterate of each replanning is kept (never worse than the warm start on
-the predicted cost) and its first action applied. Iteration counts are fixed: a vmapped while-loop would
-run as long as its slowest episode.
+last action repeated; the first plan is the seen offset at unit gain); the best iterate of each replanning
+is kept (never worse than the warm start on the predicted cost) and its first action applied. Iteration
+counts are fixed: a vmapped while-loop would run as long as its slowest episode.
 
 Stored (mpc_traces): the flown actions per plant, scenario, episode keys and mpc settings under mpc.store_dir
 (default ~/.cache/uavjax/mpc), then the package's uavjax/stores/mpc; a comparison replays stored actions open loop
@@ -127,7 +127,7 @@ def horizon_cost(env, model, model_params, pre_tanh, previous_action, action_rat
     action_rate_weight x the mean squared action change (the first from previous_action (2,))."""
     actions = jnp.tanh(pre_tanh)
     trace = run_episodes(env, None, None, None, model_params, num_steps=pre_tanh.shape[0], actions=actions[None],
-                         starts=jax.tree.map(lambda x: x[None], model))
+                         starts=jax.tree.map(lambda x: x[None], model))  # a batch of one; given starts need no keys
     change = jnp.diff(jnp.concatenate([previous_action[None], actions]), axis=0)
     return smooth_step_errors(trace).mean() + action_rate_weight * jnp.mean(jnp.sum(jnp.square(change), axis=-1))
 
@@ -172,7 +172,7 @@ def run_mpc_episodes(env, mpc: MPCParams, keys: jax.Array | None, env_params, se
             record, alive = step_record(state, action, alive)
             return (state, jnp.concatenate([plan[1:], plan[-1:]]), alive), record
 
-        # the first plan flies towards the seen offset (unit gain): an exact zero action at rest has no y gradient in MJX
+        # the first plan flies towards the seen offset (unit gain): at rest, an exact zero action has no y gradient
         seen = ob.obs_field(start.obs, "image_offset")
         plan = jnp.broadcast_to(seen, (settings.horizon_steps, ob.ACTION_SIZE)).astype(jnp.float32)
         _, records = jax.lax.scan(body, (start, plan, 1.0 - start.done), jnp.arange(num_steps))
@@ -238,17 +238,18 @@ def store_folder(config) -> pathlib.Path:
 
 
 def store_mpc(config, scenario: str, keys, traces: dict[str, Trace]) -> pathlib.Path:
-    """Writes the flown actions {name: Trace (T, N, ...)} of (config, scenario, keys) to the store (<hash>.npz, .json)."""
+    """Writes the flown actions {name: Trace (T, N, ...)} of (config, scenario, keys) to the store (.npz, .json)."""
     stem = mpc_stem(config, scenario, keys, store_folder(config))
     stem.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(stem.with_suffix(".npz"), names=np.asarray(list(traces)),
                         actions=np.stack([np.swapaxes(np.asarray(t.action), 0, 1) for t in traces.values()]))
-    ckpt.write_json(stem.with_suffix(".json"), {"identity": mpc_identity(config, scenario, keys), "names": list(traces)})
+    record = {"identity": mpc_identity(config, scenario, keys), "names": list(traces)}
+    ckpt.write_json(stem.with_suffix(".json"), record)
     return stem.with_suffix(".npz")
 
 
 def load_stored_mpc(config, scenario: str, keys) -> dict[str, np.ndarray] | None:
-    """{name: actions (N, T, 2)} stored for (config, scenario, keys) (mpc.store_dir first, then the package's), or None."""
+    """{name: actions (N, T, 2)} stored for (config, scenario, keys) (mpc.store_dir, then the package's), or None."""
     for folder in (store_folder(config), SHIPPED_STORE):
         path = mpc_stem(config, scenario, keys, folder).with_suffix(".npz")
         if path.is_file():
@@ -263,7 +264,7 @@ _REPLAYS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 def replay_traces(env, actions: dict[str, np.ndarray], keys, env_params) -> dict[str, Trace]:
     """{name: Trace (T, N, ...)} of stored actions (N, T, 2) flown open loop (the same episodes, the same steps)."""
     if env not in _REPLAYS:
-        _REPLAYS[env] = jax.jit(lambda a, k, p: run_episodes(env, None, None, k, p, actions=a))
+        _REPLAYS[env] = jax.jit(lambda a, k, p: run_episodes(env, None, None, k, p, num_steps=a.shape[1], actions=a))
     return {name: jax.device_get(_REPLAYS[env](jnp.asarray(a), keys, env_params)) for name, a in actions.items()}
 
 
