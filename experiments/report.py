@@ -20,7 +20,8 @@ from uavjax.reporting import markdown  # noqa: E402
 
 CONTROLLERS_PD = (("pd_tuned", "PD tuned"), ("pd_default", "PD default"))  # the reductions' references
 BASELINES = CONTROLLERS_PD + (("pd_avg", "PD avg"), ("pd_per_scenario", "PD per-scenario"), ("pd_ff_avg", "PD+FF avg"),
-                              ("pd_ff_per_scenario", "PD+FF per-scenario"))  # rows where results.json has them
+                              ("pd_ff_per_scenario", "PD+FF per-scenario"),
+                              ("mpc", "MPC"))  # rows where results.json has them (MPC's where stored or mpc.enabled)
 
 
 def _seed_means(agent: dict, scenario: str, metric: str) -> np.ndarray:
