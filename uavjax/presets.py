@@ -7,37 +7,24 @@ from uavjax.config import Config, ConfigError, load_file, override
 DEFAULT_PRESET = "cpu"
 
 PRESETS: dict[str, dict] = {
-    # The embedded default: trains on a 2-core laptop CPU in minutes. Fixed and moving targets from the
-    # start (one stage: fixed-only first made TD3 wreck the prior's moving-target tracking, and the
-    # switch to moving targets made it worse again; benchmarks/RESULTS.md "Issue 15: why TD3 degraded
-    # its prior"); the actor learns a residual on the PD+FF tracker tuned on this plant
-    # (train.actor_prior, kept near it TD3+BC style, its pool snapshots averaged), with a reward equal
-    # to the test metric (-image error, scaled) plus a log term steep near zero error, a termination
-    # penalty of the order of the error a lost episode is charged, a LayerNorm critic; gamma and tau
-    # chosen so the critic settles (~2 / (tau (1 - gamma)) = 6.7k updates) inside the budget (12.3k updates);
-    # the soft_clip output squash, under which the prior is the clipped PD+FF itself below |0.9| (3 seeds:
-    # -4..-8% on square, circle, random against tanh, +0.4% / +0.9% on fixed / blinking; RESULTS.md "soft_clip").
-    # Then the refinement through the simulator (training/refine.py): 100 Adam steps (rate 3e-3: 2-3.5% better on
-    # circle and random than 1.5e-3 at the same cost; RESULTS.md "the refinement's learning rate") of 32 closed-loop
-    # episodes, each flown and scored over its first 5 s, on the gradient of the image error (RESULTS.md "Issue 15:
-    # refinement through the simulator" and "Issue 15: the default run in about 5 minutes": as good as 60 steps of
-    # whole 8 s episodes at the same cost, better on the moving paths); TD3's budget halved for it, because on this CPU TD3 adds nothing measurable to the prior (refined
-    # from the prior alone: within 1%).
+    # The embedded default: trains on a 2-core laptop CPU in minutes. Fixed and moving targets in one stage, the
+    # actor a residual on the PD+FF tracker tuned on this plant, a reward equal to the test metric plus a log term
+    # steep near zero error, a LayerNorm critic, and the actor's gradient from 32-step windows flown through the
+    # simulator with TD3's critics valuing each window's end (learner.actor_gradient=both; docs/method.md).
     "cpu": {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
-        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 32, "learning_rate": 3e-3,
+        "learner": {"actor_gradient": "both", "window_steps": 32, "window_updates": 4},
+        # the two-phase refinement after TD3 (training/refine.py), off; refine.iterations=100 turns it on, its
+        # episodes then split over the CPU as two XLA devices
+        "refine": {"iterations": 0, "snapshot_every": 20, "episodes": 32, "learning_rate": 3e-3,
                    "episode_seconds": 5.0, "start": "better", "devices": 0},
-        # the CPU as two XLA devices, the refinement's episodes split over them: its step in half the time on the
-        # 2-core CPU (RESULTS.md "host devices"); TD3 stays on one (its sharded epoch was slower there)
         "train": {"num_envs": 32, "total_env_steps": 100_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
                   "checkpoint_buffer": True, "host_devices": 2},
         "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
         "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
-        # the selection judges the last 4 snapshots of TD3 and of the refinement (every default run so far chose
-        # a refined one)
         "eval": {"selection_last_per_stage": 4},
     },
     # The method's default CPU run as it was shipped before the residual prior (exp+ach reward,
@@ -66,9 +53,8 @@ PRESETS: dict[str, dict] = {
         "curriculum": {"training_type": "FM", "schedule": "multistage"},
         "reward": {"kind": "exponential+achievement"},
     },
-    # One GPU: the cpu preset's learning setup with updates bought instead of envs (issue 15): 1024
-    # envs, 16 updates per vector step on batches of 1024, 3M env steps (47k updates). Its actor keeps
-    # the tanh squash: soft_clip was measured on CPU only (td3.actor_squash=soft_clip to try it here).
+    # One GPU: the cpu preset's learning setup with 1024 envs, 16 critic updates per vector step on batches of
+    # 1024, 3M env steps; the tanh squash (soft_clip was measured on CPU only).
     "gpu": {
         "td3": {"hidden_sizes": [256, 256], "batch_size": 1024, "buffer_size": 1_000_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005},
@@ -78,8 +64,9 @@ PRESETS: dict[str, dict] = {
         "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
         "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_episodes": 64},
-        # the cpu preset's refinement with eight times the episodes per step (not yet measured on a GPU)
-        "refine": {"iterations": 100, "snapshot_every": 20, "episodes": 256, "learning_rate": 3e-3,
+        # the cpu preset's learner: one 32-step window of all 1024 envs per epoch (not yet measured on a GPU)
+        "learner": {"actor_gradient": "both", "window_steps": 32, "window_updates": 1},
+        "refine": {"iterations": 0, "snapshot_every": 20, "episodes": 256, "learning_rate": 3e-3,
                    "episode_seconds": 5.0, "start": "better", "devices": 0},
     },
 }
@@ -136,6 +123,8 @@ LEARNER_SIZES: dict[str, tuple[str, dict]] = {
                       "pd": {"tune_kp": [4.0, 8.0], "tune_kd": [0.8], "tune_kff": [1.0], "tune_episodes": 2,
                              "tune_max_extensions": 1},
                       "eval": {"episodes": 3, "selection_episodes": 4, "selection_first_episodes": 2},
+                      # the two-phase path (TD3's critic, then the refinement), whose smoke the time-to-solve test reads
+                      "learner": {"actor_gradient": "critic"},
                       "refine": {"iterations": 2, "snapshot_every": 1, "episodes": 2, "reference_episodes": 2}}),
 }
 

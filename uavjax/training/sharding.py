@@ -39,9 +39,12 @@ def device_count(requested: int) -> int:
 
 
 def check_sizes(config: Config, devices: int) -> None:
-    """One-line ConfigError unless num_envs, the TD3 batch and the buffer divide over `devices`."""
-    _check_divisible({"train.num_envs": config.train.num_envs, "td3.batch_size": config.td3.batch_size,
-                      "td3.buffer_size": config.td3.buffer_size}, devices, f"train.devices={config.train.devices}")
+    """One-line ConfigError unless num_envs, the TD3 batch, the buffer and the window's episodes divide over `devices`."""
+    sizes = {"train.num_envs": config.train.num_envs, "td3.batch_size": config.td3.batch_size,
+             "td3.buffer_size": config.td3.buffer_size}
+    if config.learner.actor_gradient != "critic":
+        sizes["learner.window_envs"] = config.learner.window_envs or config.train.num_envs
+    _check_divisible(sizes, devices, f"train.devices={config.train.devices}")
 
 
 def _check_divisible(sizes: dict[str, int], devices: int, setting: str) -> None:
@@ -90,13 +93,17 @@ def constrain_batch(tree: Any, mesh: Mesh | None) -> Any:
 
 
 def train_state_shardings(state: Any, mesh: Mesh) -> Any:
-    """Shardings for a TrainState (or its abstract shape): env and replay slots split, the rest replicated."""
+    """Shardings for a TrainState (or its abstract shape): env, window episodes and replay slots split, the rest
+    replicated."""
     split, whole = batch_sharding(mesh), replicated(mesh)
     shardings = jax.tree.map(lambda _: whole, state)
     shardings = shardings.replace(env_state=jax.tree.map(lambda _: split, state.env_state))
     if state.buffer is not None:
         shardings = shardings.replace(buffer=shardings.buffer.replace(
             data=jax.tree.map(lambda _: split, state.buffer.data)))
+    if getattr(state, "window", None) is not None:  # the window learner's episodes are split like the env batch
+        shardings = shardings.replace(window=shardings.window.replace(
+            env_state=jax.tree.map(lambda _: split, state.window.env_state)))
     return shardings
 
 
