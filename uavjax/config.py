@@ -18,6 +18,7 @@ import typing
 from dataclasses import dataclass, field
 
 from uavjax.deploy.numpy_policy import SQUASHES as ACTOR_SQUASHES  # numpy only: the export's one definition
+from uavjax.env.variants import variant_names  # plain data: the vehicle variants' names
 
 SCENARIOS = ("fixed", "square", "circle", "blinking", "csv", "random")
 REWARDS = ("linear", "exponential", "achievement", "exponential+achievement")
@@ -232,6 +233,12 @@ class RandomizationConfig:
     latency_steps: tuple[int, int] = (0, 0)  # control delay in whole policy steps, uniform integer
     camera_bias: tuple[float, float] = (0.0, 0.0)  # constant image-plane bias magnitude (normalized), random direction
     camera_pitch_error_deg: tuple[float, float] = (0.0, 0.0)  # camera mount pitch error magnitude, random sign
+    # the autopilot the policy flies behind (uavjax/env/randomization.py): factors on the flight stack's values.
+    # Velocity loop gain g and attitude time constant t set its response: damping ~ 1 / sqrt(g t), bandwidth ~ sqrt(g / t)
+    velocity_gain_scale: tuple[float, float] = (1.0, 1.0)  # on flight.velocity_gain
+    attitude_time_constant_scale: tuple[float, float] = (1.0, 1.0)  # on 1 / flight.attitude_gain
+    max_accel_scale: tuple[float, float] = (1.0, 1.0)  # on flight.max_accel_m_s2 (10: no cap in effect)
+    tilt_cap_scale: tuple[float, float] = (1.0, 1.0)  # on tan(flight.max_command_tilt_deg) (100: 89 deg, no cap)
 
 
 @dataclass(frozen=True)
@@ -248,6 +255,9 @@ class EvalConfig:
     selection_episodes: int = 128
     selection_first_episodes: int = 16
     selection_last_per_stage: int = 8
+    # the relative selection's worst ratio also over these vehicle variants (comma-separated names of
+    # uavjax/env/variants.py, each paired with its prior behind the same variant); "" = the run's own vehicle only
+    selection_variants: str = ""
 
 
 @dataclass(frozen=True)
@@ -520,6 +530,17 @@ def to_dict(config: Config) -> dict:
     return json.loads(json.dumps(dataclasses.asdict(config)))
 
 
+# randomization leaves added after the package's stores (uavjax/stores) were keyed: store keys leave them out at
+# their defaults, so a store keeps matching the configs it was made for
+LATER_RANDOMIZATION = ("velocity_gain_scale", "attitude_time_constant_scale", "max_accel_scale", "tilt_cap_scale")
+
+
+def keyed_randomization(config: Config) -> dict:
+    """The randomization section as store keys record it: LATER_RANDOMIZATION leaves left out at their defaults."""
+    values, defaults = to_dict(config)["randomization"], to_dict(Config())["randomization"]
+    return {k: v for k, v in values.items() if k not in LATER_RANDOMIZATION or v != defaults[k]}
+
+
 def from_dict(values: dict) -> Config:
     """Rebuilds a Config from to_dict's output (as saved in a run directory)."""
     return override(Config(), values)
@@ -675,6 +696,7 @@ RULES: dict[str, Rule] = {
     "eval.selection_episodes": Rule(1, MAX_BATCH_ENVS, "validation episodes per snapshot in the last halving round"),
     "eval.selection_first_episodes": Rule(1, MAX_BATCH_ENVS, "validation episodes per snapshot in the first round"),
     "eval.selection_last_per_stage": Rule(1, 1e6, "snapshots of each stage that enter the halving"),
+    "eval.selection_variants": Rule(why="comma-separated vehicle variants of uavjax/env/variants.py, '' = none"),
     "disturbance.wind_force_n": _at_least_zero(1000.0, "N, a (low, high) range", ordered=True),
     "disturbance.gust_force_std_n": _at_least_zero(1000.0, "N"),
     "disturbance.gust_time_constant_s": _positive(HOUR_S, "s"),
@@ -720,6 +742,10 @@ RULES: dict[str, Rule] = {
     "randomization.camera_bias": _at_least_zero(1.0, "normalized image units, a (low, high) range", ordered=True),
     "randomization.camera_pitch_error_deg": _at_least_zero(45.0, "deg, a (low, high) range", ordered=True,
                                                            high_open=True),
+    "randomization.velocity_gain_scale": _FACTOR,
+    "randomization.attitude_time_constant_scale": _FACTOR,
+    "randomization.max_accel_scale": _FACTOR,
+    "randomization.tilt_cap_scale": _FACTOR,
 }
 
 
@@ -862,5 +888,9 @@ def validate(config: Config) -> None:
     if config.refine.iterations % config.refine.snapshot_every:
         raise ConfigError(f"config refine.iterations ({config.refine.iterations}) must be a multiple of "
                           f"refine.snapshot_every ({config.refine.snapshot_every}): the steps run in whole chunks")
+    try:
+        variant_names(config.eval.selection_variants)
+    except ValueError as error:
+        raise ConfigError(f"config eval.selection_variants: {error}") from None
     if config.eval.selection_first_episodes > config.eval.selection_episodes:
         raise ConfigError("config eval.selection_first_episodes must not exceed eval.selection_episodes")

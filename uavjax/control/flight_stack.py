@@ -73,6 +73,23 @@ def make_flight_stack_params(quad, gains: FlightStackConfig) -> FlightStackParam
     )
 
 
+RESPONSE_FACTORS = ("velocity_gain_scale", "attitude_time_constant_scale", "max_accel_scale", "tilt_cap_scale")
+
+
+def with_response(params: FlightStackParams, velocity_gain_scale=1.0, attitude_time_constant_scale=1.0,
+                  max_accel_scale=1.0, tilt_cap_scale=1.0) -> FlightStackParams:
+    """The cascade with another response: velocity gain, attitude time constant (1 / gain) and both caps scaled.
+
+    With the attitude loop a lag of time constant t behind a velocity loop of gain g, the velocity step
+    response is second order, natural frequency sqrt(g / t), damping ratio 1 / (2 sqrt(g t)). Factors of
+    1 return the same values (x * 1 and x / 1 are exact).
+    """
+    return params.replace(velocity_gain=params.velocity_gain * velocity_gain_scale,
+                          attitude_gain=params.attitude_gain / attitude_time_constant_scale,
+                          max_accel_m_s2=params.max_accel_m_s2 * max_accel_scale,
+                          tan_max_command_tilt=params.tan_max_command_tilt * tilt_cap_scale)
+
+
 def quat_to_matrix(quat):
     """Rotation matrix (body to world) of a unit quaternion (w, x, y, z)."""
     xp = array_module(quat)

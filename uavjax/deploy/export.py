@@ -12,8 +12,10 @@ is missing), or any pool index with --agent. Writes to RUN_DIR/export/ (or --out
     policy.json   self-describing: each observation field's signal, formula, units, scale, clip, hold
                   rule and initial value (uavjax/env/observation.py OBS_SPEC); the camera pose on the
                   body (from the MJCF) and field of view; policy rate; action -> velocity command;
-                  the flight-stack limits and episode rules it was trained behind; which agent and
-                  why (selection.json); the run's config
+                  the flight-stack limits and episode rules it was trained behind; the vehicle response
+                  it was trained behind (randomization ranges, velocity step overshoot, ringing period,
+                  bandwidth, latency; uavjax/deploy/vehicle_response.py) and its gain near the centre;
+                  which agent and why (selection.json); the run's config
 
 Fly the export on the plain C engine with `python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz`.
 """
@@ -33,7 +35,9 @@ from uavjax import cli
 from uavjax.config import ConfigError, from_dict, physics_dt, policy_dt
 from uavjax.env.observation import (ACCEL_SCALE_M_S2, ACTION_SIZE, MIN_DEPTH_M, OBS_SIZE, OFFSET_RATE_CLIP,
                                      observation_spec, offset_scale_m)
-from uavjax.deploy.numpy_policy import SOFT_CLIP_KNEE
+from uavjax.deploy.numpy_policy import SOFT_CLIP_KNEE, NumpyPolicy
+from uavjax.deploy.vehicle_response import trained_response
+from uavjax.evaluation.command_gain import centre_gain
 from uavjax.evaluation.selection import ensure_selection
 from uavjax.sim.model import CAMERA_SITE, load_quadrotor
 from uavjax.td3.networks import layer_names
@@ -125,7 +129,8 @@ def command_section(config) -> dict:
         "policy_rate_hz": 1.0 / policy_dt(env), "policy_dt_s": policy_dt(env), "physics_rate_hz": env.physics_rate_hz,
         "flight_stack": {
             "note": "the policy was trained behind this cascade (uavjax/control/flight_stack.py) and must be flown "
-                    "behind one with the same limits: a high-gain policy relies on the tilt and acceleration caps",
+                    "behind one whose velocity step response lies inside vehicle_response: a high-gain policy "
+                    "relies on a well-damped velocity loop",
             "cascade": "velocity (P, acceleration norm clipped to max_accel_m_s2, tilt clipped to max_command_tilt_deg) -> "
                        "attitude (P, body rate clipped to max_rate_rad_s) -> body rate (P) -> mixer",
             **dataclasses.asdict(flight),
@@ -161,6 +166,7 @@ def export_metadata(config_dict: dict, run_dir: pathlib.Path, agent: int, how: s
         },
         "camera": camera,
         **command_section(config),
+        "vehicle_response": trained_response(config),
         "layer_sizes": [int(layers[0].shape[0])] + [int(k.shape[1]) for k in layers],
         "agent": {"index": agent, "why": how, "snapshot": info, "selection_scores": chosen_scores},
         "source": {"run_dir": str(run_dir), "agent": agent, "how": how, "snapshot": info},
@@ -275,6 +281,13 @@ def export_run(run_dir, out_dir=None, agent: int | None = None, onnx: bool = Tru
     arrays = {f"kernel_{i}": k for i, k in enumerate(kernels)} | {f"bias_{i}": b for i, b in enumerate(biases)}
     arrays |= {} if prior is None else {"prior": prior}
     metadata["format"] += "" if prior is None else "; residual actor: + obs @ prior before the squash (npz 'prior')"
+    gain = centre_gain(NumpyPolicy(kernels, biases, metadata, prior),
+                       metadata["observation"]["constants"]["offset_scale_m"], metadata["action"]["max_speed_m_s"])
+    metadata["vehicle_response"]["policy_gain_near_centre"] = {
+        "m_s_per_m": gain, "full_scale_error_m": [metadata["action"]["max_speed_m_s"] / abs(g) for g in gain],
+        "note": "d command / d target offset (y, z) at the centred observation at rest, in m/s of command per m of "
+                "target motion at the nominal depth; full scale: the error that commands max_speed_m_s at this gain. "
+                "Gain times the velocity loop's ringing sets how much latency and overshoot the loop tolerates"}
     np.savez(paths["npz"], metadata=np.asarray(json.dumps(metadata)), **arrays)
     ckpt.write_json(paths["json"], metadata)
     if onnx:

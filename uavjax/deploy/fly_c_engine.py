@@ -8,16 +8,20 @@ numpy. Every scenario (fixed, square, circle, blinking, csv with --trajectory): 
 hovering near the centre, the target's parameters are drawn per episode with numpy from the
 env's ranges; disturbances are off. It prints the same tracking metrics as the JAX evaluation
 (uavjax/evaluation/rollout.py); tests/test_export.py checks that both agree per scenario on the
-same policy and initial states. Options for transfer checks (benchmarks/transfer.py): another
-MJCF, flight-stack gains with --set flight.x=v, a motor lag factor and a control latency.
+same policy and initial states. Options for transfer checks: another MJCF, flight-stack gains
+with --set flight.x=v, a vehicle variant (--variant NAME, uavjax/env/variants.py: another
+autopilot response, latency or motor lag) or the same randomization leaves held at one value
+(--set randomization.velocity_gain_scale=3,3), a motor lag factor and a control latency.
 
     python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz --episodes 8 --seed 0
     python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz --scenario square --scenario blinking
     python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz --targets "0.5,0.2;-0.4,-0.3" --json out.json
+    python -m uavjax.fly_c_engine RUN_DIR/export/policy.npz --variant overshoot_60
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import sys
@@ -27,14 +31,16 @@ import mujoco
 import numpy as np
 
 from uavjax import cli
-from uavjax.config import (MAX_SEED, SCENARIOS, Config, ConfigError, episode_steps, from_dict, override, physics_dt,
-                           physics_substeps, policy_dt, visible_half_extent_m)
-from uavjax.control.flight_stack import actuator_controls, make_flight_stack_params, velocity_command
+from uavjax.config import (MAX_SEED, SCENARIOS, Config, ConfigError, RandomizationConfig, episode_steps, from_dict,
+                           override, physics_dt, physics_substeps, policy_dt, visible_half_extent_m)
+from uavjax.control.flight_stack import (RESPONSE_FACTORS, actuator_controls, make_flight_stack_params,
+                                         velocity_command, with_response)
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.env.limits import episode_status
 from uavjax.env.observation import ACTION_SIZE, build_observation, image_offset, observe, offset_scale_m
 from uavjax.env.target_paths import (RANDOM_COMPONENTS, RANGE_FIELDS, TARGET_FIELDS, load_trajectory_csv,
                                      random_path_amplitudes, target_position)
+from uavjax.env.variants import VARIANTS, variant_changes
 from uavjax.evaluation.tracking_metrics import episode_metrics
 from uavjax.sim.model import load_quadrotor
 
@@ -99,6 +105,41 @@ def episode_target(targets, index: int) -> SimpleNamespace:
     return SimpleNamespace(**{name: np.asarray(getattr(targets, name))[index] for name in TARGET_FIELDS})
 
 
+FLOWN_LEAVES = RESPONSE_FACTORS + ("motor_time_constant_scale", "latency_steps")  # randomization the C engine flies
+
+
+def fixed_vehicle(randomization: RandomizationConfig) -> dict:
+    """{leaf: value} of the FLOWN_LEAVES, each range held at one value; ConfigError for a range or another leaf."""
+    for name, value in dataclasses.asdict(randomization).items():
+        default = getattr(RandomizationConfig(), name)
+        if name in FLOWN_LEAVES and value[0] != value[1]:
+            raise ConfigError(f"the C engine flies one vehicle: randomization.{name} must be one value (low = high), "
+                              f"got {list(value)}")
+        if name not in FLOWN_LEAVES and tuple(value) != default:
+            raise ConfigError(f"the C engine flies randomization.{', '.join(FLOWN_LEAVES)} only; "
+                              f"randomization.{name} must stay {list(default)}")
+    return {name: getattr(randomization, name)[0] for name in FLOWN_LEAVES}
+
+
+def c_vehicle(config: Config, motor_lag_scale: float = 1.0):
+    """(quad, flight stack params, latency steps) the C engine flies: the config's plant and flight stack, with its
+    fixed vehicle variant (fixed_vehicle) and the motors' time constants times motor_lag_scale too."""
+    vehicle = fixed_vehicle(config.randomization)
+    quad = load_quadrotor(config.env.mjcf_path, timestep_s=physics_dt(config.env))
+    quad.mj_model.actuator_dynprm[:, 0] *= motor_lag_scale * vehicle["motor_time_constant_scale"]
+    flight = with_response(make_flight_stack_params(quad, config.flight),
+                           **{name: np.float32(vehicle[name]) for name in RESPONSE_FACTORS})
+    return quad, flight, int(vehicle["latency_steps"])
+
+
+def fly_substeps(quad, data, flight, command_yz, substeps: int) -> None:
+    """Advances data by `substeps` physics steps under the flight stack, flying the velocity command (y, z) m/s."""
+    for _ in range(substeps):
+        velocity_cmd = velocity_command(flight, data.qpos[:3], command_yz, np.zeros(()))
+        data.ctrl[:] = actuator_controls(flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
+        mujoco.mj_step(quad.mj_model, data)
+
+
 def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, num_steps: int,
                 latency_steps: int = 0) -> dict:
     """One closed-loop episode on the C engine; per-step records (T, ...) as run_episodes makes them.
@@ -134,10 +175,7 @@ def fly_episode(policy, config: Config, quad, flight, start_yz, target, ranges, 
         queue = [action] + queue[:-1]
         command = queue[-1] * env.max_speed_m_s
         if alive > 0:  # after termination nothing recorded is used: stop simulating
-            for _ in range(substeps):
-                velocity_cmd = velocity_command(flight, data.qpos[:3], command, np.zeros(()))
-                data.ctrl[:] = actuator_controls(flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
-                mujoco.mj_step(model, data)
+            fly_substeps(quad, data, flight, command, substeps)
         time_s = np.float32(time_s + dt)  # float32 like the env's clock (the blink jumps fall on the same step)
         target_world = target_at(time_s)
         data.mocap_pos[quad.target_mocap_id] = target_world
@@ -168,16 +206,15 @@ def fly(policy, config: Config, start_yz, targets, ranges=None, num_steps: int |
 
     targets: TargetParams fields with a leading (N,) axis (draw_episodes, fixed_targets, or the
     JAX env's info["target"]); ranges: the scenario ranges (default: the config's, no trajectory);
-    motor_lag_scale multiplies the MJCF's motor time constants (a plant the flight stack does not know).
+    motor_lag_scale multiplies the MJCF's motor time constants (a plant the flight stack does not know);
+    the vehicle is the config's with its fixed variant (c_vehicle), latency_steps added to the variant's.
     """
     env = config.env
-    quad = load_quadrotor(env.mjcf_path, timestep_s=physics_dt(env))
-    quad.mj_model.actuator_dynprm[:, 0] *= motor_lag_scale
-    flight = make_flight_stack_params(quad, config.flight)
+    quad, flight, variant_latency = c_vehicle(config, motor_lag_scale)
     ranges = scenario_ranges(config) if ranges is None else ranges
     num_steps = episode_steps(env) if num_steps is None else num_steps
     episodes = [fly_episode(policy, config, quad, flight, s, episode_target(targets, i), ranges, num_steps,
-                            latency_steps) for i, s in enumerate(start_yz)]
+                            latency_steps + variant_latency) for i, s in enumerate(start_yz)]
     stacked = {k: np.stack([e[k] for e in episodes], axis=1) for k in episodes[0]}
     trace = SimpleNamespace(**{k: stacked[k] for k in ("obs", "image_offset", "uav_yz_m", "target_yz_m", "action",
                                                        "alive")},
@@ -208,7 +245,10 @@ def main(argv=None) -> int:
     parser.add_argument("--targets", help="explicit fixed targets 'y,z;y,z' in metres from the centre (UAV starts at the centre)")
     parser.add_argument("--mjcf", help="fly another MJCF than the one the policy was trained on")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
-                        help="config overrides of the flight (e.g. flight.max_command_tilt_deg=60)")
+                        help="config overrides of the flight (e.g. flight.max_command_tilt_deg=60, "
+                             "randomization.velocity_gain_scale=3,3)")
+    parser.add_argument("--variant", choices=list(VARIANTS),
+                        help="fly behind this vehicle variant (uavjax/env/variants.py; before --set)")
     parser.add_argument("--latency-steps", type=int, default=0, help="control latency in policy steps")
     parser.add_argument("--motor-lag-scale", type=float, default=1.0, help="factor on the MJCF motor time constants")
     parser.add_argument("--json", help="write the per-episode metrics to this file")
@@ -228,8 +268,9 @@ def _fly_cli(args) -> int:
         raise ConfigError(f"--motor-lag-scale must be a factor in (0, 100] on the motor time constants, "
                           f"got {args.motor_lag_scale}")
     policy = load_policy(args.policy)
-    config = from_dict(policy.metadata["config"])
-    changes = ([f"env.mjcf_path={args.mjcf}"] if args.mjcf else []) + list(args.set)
+    config = dataclasses.replace(from_dict(policy.metadata["config"]), randomization=RandomizationConfig())  # nominal
+    changes = (([f"env.mjcf_path={args.mjcf}"] if args.mjcf else []) + variant_changes(args.variant or "nominal")
+               + list(args.set))
     config = override(config, changes) if changes else config
     trajectory = None
     if args.trajectory:
@@ -256,7 +297,7 @@ def _fly_cli(args) -> int:
                              **{k: np.asarray(v).tolist() for k, v in metrics.items()}}
     count = len(next(iter(results.values()))["mean_error"])
     print(f"{count} episodes per scenario on the MuJoCo C engine ({config.env.mjcf_path}, "
-          f"agent {policy.metadata['source']['agent']}), mean over episodes:")
+          f"agent {policy.metadata['source']['agent']}, vehicle {args.variant or 'nominal'}), mean over episodes:")
     print(f"{'scenario':>10s} " + " ".join(f"{n:>14s}" for n in METRIC_NAMES))
     for scenario, metrics in results.items():
         print(f"{scenario:>10s} " + " ".join(f"{float(np.mean(metrics[n])):14.4f}" for n in METRIC_NAMES))

@@ -5,6 +5,8 @@ principal inertia (per axis), motor time constant and thrust coefficient as fact
 values, a linear drag coefficient (N per m/s), a control latency in whole policy steps, and a
 camera fault (a constant image-plane bias of random direction and a camera mount pitch error of
 random sign). The flight stack keeps the nominal (MJCF) constants: the mismatch is the point.
+The autopilot's response is drawn too (flight_stack.RESPONSE_FACTORS): factors on the velocity
+loop's gain, the attitude loop's time constant and the acceleration and tilt caps.
 
 Where each acts (uavjax/env/tracking.py):
     mass, inertia, motor time constant  fields of the mjx.Model replaced per env (body_mass,
@@ -14,9 +16,10 @@ Where each acts (uavjax/env/tracking.py):
     latency                             the flight stack flies the action of `latency` steps ago
                                         (a ring of the last MAX_LATENCY_STEPS + 1 actions in info)
     camera bias / pitch error           the sensed offset only; image_error (the metric) is true
+    autopilot response                  the episode's FlightStackParams (episode_flight), every substep
 
 All ranges are RandomizationParams leaves, so changing them never recompiles; with the defaults
-(factors 1, drag 0, latency 0, no camera fault) the env is the nominal one.
+(factors 1, drag 0, latency 0, no camera fault) the env is the nominal one, bit for bit.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import jax.numpy as jnp
 from mujoco import mjx
 
 from uavjax.config import MAX_LATENCY_STEPS, RandomizationConfig
+from uavjax.control.flight_stack import RESPONSE_FACTORS, FlightStackParams, with_response
 from uavjax.leaves import f32
 
 
@@ -44,6 +48,10 @@ class RandomizationParams:
     latency_steps: jnp.ndarray  # (2,) int32, whole policy steps
     camera_bias: jnp.ndarray  # (2,) magnitude of the image-plane bias, normalized image units
     camera_pitch_error_deg: jnp.ndarray  # (2,) magnitude of the mount pitch error
+    velocity_gain_scale: jnp.ndarray  # (2,) factors of the autopilot's response (flight_stack.with_response)
+    attitude_time_constant_scale: jnp.ndarray  # (2,)
+    max_accel_scale: jnp.ndarray  # (2,)
+    tilt_cap_scale: jnp.ndarray  # (2,)
 
 
 @flax.struct.dataclass
@@ -58,6 +66,10 @@ class EpisodeDynamics:
     latency_steps: jnp.ndarray  # int32
     camera_bias: jnp.ndarray  # (2,)
     camera_pitch_error_rad: jnp.ndarray
+    velocity_gain_scale: jnp.ndarray
+    attitude_time_constant_scale: jnp.ndarray
+    max_accel_scale: jnp.ndarray
+    tilt_cap_scale: jnp.ndarray
 
 
 def make_randomization_params(config: RandomizationConfig) -> RandomizationParams:
@@ -85,7 +97,15 @@ def draw_dynamics(key: jax.Array, params: RandomizationParams) -> EpisodeDynamic
         latency_steps=jax.random.randint(keys[5], (), params.latency_steps[0], params.latency_steps[1] + 1),
         camera_bias=uniform(keys[6], params.camera_bias) * jnp.stack([jnp.cos(angle), jnp.sin(angle)]),
         camera_pitch_error_rad=sign * jnp.deg2rad(uniform(keys[8], params.camera_pitch_error_deg)),
+        # keys of their own: the draws above stay those of before the response was drawn
+        **{name: uniform(jax.random.fold_in(key, 100 + index), getattr(params, name))
+           for index, name in enumerate(RESPONSE_FACTORS)},
     )
+
+
+def episode_flight(flight: FlightStackParams, dynamics: EpisodeDynamics) -> FlightStackParams:
+    """The autopilot this episode flies behind: the nominal cascade with the episode's response factors."""
+    return with_response(flight, **{name: getattr(dynamics, name) for name in RESPONSE_FACTORS})
 
 
 def episode_model(model: mjx.Model, body_id: int, dynamics: EpisodeDynamics) -> mjx.Model:

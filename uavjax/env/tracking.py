@@ -188,10 +188,11 @@ class TrackingEnv(Env):
         gust = gust_step(key_gust, info["gust_n"], params.disturbance, self.dt)
         disturbance_force = jnp.concatenate([jnp.zeros(1), info["wind_n"] + gust, jnp.zeros(3)])
         start = state.pipeline_state
+        flight = rnd.episode_flight(params.flight, dynamics)
 
         def physics_step(data, _):
-            velocity_cmd = velocity_command(params.flight, data.qpos[:3], command_yz, jnp.zeros(()))
-            ctrl = actuator_controls(params.flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
+            velocity_cmd = velocity_command(flight, data.qpos[:3], command_yz, jnp.zeros(()))
+            ctrl = actuator_controls(flight, data.qpos[3:7], data.qvel[:3], data.qvel[3:6], velocity_cmd)
             force = disturbance_force.at[:3].add(rnd.drag_force(dynamics, data.qvel[:3]))
             data = data.replace(ctrl=ctrl, xfrc_applied=data.xfrc_applied.at[self.quad.body_id].set(force))
             return mjx.step(model, data), None

@@ -45,7 +45,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from uavjax.config import Config, to_dict
+from uavjax.config import Config, keyed_randomization, to_dict
 from uavjax.control.pd import pd_ff_action
 from uavjax.env.observation import obs_field
 from uavjax.evaluation.episode_keys import episode_keys
@@ -338,6 +338,7 @@ def fingerprint(config: Config, scenarios=BASELINE_SCENARIOS) -> dict:
     values["env"]["mjcf_sha256"] = file_sha256(resolve_mjcf(config.env.mjcf_path))
     values["pd"].pop("baseline_store")
     values["eval"] = {"seed": values["eval"]["seed"]}  # the tuning keys' seed; the selection's settings do not matter
+    values["randomization"] = keyed_randomization(config)
     return {section: values[section] for section in ("env", "flight", "pd", "eval", "disturbance", "randomization")}
 
 

@@ -48,7 +48,7 @@ import numpy as np
 import optax
 
 from uavjax import cli
-from uavjax.config import Config, ConfigError, from_dict, load_file, override, to_dict
+from uavjax.config import Config, ConfigError, from_dict, keyed_randomization, load_file, override, to_dict
 from uavjax.env.tracking import TrackingEnv, make_env
 from uavjax.evaluation.baselines import classical_policy
 from uavjax.evaluation.pd_tuning import scenario_keys
@@ -298,7 +298,7 @@ def bound_identity(config: Config, scenario: str, keys) -> dict:
     identity = {"format": BOUND_FORMAT, "scenario": scenario,
                 "mjcf_sha256": file_sha256(resolve_mjcf(config.env.mjcf_path)),
                 "env": env, "flight": sections["flight"], "disturbance": sections["disturbance"],
-                "randomization": sections["randomization"],
+                "randomization": keyed_randomization(config),
                 "keys_sha256": hashlib.sha256(_key_bytes(keys)).hexdigest()}
     if scenario == "csv":
         identity["trajectory_sha256"] = file_sha256(config.env.trajectory_csv)

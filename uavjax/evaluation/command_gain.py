@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from uavjax.env.observation import OBS_SLICES
+from uavjax.env.observation import OBS_SIZE, OBS_SLICES
 
 SATURATION = 0.95  # |action| above this counts as a full-scale command
 NEAR_CENTRE = 0.05  # |image offset| (normalized, per axis) within which the gain is taken
@@ -35,6 +35,13 @@ def offset_gain(policy, obs, delta: float = 1e-3) -> np.ndarray:
         gains.append((np.asarray(policy(up), np.float64)[:, axis] - np.asarray(policy(down), np.float64)[:, axis])
                      / (2.0 * delta))
     return np.stack(gains, axis=-1)
+
+
+def centre_gain(policy, offset_scale_m, max_speed_m_s: float) -> list[float]:
+    """Gain ((m/s)/m, y and z) at the centred observation at rest: target centred and in view, every other field 0."""
+    obs = np.zeros((1, OBS_SIZE))
+    obs[:, OBS_SLICES["in_view"]] = 1.0
+    return (offset_gain(policy, obs)[0] * max_speed_m_s / np.asarray(offset_scale_m, np.float64)).tolist()
 
 
 def action_rate(action, alive) -> float:

@@ -62,22 +62,24 @@ def controller_policy(actor_policy: Callable, classical: Callable) -> Callable:
     return policy
 
 
-def make_tracer(env, policy: Callable):
-    """jit(fn(policy_params (C, ...), keys (N,), env_params) -> Trace (C, T, N, ...)); one compile per shape."""
-    return jax.jit(lambda params, keys, env_params: per_policy_episodes(env, policy, params, keys, env_params))
+def make_tracer(env, policy: Callable, detail: bool = False):
+    """jit(fn(policy_params (C, ...), keys (N,), env_params) -> Trace (C, T, N, ...)); one compile per shape.
+
+    detail=True records crashes and observations too (rollout.run_episodes)."""
+    return jax.jit(lambda params, keys, env_params: per_policy_episodes(env, policy, params, keys, env_params, detail))
 
 
 _TRACERS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
 
 
-def tracer_for(env, actor_policy: Callable | None, network: tuple = ()):
+def tracer_for(env, actor_policy: Callable | None, network: tuple = (), detail: bool = False):
     """The env's compiled tracer of mixed (actor + classical) or classical-only batches, built once per actor network
-    (selection.actor_network)."""
+    (selection.actor_network) and detail."""
     per_env = _TRACERS.setdefault(env, {})
-    if network not in per_env:
+    if (network, detail) not in per_env:
         policy = classical_policy if actor_policy is None else controller_policy(actor_policy, classical_policy)
-        per_env[network] = make_tracer(env, policy)
-    return per_env[network]
+        per_env[network, detail] = make_tracer(env, policy, detail)
+    return per_env[network, detail]
 
 
 def controller_batch(actors: list, gains: list) -> ControllerParams:
@@ -99,17 +101,18 @@ def compile_comparison(env, config: Config, scenario: str, actor_shape, rl_rows:
     tracer.lower(batch, keys, env.make_params(scenario_weights={scenario: 1.0})).compile()
 
 
-def fly(env, config: Config, scenario: str, actors: dict, classical: dict, keys, params=None) -> dict[str, Trace]:
+def fly(env, config: Config, scenario: str, actors: dict, classical: dict, keys, params=None,
+        detail: bool = False) -> dict[str, Trace]:
     """{controller name: Trace (T, N, ...)} of RL actors {name: params} and classical rows {name: gains} on keys.
 
-    params: the EnvParams to fly under (default: the env's own for the scenario).
+    params: the EnvParams to fly under (default: the env's own for the scenario); detail: rollout.run_episodes'.
     """
     params = env.make_params(scenario_weights={scenario: 1.0}) if params is None else params
     if actors:
-        tracer = tracer_for(env, actor_policy_for(config, env), actor_network(config))
+        tracer = tracer_for(env, actor_policy_for(config, env), actor_network(config), detail)
         batch = controller_batch(list(actors.values()), list(classical.values()))
     else:
-        tracer = tracer_for(env, None)
+        tracer = tracer_for(env, None, detail=detail)
         batch = jnp.asarray(np.stack([np.asarray(g, np.float32) for g in classical.values()]))
     stacked = jax.device_get(tracer(batch, keys, params))
     names = list(actors) + list(classical)

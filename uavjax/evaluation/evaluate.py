@@ -226,7 +226,7 @@ def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s:
     """Saves one scenario's Traces, stacked over controllers (C, T, N, ...), with their names."""
     path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {field.name: np.stack([np.asarray(getattr(t, field.name)) for t in traces])
-              for field in dataclasses.fields(Trace)}
+              for field in dataclasses.fields(Trace) if getattr(traces[0], field.name) is not None}
     np.savez_compressed(path, controllers=np.asarray(names), dt_s=np.float32(dt_s), **arrays)
 
 

@@ -27,11 +27,13 @@ class Trace:
     alive: jnp.ndarray  # (T, N) 1 until the step that terminated, 0 after
     failed: jnp.ndarray  # (N,) 1 if the episode ended in failure (lost, out of bounds, flipped, diverged)
     scenario_id: jnp.ndarray  # (N,)
+    crashed: jnp.ndarray | None = None  # (N,) 1 if it left the volume, flipped or diverged (run_episodes' detail)
+    obs: jnp.ndarray | None = None  # (T, N, OBS_SIZE) the observation each action was taken on (detail)
 
 
 def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, env_params=None,
                  num_steps: int | None = None, actions: jax.Array | None = None, remat: bool = False,
-                 starts=None, cut_at_jump_m: float = 0.0) -> Trace:
+                 starts=None, cut_at_jump_m: float = 0.0, detail: bool = False) -> Trace:
     """Runs len(keys) episodes of num_steps (default: the env's episode length) without reset.
 
     With `actions` (N, T, 2) the episodes replay those actions open loop (policy is ignored);
@@ -40,6 +42,7 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
     gradient through the state at every step where the target moves by more than that (a blinking jump):
     the values are unchanged, but no error after a jump is differentiated into an action before it. It may
     be traced (one program for any threshold, 0 = no cut); a Python 0 adds nothing to the program.
+    detail=True also records each episode's crash flag and every observation (Trace.crashed, Trace.obs).
     """
     num_steps = env.episode_steps if num_steps is None else num_steps
     params = env.params if env_params is None else env_params
@@ -52,7 +55,7 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
         def body(carry, planned_action):
             state, alive = carry
             action = planned_action if planned_action.shape[-1] else policy(policy_params, state.obs)
-            target_before = state.info["target_position_m"]
+            target_before, obs = state.info["target_position_m"], state.obs
             state = env.step(state, action, params)
             if not (isinstance(cut_at_jump_m, (int, float)) and cut_at_jump_m <= 0):  # a plain 0: no cut traced
                 jumped = ((jnp.linalg.norm(state.info["target_position_m"] - target_before) > cut_at_jump_m)
@@ -61,19 +64,24 @@ def run_episodes(env, policy: Callable | None, policy_params, keys: jax.Array, e
             failed = state.info["failed"] > 0
             record = (state.info["image_offset"], state.pipeline_state.qpos[1:3],
                       state.info["target_position_m"][1:], action, alive, failed & (alive > 0))
+            if detail:
+                crash = sum(state.metrics[name] for name in ("out_of_bounds", "flipped", "diverged")) > 0
+                record += (crash & (alive > 0), obs)
             alive = alive * (1.0 - state.info["terminated"])
             return (state, alive), record
 
         step = jax.checkpoint(body, prevent_cse=False) if remat else body
         alive = 1.0 - state.done  # 1 (a fresh episode), batched like the state
         (_, _), records = jax.lax.scan(step, (state, alive), planned, length=num_steps)
-        offset, uav, target, action, alive, failed = records
-        return offset, uav, target, action, alive, jnp.any(failed), state.info["target"].scenario_id
+        offset, uav, target, action, alive, failed, *details = records
+        details = (jnp.any(details[0]).astype(jnp.float32), details[1]) if detail else ()
+        return offset, uav, target, action, alive, jnp.any(failed), state.info["target"].scenario_id, *details
 
-    offset, uav, target, action, alive, failed, scenario = jax.vmap(one_episode)(starts, actions)
+    offset, uav, target, action, alive, failed, scenario, *details = jax.vmap(one_episode)(starts, actions)
     swap = lambda x: jnp.swapaxes(x, 0, 1)  # noqa: E731
+    crashed, obs = (details[0], swap(details[1])) if detail else (None, None)
     return Trace(swap(offset), swap(uav), swap(target), swap(action), swap(alive), failed.astype(jnp.float32),
-                 scenario)
+                 scenario, crashed, obs)
 
 
 def start_states(env, keys: jax.Array, env_params):
@@ -85,12 +93,14 @@ def start_states(env, keys: jax.Array, env_params):
     return jax.vmap(env.reset, in_axes=(0, None))(keys, env_params)
 
 
-def per_policy_episodes(env, policy: Callable, params_batch, keys: jax.Array, env_params=None) -> Trace:
+def per_policy_episodes(env, policy: Callable, params_batch, keys: jax.Array, env_params=None,
+                        detail: bool = False) -> Trace:
     """run_episodes of each of a stack of policy params (P, ...) on the same keys: a Trace of (P, T, N, ...)."""
     params = env.params if env_params is None else env_params
     count = jax.tree.leaves(params_batch)[0].shape[0]
     starts = jax.tree.map(lambda x: jnp.broadcast_to(x, (count,) + x.shape), start_states(env, keys, params))
-    return jax.vmap(lambda p, s: run_episodes(env, policy, p, keys, params, starts=s))(params_batch, starts)
+    one = lambda p, s: run_episodes(env, policy, p, keys, params, starts=s, detail=detail)  # noqa: E731
+    return jax.vmap(one)(params_batch, starts)
 
 
 def make_evaluator(env, policy: Callable):
