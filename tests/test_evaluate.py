@@ -162,7 +162,27 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     (tmp_path / "c.toml").write_text("[env]\nstandoff_m = 3.0\n")
     assert ev.main([str(tmp_path), "--conditions", str(tmp_path / "c.toml")]) == 2
     assert "only sections disturbance, randomization" in capsys.readouterr().err
+    assert ev.main([str(tmp_path), "--transfer", "nominal,warp"]) == 2
+    assert "--transfer: unknown vehicle variant 'warp'" in capsys.readouterr().err
     assert not (tmp_path / "evaluation").exists()
+
+
+@pytest.mark.slow
+def test_transfer_table_flies_the_agent_and_the_classical_trackers_behind_each_variant(tmp_path_factory, tmp_path,
+                                                                                       capsys):
+    run_dir = tiny_run_dir(tmp_path_factory)
+    assert ev.main([str(run_dir), "--episodes", "2", "--scenarios", "fixed", "--no-video", "--out", str(tmp_path),
+                    "--transfer", "nominal,overshoot_60"]) == 0
+    printed = capsys.readouterr().out
+    evaluation = json.loads((tmp_path / "evaluation.json").read_text())
+    (label, report), = evaluation["transfer"].items()
+    assert report["controllers"] == [label, "PD", "PD+FF"] and list(report["results"]) == ["nominal", "overshoot_60"]
+    cell = report["results"]["overshoot_60"]["fixed"][label]
+    assert cell["crashed"] in (0, 1, 2) and len(cell["gain_m_s_per_m"]) == 2
+    assert 0.5 < report["variants"]["overshoot_60"]["velocity_step"]["overshoot"] < 0.7
+    assert set(report["variants"]["nominal"]["latency_margin"]) == {label, "PD", "PD+FF"}
+    assert "## Transfer across vehicles" in (tmp_path / "evaluation.md").read_text()
+    assert "| overshoot_60 | fixed |" in printed and "latency margin" in printed
 
 
 @pytest.mark.slow

@@ -139,6 +139,20 @@ def test_policy_json_is_self_describing(micro_run):
     assert meta["flight_stack"]["max_command_tilt_deg"] == config.flight.max_command_tilt_deg
     assert meta["flight_stack"]["max_accel_m_s2"] == config.flight.max_accel_m_s2
     assert meta["episode_rules"]["lost_seconds"] == config.env.lost_seconds
+    response = meta["vehicle_response"]  # trained behind the nominal vehicle only: every range one value
+    assert response["trained_ranges"]["velocity_gain_scale"] == [1.0, 1.0] and response["latency_s"] == [0.0, 0.0]
+    step = response["velocity_step"]
+    assert step["over_trained_ranges"]["overshoot"] == [step["nominal"]["overshoot"]] * 2
+    assert step["nominal"]["bandwidth_hz"] > 0
+    gain = response["policy_gain_near_centre"]
+    policy = load_policy(written["npz"])
+    obs = np.zeros((1, OBS_SIZE), np.float32)
+    obs[0, -1] = 1.0  # centred and in view, at rest
+    up = obs.copy()
+    up[0, 0] += 1e-3
+    scale = meta["observation"]["constants"]["offset_scale_m"][0]
+    expected = (policy(up)[0, 0] - policy(obs)[0, 0]) / 1e-3 * config.env.max_speed_m_s / scale
+    assert gain["m_s_per_m"][0] == pytest.approx(expected, rel=0.05, abs=1e-3)
 
 
 @pytest.fixture(scope="module")
@@ -347,11 +361,11 @@ def test_c_engine_cli_imports_no_jax(micro_run, tmp_path):
             f"rc = f.main([{written['npz']!r}, '--targets', '0.4,0.2;-0.3,-0.2', '--json', {str(out)!r}]); "
             "assert 'jax' not in sys.modules, 'jax was imported'; "
             f"rc = rc or f.main([{written['npz']!r}, '--episodes', '2', '--scenario', 'square', '--scenario', "
-            "'blinking', '--latency-steps', '1']); "
+            "'blinking', '--latency-steps', '1', '--variant', 'overshoot_60']); "
             "assert 'jax' not in sys.modules, 'jax was imported'; sys.exit(rc)")
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr[-2000:]
     assert "episodes per scenario on the MuJoCo C engine" in result.stdout
-    assert "    square" in result.stdout and "  blinking" in result.stdout
+    assert "    square" in result.stdout and "  blinking" in result.stdout and "vehicle overshoot_60" in result.stdout
     saved = json.loads(out.read_text())
     assert len(saved["mean_error"]) == 2 and all(np.isfinite(saved["mean_error"]))

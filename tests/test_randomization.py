@@ -11,12 +11,25 @@ import pytest
 
 from uavjax.config import MAX_LATENCY_STEPS, Config, ConfigError, override
 from uavjax.env import observation as ob
-from uavjax.env.randomization import draw_dynamics, episode_model
+from uavjax.control.step_response import step_metrics
+from uavjax.env.randomization import draw_dynamics, episode_flight, episode_model
+from uavjax.env.variants import VARIANTS
 from uavjax.env.tracking import TrackingEnv
 from uavjax.presets import PRESETS, preset
 
-STEPS = 25  # 1 s at 25 Hz
+STEPS = 50  # 2 s at 25 Hz
 ENVS = 4
+# The y velocity (m/s) after each policy step of a 0.2 m/s y command step from hover, flown by the env before the
+# autopilot's response was drawn (float32 as the env computes it, under tests/conftest.py's XLA flags)
+TODAYS_STEP_RESPONSE = np.float32([
+    0.00120165967, 0.0147997048, 0.0446016155, 0.0756978765, 0.100548871, 0.124412149, 0.14828594, 0.167120293,
+    0.180174142, 0.190660924, 0.199148461, 0.204323247, 0.206837103, 0.208298951, 0.208943382, 0.208473623,
+    0.207386002, 0.206296206, 0.205202922, 0.203998685, 0.202882379, 0.20201391, 0.20131436, 0.200715721,
+    0.200268567, 0.199985847, 0.199801698, 0.199678466, 0.199624121, 0.199626878, 0.199653387, 0.19968988,
+    0.199738815, 0.199793518, 0.199842498, 0.199884027, 0.199920997, 0.199952006, 0.19997479, 0.199990943,
+    0.200002834, 0.200010642, 0.200014517, 0.200015858, 0.200015843, 0.200014725, 0.200012743, 0.200010493,
+    0.200008392, 0.200006381,
+])
 
 
 @pytest.fixture(scope="module")
@@ -67,6 +80,39 @@ def test_defaults_are_the_nominal_plant_and_camera(rollout):
     np.testing.assert_array_equal(ob.obs_field(obs, "image_offset"), offset)  # the seen offset is the true one
     env = rollout.env
     np.testing.assert_allclose(position[:, -1, 2], env.config.env.hover_height_m, atol=2e-3)  # hovers
+
+
+def test_nominal_autopilot_draw_is_todays_step_response_bit_for_bit(rollout):
+    *_, (_, velocity, *_v) = rollout(actions=_step_command(0, 0.2))
+    np.testing.assert_array_equal(velocity[:, :, 1], np.broadcast_to(TODAYS_STEP_RESPONSE, (ENVS, STEPS)))
+    env = rollout.env
+    flight = episode_flight(env.params.flight, draw_dynamics(jax.random.PRNGKey(2), env.params.randomization))
+    for drawn, nominal in zip(flight, env.params.flight):  # the same flight stack values, bit for bit
+        np.testing.assert_array_equal(drawn, nominal)
+
+
+def test_the_overshoot_60_autopilot_rings_with_a_one_second_period(rollout):
+    env = rollout.env
+    nominal = step_metrics(rollout(actions=_step_command(0, 0.1))[2][1][0, :, 1], env.dt, 0.1)
+    ranges = {name: [value, value] for name, value in VARIANTS["overshoot_60"][1].items()}
+    _, dynamics, (_, velocity, *_v) = rollout(actions=_step_command(0, 0.1), **ranges)
+    np.testing.assert_allclose(dynamics.velocity_gain_scale, 3.0)
+    ringing = step_metrics(velocity[0, :, 1], env.dt, 0.1)
+    assert nominal["overshoot"] < 0.08 and nominal["period_s"] is None, nominal  # today's: about 4%
+    assert 0.5 < ringing["overshoot"] < 0.7 and 0.85 < ringing["period_s"] < 1.15, ringing
+    slow = {name: [value, value] for name, value in VARIANTS["half_bandwidth"][1].items()}
+    halved = step_metrics(rollout(actions=_step_command(0, 0.1), **slow)[2][1][0, :, 1], env.dt, 0.1)
+    assert 0.4 < halved["bandwidth_hz"] / nominal["bandwidth_hz"] < 0.6, (halved, nominal)
+
+
+def test_tilt_and_acceleration_caps_bound_the_velocity_loop(rollout):
+    command = _step_command(0, 1.0)
+    *_, (_, free, *_f) = rollout(actions=command)
+    *_, (_, tilted, *_t) = rollout(actions=command, tilt_cap_scale=[0.3, 0.3])  # about 10 deg
+    *_, (_, pushed, *_p) = rollout(actions=command, max_accel_scale=[0.4, 0.4])  # 2 m/s^2
+    # after 0.2 s, accelerating at the cap from rest: at most g tan(10 deg) or 2 m/s^2 times 0.2 s
+    assert np.all(tilted[:, 4, 1] < 9.81 * 0.3 * math.tan(math.radians(30)) * 0.2 + 0.02) and np.all(free[:, 4, 1] > 0.4)
+    assert np.all(pushed[:, 4, 1] < 2.0 * 0.2 + 0.02)
 
 
 def test_heavier_plant_sinks_under_the_nominal_flight_stack(rollout):
@@ -150,6 +196,14 @@ def test_draws_cover_each_range_and_differ_per_episode():
         values = np.asarray(getattr(draws, name))
         assert values.min() >= low and values.max() <= high and np.ptp(values) > 0.8 * (high - low), name
     assert set(np.asarray(draws.latency_steps).tolist()) == {0, 1, 2}
+    envelope = preset("envelope").randomization
+    response = jax.vmap(draw_dynamics, in_axes=(0, None))(
+        jax.random.split(jax.random.PRNGKey(1), 512), TrackingEnv(preset("envelope")).params.randomization)
+    for name in ("velocity_gain_scale", "attitude_time_constant_scale", "max_accel_scale", "tilt_cap_scale"):
+        low, high = getattr(envelope, name)
+        values = np.asarray(getattr(response, name))
+        assert values.min() >= low and values.max() <= high * (1 + 1e-6) and np.ptp(values) > 0.8 * (high - low), name
+    np.testing.assert_array_equal(response.mass_scale, 1.0)  # its own keys: the other draws stay as they were
     assert np.all(np.linalg.norm(draws.camera_bias, axis=-1) <= 0.03 + 1e-6)
     signs = np.sign(np.asarray(draws.camera_pitch_error_rad))
     assert (signs > 0).any() and (signs < 0).any()
@@ -162,7 +216,8 @@ def test_every_range_change_reuses_one_compiled_rollout(rollout):
 
 
 def test_randomization_is_off_in_the_method_preset_and_on_in_robust():
-    assert preset("method").randomization == Config().randomization
+    for name in ("method", "cpu", "gpu", "tiny"):
+        assert preset(name).randomization == Config().randomization, name
     assert "randomization" not in PRESETS["method"] and "disturbance" not in PRESETS["method"]
     robust = preset("robust")
     assert robust.randomization.mass_scale == (0.8, 1.2) and robust.randomization.latency_steps == (0, 2)

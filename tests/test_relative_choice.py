@@ -48,9 +48,26 @@ def test_last_snapshots_per_stage():
     np.testing.assert_array_equal(last_snapshots(stages, 10), np.arange(7))
 
 
+def test_validation_cells_add_every_scenario_behind_every_selection_variant():
+    from uavjax.config import Config, override
+    from uavjax.env.tracking import make_env
+    from uavjax.evaluation.selection import validation_cells
+
+    config = override(Config(), ["eval.selection_variants=overshoot_60,double_latency"])
+    cells = validation_cells(make_env(config), config, ("fixed", "square"))
+    assert list(cells) == ["fixed", "square", "fixed@overshoot_60", "square@overshoot_60", "fixed@double_latency",
+                           "square@double_latency"]
+    scenario, params = cells["square@overshoot_60"]
+    assert scenario == "square" and float(params.randomization.velocity_gain_scale[0]) == 3.0
+    np.testing.assert_array_equal(params.scenarios.scenario_weights, cells["square"][1].scenarios.scenario_weights)
+    assert int(cells["fixed@double_latency"][1].randomization.latency_steps[1]) == 1
+    assert float(cells["fixed"][1].randomization.velocity_gain_scale[1]) == 1.0
+
+
 @pytest.mark.slow  # trains a tiny residual run: ~40 s on a quiet 2-core CPU, 3 min under load
 def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
-    """A tiny residual run: select halves over the last snapshots, scores them against the prior, says so."""
+    """A tiny residual run: select halves over the last snapshots, scores them against the prior, says so; with
+    eval.selection_variants also behind the 60%-overshoot autopilot."""
     from uavjax.config import override
     from uavjax.evaluation.selection import prior_actor
     from uavjax.td3.networks import layer_names
@@ -62,7 +79,7 @@ def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
     config = override(preset("tiny"), {"curriculum": {"training_type": "F"}, "train": {"total_env_steps": 480,
                                        "actor_prior": "pd_ff"},
                                        "eval": {"selection_episodes": 4, "selection_first_episodes": 2,
-                                                "selection_last_per_stage": 3}})
+                                                "selection_last_per_stage": 3, "selection_variants": "overshoot_60"}})
     ckpt.write_json(tmp_path / "pd.json", {"tuned_gains": [4.0, 0.2]})
     ckpt.write_json(tmp_path / "prior.json", {"kind": "pd_ff", "gains": [6.0, 0.4, 1.0]})
     config = override(config, {"pd": {"baseline_store": ""}, "eval": {"episodes": 2}})
@@ -73,6 +90,9 @@ def test_select_on_a_residual_run_uses_the_relative_rule(tmp_path):
     assert result["rule"] == "relative"
     assert result["candidates"] == [3, 4, 5]  # the last 3 of the 6 snapshots of the one stage
     assert [r["episodes"] for r in result["rounds"]] == [2, 4]
+    assert result["cells"] == ["fixed", "fixed@overshoot_60"] and "vehicle variants overshoot_60" in result["criterion"]
+    reference = np.asarray(result["rounds"][-1]["reference"])  # each cell against its scenario's own reference
+    assert reference.shape == (2,) and reference[0] == reference[1]
     assert result["chosen"] in result["candidates"]
     assert result["beats_prior_on_validation"] == (result["worst_ratio_to_prior"] < 1.0)
     assert (tmp_path / "selection.png").is_file()

@@ -95,6 +95,27 @@ ROBUST_RANGES: dict[str, dict] = {
 }
 PRESETS["robust"] = {**PRESETS["cpu"], **ROBUST_RANGES}
 
+# Training across autopilots (issue 31): each episode flies behind another velocity loop (gain x0.5-3 over an attitude
+# loop 1-4x slower: small-step overshoot from none to about 60%, the nominal inside), command latency of 0-3 policy
+# steps, acceleration and tilt caps from the nominal to none; the relative selection judges each snapshot also behind
+# the transfer table's 60%-overshoot, half-bandwidth and double-latency vehicles (eval.selection_variants).
+AUTOPILOT_ENVELOPE: dict[str, dict] = {
+    "randomization": {"velocity_gain_scale": [0.5, 3.0], "attitude_time_constant_scale": [1.0, 4.0],
+                      "max_accel_scale": [1.0, 10.0], "tilt_cap_scale": [1.0, 100.0], "latency_steps": [0, 3]},
+    "eval": {"selection_variants": "overshoot_60,half_bandwidth,double_latency"},
+}
+
+
+def _with_envelope(name: str) -> dict:
+    """A preset's sections with the autopilot envelope merged in (its eval section kept, selection_variants added)."""
+    base = PRESETS[name]
+    return {**base, "randomization": AUTOPILOT_ENVELOPE["randomization"],
+            "eval": {**base.get("eval", {}), **AUTOPILOT_ENVELOPE["eval"]}}
+
+
+PRESETS["envelope"] = _with_envelope("cpu")
+PRESETS["gpu-envelope"] = _with_envelope("gpu")
+
 
 def preset(name: str) -> Config:
     """The Config of a named preset."""

@@ -70,9 +70,11 @@ def command_gain_report(policy, obs, action, alive, offset_scale_m, max_speed_m_
     scale_m = np.asarray(offset_scale_m, np.float64)
     gain = np.median(offset_gain(policy, obs[centred]), axis=0) if centred.any() else np.full(2, np.nan)
     saturated = np.any(np.abs(action[live]) > saturation, axis=-1)
+    with np.errstate(divide="ignore"):  # a saturated controller's gain is 0: full scale at no error (inf)
+        full_scale = scale_m / np.abs(gain)
     return {
         "gain_m_s_per_m": (gain * max_speed_m_s / scale_m).tolist(),
-        "full_scale_error_m": (scale_m / np.abs(gain)).tolist(),
+        "full_scale_error_m": full_scale.tolist(),
         "saturated_fraction": float(saturated.mean()) if live.any() else float("nan"),
         "action_rate": rate,
         "centred_steps": int(centred.sum()),

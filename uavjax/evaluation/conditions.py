@@ -14,6 +14,7 @@ import json
 from uavjax.config import Config, ConfigError, load_file, override, to_dict
 from uavjax.env.disturbances import make_disturbance_params
 from uavjax.env.randomization import make_randomization_params
+from uavjax.env.variants import VARIANTS, variant_changes
 
 SECTIONS = ("disturbance", "randomization")
 OWN, NOMINAL = "own", "nominal"
@@ -48,6 +49,13 @@ def explicit(source: str, sets=()) -> dict:
     if other:
         raise ConfigError(f"--set {other[0]}: evaluation conditions are sections {', '.join(SECTIONS)} only")
     return of_config(override(config, list(sets)))
+
+
+def variant(name: str, extra_latency_steps: int = 0) -> dict:
+    """The explicit conditions of a vehicle variant (uavjax/env/variants.py), with extra command latency on top."""
+    latency = dict(VARIANTS[name][1]).get("latency_steps", 0) + extra_latency_steps
+    changes = [c for c in variant_changes(name) if not c.startswith("randomization.latency_steps=")]
+    return explicit(NOMINAL, changes + [f"randomization.latency_steps={latency},{latency}"])
 
 
 def groups(run_configs: list[Config], given: dict | None) -> list[ConditionGroup]:

@@ -3,6 +3,8 @@
     python -m uavjax.evaluate runs/F-exp+ach-20261213-031500
     python -m uavjax.evaluate runs/A runs/B --episodes 128 --out results/ --trajectory path.csv
     python -m uavjax.evaluate runs/A runs/B --conditions nominal --set disturbance.wind_force_n=0.2,0.4
+    python -m uavjax.evaluate runs/A --transfer                  # also behind every vehicle variant
+    python -m uavjax.evaluate runs/A --transfer nominal,overshoot_60,half_bandwidth,double_latency
 
 Test conditions (disturbance, randomisation; uavjax/evaluation/conditions.py): by default each run
 flies under its own training conditions, with its PDs under the same (runs that differ form groups
@@ -19,6 +21,12 @@ controller and scenario: |image error| statistics per axis over all steps of all
 after a failure count as tracking_metrics.FAILED_ERROR, as in episode_metrics), arrival time, hold %,
 failure rate, steady-phase error, the error reduction 100 (pd - rl) / pd of the mean error against the
 run's tuned and the default PD, the stored bound and the headroom closed (compare.summarise).
+
+With --transfer, each run's agent, its tuned PD and the PD+FF tuned on the average also fly behind
+vehicle variants (uavjax/env/variants.py: autopilot responses, latencies, plants) on nominal
+conditions: per variant and scenario mean error, crashes and gain near the centre, per variant the
+velocity step response and each controller's latency margin (uavjax/evaluation/transfer.py); in
+evaluation.json ("transfer") and evaluation.md.
 
 Writes OUT/evaluation.json, OUT/evaluation.md, OUT/traces/<scenario>.npz (the per-step data),
 OUT/surfaces/<label>.npz (policy surfaces), the figures of uavjax.reporting.plots and one episode of the
@@ -54,6 +62,8 @@ from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.rollout import Trace
 from uavjax.evaluation.tracking_metrics import FAILED_ERROR, axis_errors, episode_metrics, step_errors
 from uavjax.evaluation.selection import actor_network, actor_policy_for, ensure_selection
+from uavjax.evaluation import transfer as transfer_module
+from uavjax.env.variants import VARIANTS, variant_names
 from uavjax.reporting import markdown
 from uavjax.sim.model import resolve_mjcf
 from uavjax.training.rundir import RunDir
@@ -232,11 +242,12 @@ def save_traces(path: pathlib.Path, names: list[str], traces: list[Trace], dt_s:
 
 def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scenarios=TEST_SCENARIOS,
              trajectory_csv: str | None = None, video: bool = True, video_renderer: str = "auto",
-             given_conditions: dict | None = None, conditions_source: str = cond.OWN) -> dict:
+             given_conditions: dict | None = None, conditions_source: str = cond.OWN, transfer_variants=()) -> dict:
     """Evaluates the runs' chosen agents and the PDs; writes the results, figures and video to out_dir.
 
     Each run is tested under its own training conditions (disturbance, randomisation), with its PDs
     under the same, unless given_conditions (conditions.explicit) applies one set to every run.
+    transfer_variants: vehicle variants each run's agent, tuned PD and PD+FF also fly behind (transfer.transfer).
     """
     out_dir = pathlib.Path(out_dir)
     scenarios = tuple(scenarios)
@@ -301,6 +312,11 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
                     "conditions": g.conditions} for g in condition_groups],
     }
 
+    transfers = {label: transfer_module.transfer(
+        env, run.config, {label: run.actor},
+        transfer_module.classical_rows(run.tuned_gains, tuned["ff"]["average"]["gains"]), transfer_variants,
+        scenarios, episodes) for run, label in zip(runs, labels)} if transfer_variants else {}
+
     grid = np.linspace(-1.0, 1.0, SURFACE_POINTS, dtype=np.float32)
     surfaces = []
     for run, label in zip(runs, labels):
@@ -340,6 +356,7 @@ def evaluate(run_dirs, out_dir: pathlib.Path, episodes: int | None = None, scena
         "results": results,
         "traces": {s: f"traces/{s}.npz" for s in scenarios},
         "surfaces": surfaces,
+        **({"transfer": transfers} if transfers else {}),
     }
     ckpt.write_json(out_dir / "evaluation.json", evaluation)
     return write_figures_and_report(out_dir, evaluation, env.quad.mj_model if video else None, video_renderer)
@@ -425,6 +442,11 @@ def markdown_report(evaluation: dict) -> str:
                                f"{100 * m['failure_rate']:.0f}"]
                               + [f"{reductions[pd]['image_error']:+.1f}" if pd in reductions else "" for pd in pd_names]))
         lines.append("")
+    for label, report in evaluation.get("transfer", {}).items():
+        lines += [f"## Transfer across vehicles: {label}", "",
+                  f"{report['episodes']} test episodes per variant and scenario, nominal conditions; "
+                  f"{transfer_module.MARGIN_NOTE}", "", transfer_module.variant_table(report), "",
+                  transfer_module.table(report), ""]
     if evaluation.get("figures"):
         lines += ["## Figures", ""] + [f"![{f}]({f})" for f in evaluation["figures"]] + [""]
     if evaluation.get("video"):
@@ -449,6 +471,9 @@ def main(argv=None) -> int:
                              "none (nominal), or a TOML/JSON file of those sections for every run")
     parser.add_argument("--set", nargs="*", default=[], metavar="SECTION.FIELD=VALUE",
                         help="disturbance./randomization. overrides of explicit conditions (base: nominal or FILE)")
+    parser.add_argument("--transfer", nargs="?", const=",".join(VARIANTS), default="", metavar="VARIANTS",
+                        help="also fly behind vehicle variants (comma-separated; default: all of "
+                             "uavjax/env/variants.py)")
     return cli.run(parser, _evaluate_cli, argv)
 
 
@@ -467,8 +492,12 @@ def _evaluate_cli(args) -> int:
     if args.conditions == cond.OWN and args.set:
         raise ConfigError("--set gives explicit conditions: add --conditions nominal (or a FILE) as their base")
     given = None if args.conditions == cond.OWN else cond.explicit(args.conditions, args.set)
+    try:
+        variants = variant_names(args.transfer)
+    except ValueError as error:
+        raise ConfigError(f"--transfer: {error}") from None
     evaluation = evaluate(args.run_dirs, out, args.episodes, scenarios, args.trajectory, not args.no_video,
-                          given_conditions=given, conditions_source=args.conditions)
+                          given_conditions=given, conditions_source=args.conditions, transfer_variants=variants)
     print(f"conditions: {conditions_line(evaluation)}")
     print(f"{len(evaluation['controllers'])} controllers x {len(evaluation['scenarios'])} scenarios x "
           f"{evaluation['episodes']} episodes in {evaluation['seconds']:.1f} s")
@@ -483,6 +512,11 @@ def _evaluate_cli(args) -> int:
         print(f"{metric.replace('_', ' ')} per scenario:")
         print("\n".join(markdown.comparison_table(evaluation["comparison"], metric)))
     print(markdown.COMPARISON_NOTE)
+    for label, report in evaluation.get("transfer", {}).items():
+        print(f"transfer across vehicles, {label} ({report['episodes']} episodes per cell; "
+              f"{transfer_module.MARGIN_NOTE}):")
+        print(transfer_module.variant_table(report))
+        print(transfer_module.table(report))
     print(f"wrote {out}/evaluation.json, evaluation.md and {len(evaluation.get('figures', []))} figures"
           + (f", video {evaluation['video']['file']} ({evaluation['video']['renderer']})" if "video" in evaluation else ""))
     return 0

@@ -34,6 +34,8 @@ from uavjax.td3.networks import bare_prior
 from uavjax.training.rundir import RunDir
 from uavjax.evaluation.baselines import classical_factors
 from uavjax.evaluation.relative_choice import last_snapshots, successive_halving
+from uavjax.evaluation import conditions as cond
+from uavjax.env.variants import variant_names
 
 AGENT_CHUNK = 256  # pool agents scored at once (each with all episodes of a scenario)
 VALIDATION_SEED_OFFSET = 7919  # validation episodes differ from the test episodes of evaluate
@@ -48,6 +50,15 @@ def validation_scenarios(config: Config, rule: str = "pareto") -> tuple[str, ...
     if config.curriculum.training_type == "F":
         return ("fixed",)
     return RELATIVE_SCENARIOS if rule == "relative" else ("fixed", "square", "blinking")
+
+
+def validation_cells(env: TrackingEnv, config: Config, scenarios) -> dict:
+    """{cell: (scenario, EnvParams)}: each scenario under the run's own conditions (named by the scenario), then behind
+    each of eval.selection_variants (named 'scenario@variant', nominal conditions plus the variant)."""
+    cells = {s: (s, env.make_params(scenario_weights={s: 1.0})) for s in scenarios}
+    for variant in variant_names(config.eval.selection_variants):
+        cells.update({f"{s}@{variant}": (s, cond.apply(cells[s][1], cond.variant(variant))) for s in scenarios})
+    return cells
 
 
 def validation_seed(config: Config) -> int:
@@ -251,7 +262,9 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
 
     Round k scores the survivors on the first n_k episodes of one validation list per scenario; the
     episodes of earlier rounds are not flown again (prefix_scores.PrefixScores), and every round
-    reuses one compiled program of `chunk` (agent, episode) pairs.
+    reuses one compiled program of `chunk` (agent, episode) pairs. With eval.selection_variants the
+    worst ratio is also taken behind each variant, on the scenario's episodes, against the scenario's
+    own reference: the candidate whose worst vehicle is least bad wins.
     """
     if "prior" not in actors["params"]:
         raise ConfigError("eval.selection=relative needs a residual run (train.actor_prior); use pareto")
@@ -260,8 +273,10 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
     total = config.eval.selection_episodes
     batch = jax.tree.map(lambda pool, ref: np.concatenate([np.asarray(pool)[candidates], ref]), actors,
                          prior_actor(actors))  # the candidates, then the prior (row len(candidates))
-    keys = {s: validation_keys(validation_seed(config), index, total) for index, s in enumerate(scenarios)}
-    params = {s: env.make_params(scenario_weights={s: 1.0}) for s in scenarios}
+    cells = validation_cells(env, config, scenarios)
+    keys = {name: validation_keys(validation_seed(config), scenarios.index(s), total) for name, (s, _) in cells.items()}
+    params = {name: cell_params for name, (_, cell_params) in cells.items()}
+    own = np.asarray([scenarios.index(s) for s, _ in cells.values()])  # each cell's scenario (the first cells)
     split = sharding.batch_sharding(sharding.make_mesh(sharding.device_count(devices)))
     chunk = relative_chunk(config, len(candidates), split.mesh.size)
     scores = PrefixScores(pair_evaluator_for(env, config), batch, keys, params, chunk,
@@ -271,18 +286,21 @@ def select_relative(env: TrackingEnv, config: Config, actors, info: list, device
     factor = np.asarray([factors[s] for s in scenarios])
 
     def score(indices, episodes):
-        errors = scores.mean_errors(np.append(indices, reference_row), episodes)  # (S, len + 1)
-        return errors[:, :-1], errors[:, -1] * factor  # the prior, scaled to the strongest classical tracker
+        errors = scores.mean_errors(np.append(indices, reference_row), episodes)  # (cells, len + 1)
+        return errors[:, :-1], (errors[:len(scenarios), -1] * factor)[own]  # the prior, scaled to the strongest classical
 
     result = successive_halving(score, len(candidates), config.eval.selection_first_episodes, total)
     return {"chosen": int(candidates[result["chosen"]]), "worst_ratio_to_prior": result["worst_ratio"],
             "beats_prior_on_validation": result["worst_ratio"] < 1.0,
             "candidates": candidates.tolist(), "rounds": result["rounds"], "episodes": total,
-            "episodes_flown": int(scores.pairs_flown) * len(scenarios), "classical_factors": factors,
+            "episodes_flown": int(scores.pairs_flown) * len(cells), "classical_factors": factors,
+            "cells": list(cells),
             "criterion": "the best worst-scenario ratio of validation mean image error to the run's PD+FF prior "
                          "times classical_factors (the strongest classical tracker's tuning error over the "
                          "prior's; 1 where the run has no tuned baselines) (successive halving over the last "
-                         "snapshots of each stage, on prefixes of one validation episode list per scenario)"}
+                         "snapshots of each stage, on prefixes of one validation episode list per scenario)"
+                         + (f"; also behind vehicle variants {config.eval.selection_variants}, against each "
+                            "scenario's own reference" if config.eval.selection_variants else "")}
 
 
 def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | None = None) -> dict:
@@ -302,6 +320,9 @@ def select(run_dir: pathlib.Path, episodes: int | None = None, devices: int | No
         relative = select_relative(env, config, actors, info, devices, tuned, prior)
         chosen, front, scores = relative["chosen"], np.asarray([relative["chosen"]]), _first_round_scores(relative, info)
     else:
+        if config.eval.selection_variants:
+            raise ConfigError("eval.selection_variants judges by the relative selection only (a residual run, "
+                              "eval.selection=relative or auto)")
         relative = {}
         scores = score_pool(env, config, actors, episodes, devices)
         chosen, front = choose(scores)

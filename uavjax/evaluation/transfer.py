@@ -12,11 +12,13 @@ leaves, so one compiled program flies them all, every controller on the same tes
     crashed        episodes that left the flight volume, flipped or diverged (failed: also lost targets
                    where env.lost_terminates)
     gain           the gain near the centre ((m/s)/m, y and z) on the steps flown (command_gain)
-    latency_margin the most extra command latency (policy steps, on top of the variant's own) flown with
-                   no crash on the same episodes, searched up to max_extra; -1 where the variant
-                   itself crashes: the stability margin of policy plus autopilot
 
-and per variant the velocity step response of its vehicle (C engine, deploy/vehicle_response.py).
+and per variant and controller the stability margin of policy plus autopilot: the most extra command
+latency (policy steps, on top of the variant's own, searched up to max_extra) with which every
+fixed-target test episode ends settled, no crash and the error inside env.tolerance over the last
+env.hold_seconds (a loop that lost its stability crashes or keeps oscillating; -1 / "none": it does
+so behind the variant itself), beside the velocity step response of the variant's vehicle (C
+engine, deploy/vehicle_response.py).
 """
 
 from __future__ import annotations
@@ -35,17 +37,12 @@ from uavjax.evaluation.command_gain import SATURATION, command_gain_report
 from uavjax.evaluation.compare import fly
 from uavjax.evaluation.episode_keys import episode_keys
 from uavjax.evaluation.selection import actor_policy_for
-from uavjax.evaluation.tracking_metrics import episode_metrics
+from uavjax.evaluation.tracking_metrics import episode_metrics, step_errors
 from uavjax.training import checkpoint as ckpt
 
 MAX_EXTRA_LATENCY_STEPS = 4  # the margin search's last extra latency
-
-
-def variant_conditions(name: str, extra_latency_steps: int = 0) -> dict:
-    """The explicit conditions (conditions.explicit) of a variant, with extra command latency on top of its own."""
-    latency = dict(VARIANTS[name][1]).get("latency_steps", 0) + extra_latency_steps
-    changes = [c for c in variant_changes(name) if not c.startswith("randomization.latency_steps=")]
-    return cond.explicit(cond.NOMINAL, changes + [f"randomization.latency_steps={latency},{latency}"])
+MARGIN_NOTE = ("latency margin: the most extra command latency with which every fixed-target episode ends with no "
+               "crash and the error inside the tolerance band for the last hold period ('none': not even without)")
 
 
 def pd_ff_gains(run_dir: pathlib.Path):
@@ -86,71 +83,83 @@ def _cell(trace, policy, env, config: Config) -> dict:
             "saturated_fraction": float(saturated.mean()) if live.any() else float("nan")}
 
 
+def settled(trace, config: Config, dt_s: float) -> np.ndarray:
+    """(N,) episodes that end with no crash and the image error inside env.tolerance over the last env.hold_seconds."""
+    last = max(1, int(round(config.env.hold_seconds / dt_s)))
+    return np.all(np.asarray(step_errors(trace))[-last:] < config.env.tolerance, axis=0) & (np.asarray(trace.crashed) == 0)
+
+
+def latency_margins(env, config: Config, actors: dict, classical: dict, variant: str, episodes: int,
+                    max_extra: int = MAX_EXTRA_LATENCY_STEPS) -> dict:
+    """{controller: {"steps": k, "at_search_limit": bool}}: the most extra command latency (policy steps, on top of the
+    variant's own) with which every fixed-target episode ends settled (settled); k = -1 where none does so at 0."""
+    keys = episode_keys(config, "test", "fixed", episodes)
+    base = env.make_params(scenario_weights={"fixed": 1.0})
+    own_latency = dict(VARIANTS[variant][1]).get("latency_steps", 0)
+    names, margins, searching = list(actors) + list(classical), {}, None
+    for extra in range(min(max_extra, MAX_LATENCY_STEPS - own_latency) + 1):
+        traces = fly(env, config, "fixed", actors, classical, keys, cond.apply(base, cond.variant(variant, extra)),
+                     detail=True)
+        steady = {name for name, trace in traces.items() if np.all(settled(trace, config, env.dt))}
+        searching = steady if searching is None else searching & steady
+        margins.update({name: extra for name in searching})
+        if not searching:
+            break
+    return {name: {"steps": margins.get(name, -1), "at_search_limit": name in searching} for name in names}
+
+
 def transfer(env, config: Config, actors: dict, classical: dict, variants, scenarios, episodes: int,
              max_extra: int = MAX_EXTRA_LATENCY_STEPS) -> dict:
-    """{variants: {name: {description, velocity_step}}, results: {variant: {scenario: {controller: cell}}}, ...}:
-    every controller ({name: actor params} then {name: gains (3,)}) behind every variant on every scenario."""
+    """{variants: {name: {description, velocity_step, latency_margin}}, results: {variant: {scenario: {controller:
+    cell}}}}: every controller ({name: actor params} then {name: gains (3,)}) behind every variant on every scenario."""
     policies = _numpy_policies(env, config, actors, classical)
     results, described = {}, {}
     for variant in variants:
-        own_latency = dict(VARIANTS[variant][1]).get("latency_steps", 0)
         described[variant] = {"description": VARIANTS[variant][0], "changes": variant_changes(variant),
-                              "velocity_step": velocity_step(override(config, variant_conditions(variant)))}
+                              "velocity_step": velocity_step(override(config, cond.variant(variant))),
+                              "latency_margin": latency_margins(env, config, actors, classical, variant, episodes,
+                                                                max_extra)}
         results[variant] = {}
         for scenario in scenarios:
             keys = episode_keys(config, "test", scenario, episodes)
-            base = env.make_params(scenario_weights={scenario: 1.0})
-
-            def flown(extra):
-                params = cond.apply(base, variant_conditions(variant, extra))
-                return fly(env, config, scenario, actors, classical, keys, params, detail=True)
-
-            traces = flown(0)
-            row = {name: _cell(trace, policies[name], env, config) for name, trace in traces.items()}
-            searching = {name for name, cell in row.items() if cell["crashed"] == 0}
-            for name, cell in row.items():
-                cell["latency_margin_steps"] = 0 if name in searching else -1
-            for extra in range(1, min(max_extra, MAX_LATENCY_STEPS - own_latency) + 1):
-                if not searching:
-                    break
-                crashed = {name for name, trace in flown(extra).items() if np.sum(trace.crashed) > 0}
-                for name in searching - crashed:
-                    row[name]["latency_margin_steps"] = extra
-                searching -= crashed
-            for name, cell in row.items():
-                cell["margin_at_search_limit"] = name in searching
-            results[variant][scenario] = row
+            params = cond.apply(env.make_params(scenario_weights={scenario: 1.0}), cond.variant(variant))
+            traces = fly(env, config, scenario, actors, classical, keys, params, detail=True)
+            results[variant][scenario] = {name: _cell(trace, policies[name], env, config)
+                                          for name, trace in traces.items()}
     return {"controllers": list(actors) + list(classical), "episodes": episodes, "max_extra_latency_steps": max_extra,
             "policy_dt_s": env.dt, "variants": described, "results": results}
 
 
-def _margin(cell: dict) -> str:
-    steps = cell["latency_margin_steps"]
-    return "crash" if steps < 0 else f">={steps}" if cell["margin_at_search_limit"] else str(steps)
+def _margin(margin: dict) -> str:
+    steps = margin["steps"]
+    return "none" if steps < 0 else f">={steps}" if margin["at_search_limit"] else str(steps)
 
 
 def table(report: dict) -> str:
-    """Markdown: a row per variant and scenario; per controller its mean error, crashes, gain and latency margin."""
+    """Markdown: a row per variant and scenario; per controller its mean error, crashes and gain near the centre."""
     names = report["controllers"]
     order = " / ".join(names)
-    lines = [f"| variant | scenario | mean error {order} | crashes {order} | gain y, z ((m/s)/m) {order} | "
-             f"latency margin (steps of {1000 * report['policy_dt_s']:.0f} ms) {order} |", "|---" * 6 + "|"]
+    lines = [f"| variant | scenario | mean error {order} | crashes {order} | gain y, z ((m/s)/m) {order} |",
+             "|---" * 5 + "|"]
     for variant, per_scenario in report["results"].items():
         for scenario, row in per_scenario.items():
             cells = [" / ".join(f"{row[n]['mean_error']:.4f}" for n in names),
                      " / ".join(str(row[n]["crashed"]) for n in names),
-                     " / ".join("{:.1f}, {:.1f}".format(*row[n]["gain_m_s_per_m"]) for n in names),
-                     " / ".join(_margin(row[n]) for n in names)]
+                     " / ".join("{:.1f}, {:.1f}".format(*row[n]["gain_m_s_per_m"]) for n in names)]
             lines.append(f"| {variant} | {scenario} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
 def variant_table(report: dict) -> str:
-    """Markdown: each variant, what it is and its vehicle's velocity step response."""
-    lines = ["| variant | vehicle | step overshoot % | ringing period s | bandwidth Hz |", "|---|---|---|---|---|"]
+    """Markdown: each variant, its vehicle's velocity step response and every controller's latency margin."""
+    names = report["controllers"]
+    lines = [f"| variant | vehicle | step overshoot % | ringing period s | bandwidth Hz | latency margin (steps of "
+             f"{1000 * report['policy_dt_s']:.0f} ms) {' / '.join(names)} |", "|---" * 6 + "|"]
     for name, entry in report["variants"].items():
         step = entry["velocity_step"]
         period = "-" if step["period_s"] is None else f"{step['period_s']:.2f}"
         bandwidth = "-" if step["bandwidth_hz"] is None else f"{step['bandwidth_hz']:.2f}"
-        lines.append(f"| {name} | {entry['description']} | {100 * step['overshoot']:.0f} | {period} | {bandwidth} |")
+        margins = " / ".join(_margin(entry["latency_margin"][n]) for n in names)
+        lines.append(f"| {name} | {entry['description']} | {100 * step['overshoot']:.0f} | {period} | {bandwidth} | "
+                     f"{margins} |")
     return "\n".join(lines)
