@@ -27,6 +27,8 @@ from uavjax.deploy.fly_c_engine import fly
 from uavjax.deploy.numpy_policy import load_policy
 from uavjax.env.observation import OBS_SIZE
 from uavjax.env.tracking import TrackingEnv
+from uavjax.env.variants import variant_changes
+from uavjax.evaluation import conditions as cond
 from uavjax.evaluation.selection import actor_evaluator, actor_policy_for
 from uavjax.training import checkpoint as ckpt
 
@@ -315,13 +317,15 @@ def test_onnx_export_runs_in_onnxruntime(micro_run, moving_episodes, tmp_path):
 # ----------------------------------------------------------------------------- C engine vs JAX
 
 
-@pytest.mark.parametrize("scenario", ["fixed", "square", "circle", "blinking", "csv"])
-def test_c_engine_flight_matches_the_jax_evaluation(micro_run, scenario, tmp_path_factory):
-    """Same policy, same initial states and targets: per-episode tracking metrics agree within ERROR_TOLERANCE."""
+@pytest.mark.parametrize("scenario,variant", [(s, "nominal") for s in ("fixed", "square", "circle", "blinking", "csv")]
+                         + [("square", "overshoot_60"), ("fixed", "latency_2")])
+def test_c_engine_flight_matches_the_jax_evaluation(micro_run, scenario, variant, tmp_path_factory):
+    """Same policy, same initial states and targets, same vehicle: per-episode tracking metrics agree within
+    ERROR_TOLERANCE (behind a vehicle variant too: the C engine flies the env's randomization leaves)."""
     _, config, pool, _, written = micro_run
     env = _moving_env(config, tmp_path_factory)
-    config = env.config
-    params = env.make_params(scenario_weights={scenario: 1.0})
+    config = override(env.config, variant_changes(variant))
+    params = cond.apply(env.make_params(scenario_weights={scenario: 1.0}), cond.variant(variant))
     keys = jax.random.split(jax.random.PRNGKey(11), EPISODES)
     actor = jax.tree.map(lambda x: x[written["agent"]:written["agent"] + 1], pool)
     jax_metrics = jax.device_get(actor_evaluator(env, config)(actor, keys, params))

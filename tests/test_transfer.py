@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from _benchmark_module import benchmark_module
 
 from uavjax.config import Config, ConfigError, override
 from uavjax.deploy.fly_c_engine import c_vehicle, fixed_vehicle
@@ -114,3 +115,11 @@ def test_the_table_searches_each_controllers_latency_margin(monkeypatch):
     np.testing.assert_allclose(cell["PD+FF"]["gain_m_s_per_m"], 8.0 * config.env.max_speed_m_s / np.asarray(
         env.offset_scale_m), rtol=1e-4)  # kp, in (m/s) of command per m of target motion
     assert "| latency_2 | square |" in tr.table(report) and "| 1 / >=3 |" in tr.variant_table(report)
+
+
+def test_the_benchmark_needs_a_run_or_the_shipped_baselines(capsys):
+    benchmark = benchmark_module("transfer")
+    for argv in ([], ["RUN", "--classical-only"]):
+        with pytest.raises(SystemExit) as exit_code:
+            benchmark.main(argv)
+        assert exit_code.value.code == 2 and "give RUN_DIR or --classical-only" in capsys.readouterr().err

@@ -19,6 +19,9 @@ VARIANTS: dict[str, tuple[str, dict[str, float]]] = {
     "overshoot_60": ("velocity loop gain x3 over an attitude loop 3.8x slower: the velocity step overshoots "
                      "about 60% and rings with a period of about 1 s",
                      {"velocity_gain_scale": 3.0, "attitude_time_constant_scale": 3.8}),
+    "overshoot_60_no_caps": ("the 60%-overshoot velocity loop with no tilt cap and the acceleration cap x10",
+                             {"velocity_gain_scale": 3.0, "attitude_time_constant_scale": 3.8, "tilt_cap_scale": 100.0,
+                              "max_accel_scale": 10.0}),
     "overshoot_30": ("velocity loop gain x1.5, attitude loop 2x slower: about 30% overshoot",
                      {"velocity_gain_scale": 1.5, "attitude_time_constant_scale": 2.0}),
     "half_bandwidth": ("velocity loop gain halved and attitude loop 2x slower: the nominal response, twice as slow",
