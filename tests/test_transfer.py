@@ -10,7 +10,7 @@ from _benchmark_module import benchmark_module
 from uavjax.config import Config, ConfigError, override
 from uavjax.deploy.fly_c_engine import c_vehicle, fixed_vehicle
 from uavjax.deploy.vehicle_response import velocity_step
-from uavjax.env.variants import VARIANTS, variant_changes, variant_names
+from uavjax.env.variants import variant_changes, variant_names
 from uavjax.evaluation import conditions as cond
 from uavjax.evaluation import transfer as tr
 

@@ -255,8 +255,8 @@ class EvalConfig:
     selection_episodes: int = 128
     selection_first_episodes: int = 16
     selection_last_per_stage: int = 8
-    # the relative selection's worst ratio also over these vehicle variants (comma-separated names of
-    # uavjax/env/variants.py, each paired with its prior behind the same variant); "" = the run's own vehicle only
+    # the relative selection's worst ratio also behind these vehicle variants (comma-separated names of
+    # uavjax/env/variants.py), each on the scenario's episodes and reference; each variant adds its flights; "" = none
     selection_variants: str = ""
 
 

@@ -72,7 +72,7 @@ def _numpy_policies(env, config: Config, actors: dict, classical: dict) -> dict:
 
 
 def _cell(trace, policy, env, config: Config) -> dict:
-    """One controller's numbers on one variant and scenario (its latency margin is filled in later)."""
+    """One controller's numbers on one variant and scenario: mean error, failures, crashes, gain, saturation."""
     metrics = episode_metrics(trace, config.env.tolerance, env.dt)
     gain = command_gain_report(policy, trace.obs, trace.action, trace.alive, np.asarray(env.offset_scale_m),
                                config.env.max_speed_m_s)
