@@ -27,8 +27,8 @@ def env():
     return TrackingEnv(_config("both"))
 
 
-def _constant_critics(td3, key):
-    """Critic parameters whose every output is CRITIC_VALUE: the output layers' kernels zero, biases the value."""
+def _constant_critics(td3, key, constant=CRITIC_VALUE):
+    """Critic parameters whose every output is `constant`: the output layers' kernels zero, biases the value."""
     params = td3.init(key).critic_params
 
     def set_output(tree):
@@ -40,7 +40,7 @@ def _constant_critics(td3, key):
         if dense:
             last = layer_names({name: tree[name] for name in dense})[-1]
             tree[last] = {"kernel": jnp.zeros_like(tree[last]["kernel"]), "bias": jnp.full_like(tree[last]["bias"],
-                                                                                              CRITIC_VALUE)}
+                                                                                              constant)}
         return tree
 
     return set_output(params)
@@ -54,19 +54,20 @@ def _window_and_td3(env, gradient, start="continue"):
 
 def test_both_adds_the_discounted_critic_value_at_the_window_end(env):
     key = jax.random.PRNGKey(3)
-    returns = {}
-    for gradient in ("window", "both"):  # forward passes only: one compile of the update, below, is enough
-        window, td3, config = _window_and_td3(env, gradient, "fresh")
-        actor = td3.init(key).actor_params
-        critics = _constant_critics(td3, key)
+    window, td3, config = _window_and_td3(env, "both", "fresh")
+    actor = td3.init(key).actor_params
+    start = window.begin(window.init(key, env.params, actor), key, env.params)
+    np.testing.assert_array_equal(start.info["episode_step"], 0)  # fresh episodes
+    returns = jax.jit(window.returns)  # forward only, one program for both critics
+    values = {}
+    for value in (CRITIC_VALUE, 0.0):
+        critics = _constant_critics(td3, key, value)
         np.testing.assert_allclose(td3.critic_values(critics, jnp.zeros((1, env.observation_size)),
-                                                     jnp.zeros((1, 2))), CRITIC_VALUE)
-        start = window.begin(window.init(key, env.params, actor), key, env.params)
-        np.testing.assert_array_equal(start.info["episode_step"], 0)  # fresh episodes
-        returns[gradient] = float(jax.jit(window.returns)(actor, critics, start, env.params)[1][1])
-    # no episode ends within 3 of its 25 steps: 'both' adds gamma^H V at the end, per env and step
+                                                     jnp.zeros((1, 2))), value)
+        values[value] = float(returns(actor, critics, start, env.params)[1][1])
+    # no episode ends within 3 of its 25 steps: the critics add gamma^H V at the end, per env and step
     expected = config.td3.gamma ** STEPS * CRITIC_VALUE / STEPS
-    assert returns["both"] - returns["window"] == pytest.approx(expected, rel=1e-4)
+    assert values[CRITIC_VALUE] - values[0.0] == pytest.approx(expected, rel=1e-4)
 
 
 def test_an_update_moves_the_actor_and_continues_its_episodes(env):
