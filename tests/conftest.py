@@ -26,7 +26,7 @@ os.environ.setdefault("UAVJAX_COMPILATION_CACHE", TEST_CACHE)
 # Longest first is the classic schedule for two workers (LPT): the short groups fill in at the end, so both
 # finish together. A group not listed counts 0 and runs last; a stale number only costs balance, never a test.
 GROUP_SECONDS = {
-    "tiny_run": 95, "test_train": 125, "test_multi_device": 89, "test_export": 88, "env_harness": 80,
+    "tiny_run": 95, "test_train": 125, "test_multi_device": 147, "test_window": 55, "test_export": 88, "env_harness": 80,
     "test_reliability": 68, "test_td3": 47, "test_validation": 33, "test_benchmarks_smoke": 27, "test_gym_env": 25,
     "test_packaging": 18, "test_randomization": 17, "test_brax_interop": 13, "test_disturbances": 12,
     "test_micro_quadrotor": 11, "test_mpc": 25, "test_physics": 7,
