@@ -56,12 +56,12 @@ _TRAINERS: "weakref.WeakKeyDictionary[TrackingEnv, dict]" = weakref.WeakKeyDicti
 
 
 def shared_trainer(config: Config, env: TrackingEnv, mesh, actor_prior, key, stage) -> sharding.ShardedTrainer:
-    """The jitted trainer for an env (make_env's), the td3 and train sections (but the seed), mesh and prior.
+    """The jitted trainer for an env (make_env's), the td3, learner and train sections (but the seed), mesh and prior.
 
     Built once: a later train in the process with the same static settings (a resume, another seed)
     reuses the traced and compiled epoch instead of tracing it again."""
     values = to_dict(config)
-    sections = {"td3": values["td3"], "train": {**values["train"], "seed": None}}
+    sections = {"td3": values["td3"], "learner": values["learner"], "train": {**values["train"], "seed": None}}
     prior = None if actor_prior is None else np.asarray(actor_prior, np.float32).tobytes()
     cache_key = (json.dumps(sections, sort_keys=True), mesh, prior)
     per_env = _TRAINERS.setdefault(env, {})
