@@ -15,13 +15,13 @@ PRESETS: dict[str, dict] = {
         "td3": {"hidden_sizes": [64, 64], "batch_size": 256, "buffer_size": 200_000, "gamma": 0.97, "tau": 0.01,
                 "prior_weight": 1.0, "critic_layer_norm": True, "actor_ema_rate": 0.005, "actor_squash": "soft_clip"},
         "learner": {"actor_gradient": "both", "window_steps": 32, "window_updates": 4},
-        # the two-phase refinement after TD3 (training/refine.py), off; refine.iterations=100 turns it on, its
-        # episodes then split over the CPU as two XLA devices
+        # the two-phase refinement after TD3 (training/refine.py), off; refine.iterations=100 turns it on. The CPU
+        # runs as two XLA devices (train.host_devices), the envs and the window's episodes split over both
         "refine": {"iterations": 0, "snapshot_every": 20, "episodes": 32, "learning_rate": 3e-3,
                    "episode_seconds": 5.0, "start": "better", "devices": 0},
         "train": {"num_envs": 32, "total_env_steps": 100_000, "vector_steps_per_epoch": 25, "updates_per_step": 4.0,
                   "warmup_env_steps": 2_000, "pd_mix_schedule": "off", "actor_prior": "pd_ff",
-                  "checkpoint_buffer": True, "host_devices": 2},
+                  "checkpoint_buffer": True, "host_devices": 2, "devices": 0},
         "reward": {"kind": "linear", "error_scale": 0.05, "termination_penalty": 100.0, "precision_weight": 1.0},
         "curriculum": {"training_type": "FM", "schedule": "one-stage"},
         "pd": {"tune_kp": [4.0, 8.0, 12.0, 16.0, 24.0], "tune_kd": [0.4, 0.8, 1.2, 2.0], "tune_kff": [0.8, 1.0, 1.2]},
