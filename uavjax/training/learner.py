@@ -28,7 +28,7 @@ from uavjax.leaves import f32
 from uavjax.evaluation.pd_tuning import pd_policy
 from uavjax.training.replay import ReplayBuffer, replay_init, replay_insert, replay_sample
 from uavjax.training.sharding import constrain_batch
-from uavjax.training.window import make_window
+from uavjax.training.window import WINDOW_METRICS, make_window
 from uavjax.td3 import TD3, TD3State, Transition, example_transition, make_td3
 
 WINDOW_STREAM = 0x3D0  # folded into the run's key: the window learner's episodes are their own stream
@@ -186,8 +186,9 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
             zeros = {name: jnp.zeros(()) for name in ("critic_loss", "actor_loss", "q_mean", "target_q_mean")}
             return td3_state, zeros
 
-        td3_state, metrics = jax.lax.cond(learning_started(state), run, skip, state.td3)
-        updates = state.updates + jnp.where(learning_started(state), updates_per_epoch, 0)
+        ready = learning_started(state)
+        td3_state, metrics = jax.lax.cond(ready, run, skip, state.td3)
+        updates = state.updates + jnp.where(ready, updates_per_epoch, 0)
         # non-finite if any parameter is: the host's once-per-epoch check stops training on it
         metrics["actor_param_norm"] = optax.global_norm(td3_state.actor_params)
         metrics["critic_param_norm"] = optax.global_norm(td3_state.critic_params)
@@ -214,7 +215,7 @@ def make_train(config: Config, env: TrackingEnv, mesh=None, actor_prior=None) ->
             return carry, jax.tree.map(jnp.mean, metrics)
 
         def skip(operand):
-            return operand, {name: jnp.zeros(()) for name in ("window_return", "window_reward", "window_grad_norm")}
+            return operand, {name: jnp.zeros(()) for name in WINDOW_METRICS}
 
         (actor_params, window_state), metrics = jax.lax.cond(learning_started(state), run, skip,
                                                              (state.td3.actor_params, state.window))

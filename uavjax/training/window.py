@@ -29,6 +29,9 @@ from uavjax.td3 import TD3
 from uavjax.training.sharding import constrain_batch
 
 
+WINDOW_METRICS = ("window_return", "window_reward", "window_grad_norm")  # what update reports, per step
+
+
 @flax.struct.dataclass
 class WindowState:
     """What the window learner carries between epochs: the episodes in flight and its optimiser state."""
